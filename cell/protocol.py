@@ -13,7 +13,8 @@ Key tree (``<cell>`` is the cell description's id, e.g. ``lab``)::
     ├── <kind>/<id>/cmd/<verb>   a queryable: request → reply, or reply_err(ErrorReply)
     ├── alive/<kind>/<id>        liveliness token of each agent and of the controller
     ├── estop                    EStop, the one key everyone subscribes to
-    ├── controller/event         ControllerEvent: tasks, compensation iterations, faults
+    ├── controller/event         ControllerEvent: runs, tasks, compensation iterations,
+    │                            drilling deviation, faults, notes (published by cell execute)
     └── sim/                     simulation only; the controller's control path never reads it
         ├── body/<body>          BodyPose: true pose of a body, published by the sim agent
         │                        that owns it, read by the sim tracker and the truth evaluator
@@ -72,10 +73,12 @@ __all__ = [
     "Command",
     "CompensationIteration",
     "ControllerEvent",
+    "ControllerNote",
     "DecodeError",
     "DeviceEvent",
     "DeviceFault",
     "DeviceId",
+    "DrillDeviation",
     "EStop",
     "Empty",
     "ErrorCode",
@@ -91,6 +94,8 @@ __all__ = [
     "ProcessImage",
     "ProtocolVersionError",
     "RobotState",
+    "RunFinished",
+    "RunStarted",
     "SelectTarget",
     "SetOutputs",
     "SetTool",
@@ -98,6 +103,7 @@ __all__ = [
     "StreamMessage",
     "TaskFailed",
     "TaskFinished",
+    "TaskInfo",
     "TaskStarted",
     "TrackerMeasure",
     "TrackerMeasurement",
@@ -694,6 +700,49 @@ class MountReflector(Message):
 
 
 # -- controller events ------------------------------------------------------------------
+# Published by `cell execute` on ``controller/event`` as they happen, in the order of the
+# journal (`cell.store`): what the dashboard and any other observer need to follow a run.
+# ``task_index`` is the task's position in the sequence (from 0); ``task_id`` its id, or
+# ``#<n>`` (n from 1) for a task without one.
+
+
+class TaskInfo(Message):
+    """One task of a run, as `RunStarted` lists them."""
+
+    index: int = Field(ge=0)
+    task_id: str
+    task_kind: str
+    sourceline: int = Field(0, ge=0)
+    summary: str = ""
+
+
+class RunStarted(Message):
+    """A run begins (or resumes): its tasks and the calibration it relies on.
+
+    ``T_world_base`` places the robot in world (the latest calibration, or the cell
+    description's nominal); ``T_flange_reflector`` is the reflector on its mount.
+    """
+
+    event: Literal["run_started"] = "run_started"
+    t_s: float
+    run_id: str
+    task_file: str
+    cell_id: str
+    simulation: bool
+    tasks: tuple[TaskInfo, ...] = ()
+    first_task: int = Field(0, ge=0, description="index of the first task run (resume)")
+    T_world_base: PoseModel | None = None
+    T_world_base_source: str = ""
+    T_flange_reflector: PoseModel | None = None
+    reflector_mount: str | None = Field(None, description="c1 or c2")
+
+
+class RunFinished(Message):
+    event: Literal["run_finished"] = "run_finished"
+    t_s: float
+    run_id: str
+    status: Literal["completed", "failed", "aborted"]
+    error: str | None = None
 
 
 class TaskStarted(Message):
@@ -702,6 +751,7 @@ class TaskStarted(Message):
     run_id: str
     task_id: str
     task_kind: str = Field(description="calibrate, adjust, dock, drill, ...")
+    task_index: int | None = Field(None, ge=0)
 
 
 class TaskFinished(Message):
@@ -710,22 +760,31 @@ class TaskFinished(Message):
     run_id: str
     task_id: str
     duration_s: float = Field(ge=0.0)
+    task_index: int | None = Field(None, ge=0)
+    iterations: int | None = Field(None, ge=0)
+    eps_p_m: float | None = Field(None, ge=0.0, description="last measured ε_p")
+    eps_r_rad: float | None = Field(None, ge=0.0, description="last measured ε_r")
 
 
 class TaskFailed(Message):
+    """A task failed (``status`` failed) or was stopped from outside (aborted)."""
+
     event: Literal["task_failed"] = "task_failed"
     t_s: float
     run_id: str
     task_id: str
     code: str
     reason: str
+    task_index: int | None = Field(None, ge=0)
+    status: Literal["failed", "aborted"] = "failed"
 
 
 class CompensationIteration(Message):
     """One step of S = B·L⁻¹·R (thesis ch. 4) for the controlled point P, all in world.
 
-    B reference, L measured, R reported, V = B·L⁻¹, S = V·R (the steer pose);
-    ε_p and ε_r are taken about P (thesis eqs. 4.15-4.16).
+    B reference, L measured, R reported, V = B·L⁻¹, S the pose of P commanded next
+    (None once the loop has ended: nothing is commanded); ε_p and ε_r are taken about P
+    (thesis eqs. 4.15-4.16). The values are those the journal holds for the step.
     """
 
     event: Literal["compensation_iteration"] = "compensation_iteration"
@@ -737,25 +796,73 @@ class CompensationIteration(Message):
     B: PoseModel
     L: PoseModel
     R: PoseModel
-    S: PoseModel
+    S: PoseModel | None = None
     V: PoseModel
     eps_p_m: float = Field(ge=0.0)
     eps_r_rad: float = Field(ge=0.0)
     within_tolerance: bool
+    task_index: int | None = Field(None, ge=0)
+    status: str = Field("running", description="cell.compensation.LoopStatus after the step")
+    position_tolerance_m: float | None = Field(None, gt=0.0, description="a_p")
+    rotation_tolerance_rad: float | None = Field(None, gt=0.0, description="a_r")
+
+
+class DrillDeviation(Message):
+    """The bushing during the feed, measured through the reflector (thesis figs. 8.4-8.5).
+
+    Offsets are of the bushing from its measured pose when the feed started, in world
+    axes: ``offset_m`` the translation, ``rotation_rad`` the rotation vector.
+    """
+
+    event: Literal["drill_deviation"] = "drill_deviation"
+    t_s: float
+    run_id: str
+    task_id: str
+    task_index: int | None = Field(None, ge=0)
+    hole: str
+    elapsed_s: float = Field(ge=0.0, description="since the feed started")
+    offset_m: Vector3
+    rotation_rad: Vector3
+    deviation_m: float = Field(ge=0.0)
+    rotation_deviation_rad: float = Field(ge=0.0)
 
 
 class DeviceFault(Message):
+    """A device vanished, stalled, refused (``code`` interlock, unreachable, ...), or the
+    beam broke; ``task_index`` is the task it happened in."""
+
     event: Literal["device_fault"] = "device_fault"
     t_s: float
     device: str
     code: str
     reason: str
+    run_id: str | None = None
+    task_index: int | None = Field(None, ge=0)
+
+
+class ControllerNote(Message):
+    """Something the operator should read in the run's log that is neither task nor fault."""
+
+    event: Literal["note"] = "note"
+    t_s: float
+    run_id: str
+    level: Literal["info", "warning"] = "info"
+    text: str
+    task_index: int | None = Field(None, ge=0)
 
 
 class ControllerEvent(
     RootModel[
         Annotated[
-            TaskStarted | TaskFinished | TaskFailed | CompensationIteration | DeviceFault,
+            RunStarted
+            | RunFinished
+            | TaskStarted
+            | TaskFinished
+            | TaskFailed
+            | CompensationIteration
+            | DrillDeviation
+            | DeviceFault
+            | ControllerNote,
             Field(discriminator="event"),
         ]
     ]

@@ -46,9 +46,9 @@
     <drill id="drill-h1" frame="frame-1" hole="h1" located-by="frame-1.as-found"/>
     <drill id="drill-h2" frame="frame-1" hole="h2" located-by="frame-1.as-found"/>
     <drill id="drill-h3" frame="frame-1" hole="h3" located-by="frame-1.as-found"/>
-    <!-- thesis 8.3 test one: the bushing 0.1 mm above the plate, no pre-pressure -->
-    <drill id="drill-h4" frame="frame-1" hole="h4" located-by="frame-1.as-found"
-           prepressure="false"/>
+    <!-- thesis 8.3's test one, the bushing 0.1 mm above the plate (prepressure="false"), is
+         refused by this cell's PLC, which feeds only under pre-pressure (its interlock) -->
+    <drill id="drill-h4" frame="frame-1" hole="h4" located-by="frame-1.as-found"/>
     <message id="remove-drill">
       <text>Remove the drill from the robot chuck.</text>
       <simulate action="unmount-tool"/>

@@ -1,0 +1,84 @@
+"""``cell execute``: run a task file from CAD on the cell, closed through the tracker."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cell.cli import app
+from cell.store import DEFAULT_RUNS_DIR
+
+
+@app.command("execute")
+def execute_command(
+    file: Annotated[Path, typer.Argument(help="task file exported from CAD (XML)")],
+    cell_file: Annotated[
+        Path | None,
+        typer.Option("--cell", help="cell description (TOML); default: the built-in cell"),
+    ] = None,
+    connect: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--connect", metavar="EP", help="router endpoint, e.g. tcp/10.0.0.5:7447 (repeatable)"
+        ),
+    ] = None,
+    no_sim: Annotated[
+        bool,
+        typer.Option("--no-sim", help="never start the simulated cell; fail if no agents answer"),
+    ] = False,
+    yes: Annotated[
+        bool, typer.Option("--yes", "-y", help="acknowledge every operator message automatically")
+    ] = False,
+    resume: Annotated[
+        str | None,
+        typer.Option(metavar="RUN", help="continue a run at its first unfinished task"),
+    ] = None,
+    report: Annotated[
+        Path | None, typer.Option(metavar="PATH", help="also write the report here")
+    ] = None,
+    runs_dir: Annotated[
+        Path, typer.Option(help="runs folder: the store and one folder per run")
+    ] = DEFAULT_RUNS_DIR,
+    seed: Annotated[
+        int | None, typer.Option(min=0, help="seed of a simulated cell started here")
+    ] = None,
+    rerun: Annotated[
+        str | None,
+        typer.Option(
+            metavar="MODE",
+            help="live view: serve (web viewer on localhost), spawn (native viewer), or "
+            "save=PATH (record there instead of runs/<run>/recording.rrd)",
+        ),
+    ] = None,
+    no_recording: Annotated[
+        bool, typer.Option("--no-recording", help="do not record runs/<run>/recording.rrd")
+    ] = False,
+) -> None:
+    """Run a task file: probe, dock, adjust, drill, each precise motion closed through the
+    tracker; journal every step and write runs/<run>/report.json.
+
+    Without --connect it uses the agents at the router of deploy/controller.json5, and if
+    none answer (and --no-sim is not given) starts the simulated cell itself. Exit 0 when
+    the run completed, 1 when it failed or was aborted, 2 when an input is invalid
+    (nothing moved; every problem as file:line: ...).
+    """
+    from cell.controller.session import ExecuteOptions, execute
+
+    status = execute(
+        ExecuteOptions(
+            file=file,
+            cell_file=cell_file,
+            connect=list(connect or []),
+            no_sim=no_sim,
+            yes=yes,
+            resume=resume,
+            report=report,
+            runs_dir=runs_dir,
+            seed=seed,
+            rerun=rerun,
+            no_recording=no_recording,
+        )
+    )
+    raise typer.Exit(status)

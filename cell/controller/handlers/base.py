@@ -1,0 +1,95 @@
+"""The shape of every core task handler: bounded steps, typed stops, a controlled end."""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from collections.abc import Iterator
+from typing import TypeVar, cast
+
+from cell.clients import DeviceError, EStopActive
+from cell.controller.context import ControllerContext
+from cell.controller.errors import AbortError, ControllerError
+from cell.report import Residual
+from cell.tasks.handler import TaskContext, TaskHandler, TaskStatus
+from cell.tasks.model import TaskModel
+
+T = TypeVar("T", bound=TaskModel)
+
+
+class ControllerHandler(TaskHandler[T]):
+    """A core task as a generator of bounded steps.
+
+    `steps` yields after each bounded piece of work (a motion, one compensation
+    iteration, one PLC request); `update` runs one piece per tick. A device error, a
+    controller error or the watchdog's stop ends the task: FAILED, or ABORTED for the
+    operator's abort and the e-stop, with the reason in ``error`` and its kind in
+    ``error_code``. `terminate` then brings the robot to a controlled stop.
+    """
+
+    def __init__(self, task: T, index: int) -> None:
+        super().__init__(task, index)
+        self.error_code: str | None = None
+        self._steps: Iterator[None] | None = None
+
+    @property
+    def ctx(self) -> ControllerContext:
+        return cast(ControllerContext, self.context)
+
+    def setup(self, context: TaskContext) -> None:
+        if not isinstance(context, ControllerContext):
+            raise TypeError(f"{self.task.label} runs only in the cell controller's context")
+        super().setup(context)
+        self.prepare()
+
+    def prepare(self) -> None:
+        """Check before the run that what the task needs exists; raise with the reason."""
+
+    @abstractmethod
+    def steps(self) -> Iterator[None]:
+        """The task's work, yielding between bounded steps."""
+
+    def initialise(self) -> None:
+        self._steps = self.steps()
+
+    def update(self) -> TaskStatus:
+        assert self._steps is not None
+        try:
+            self.ctx.check()
+            next(self._steps)
+        except StopIteration:
+            return TaskStatus.COMPLETED
+        except (DeviceError, ControllerError) as exc:
+            return self._stopped_by(exc)
+        return TaskStatus.RUNNING
+
+    def _stopped_by(self, exc: DeviceError | ControllerError) -> TaskStatus:
+        watchdog = self.ctx.watchdog
+        if isinstance(exc, DeviceError) and exc is not watchdog.fault:
+            self.ctx.fault(exc, self.index)  # the watchdog journals its own
+        self.error, self.error_code = str(exc), exc.code
+        outside = watchdog.reason()
+        if outside is not None and exc is not watchdog.fault and not isinstance(exc, AbortError):
+            # This call failed because the watchdog stopped the robot: say why it did.
+            self.error = f"{outside} (then {exc})"
+            self.error_code = watchdog.fault.code if watchdog.fault is not None else "aborted"
+        if watchdog.aborted or isinstance(exc, AbortError | EStopActive):
+            return TaskStatus.ABORTED
+        return TaskStatus.FAILED
+
+    def terminate(self, new_status: TaskStatus) -> None:
+        if new_status is TaskStatus.COMPLETED:
+            return
+        try:
+            self.make_safe()
+        finally:
+            try:
+                self.ctx.clients.robot.stop()
+            except DeviceError as exc:  # a lost robot: its own controller stops it
+                self.ctx.note(f"could not stop the robot: {exc}", self.index, level="warning")
+
+    def make_safe(self) -> None:
+        """Task-specific safe state on failure (e.g. drill feed and spindle off)."""
+
+
+def residual_of(position_m: float, rotation_rad: float) -> Residual:
+    return Residual(position_m=position_m, rotation_rad=rotation_rad)

@@ -1,0 +1,52 @@
+"""The part every compensated task shares: approach, then the loop one iteration per tick."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+from cell.controller.chain import PointChain
+from cell.controller.handlers.base import ControllerHandler, residual_of
+from cell.controller.motion import CompensatedMotion
+from cell.geometry import Pose
+from cell.tasks.model import CompensatedTask
+
+
+def compensated(
+    handler: ControllerHandler[CompensatedTask],
+    reference: Pose,
+    chain: PointChain,
+    *,
+    speed_mps: float,
+    truth: str | None,
+    joint_approach: bool = False,
+) -> Iterator[None]:
+    """Close P onto ``reference`` through the tracker; the handler's report gets the figures.
+
+    ``iterations`` are the corrections commanded, ``residual`` the last measured ε_p and
+    ε_r, and in simulation ``truth_residual`` the true error of the body ``truth`` then.
+    Raises `LoopError` (after setting the figures) when the loop ends without converging.
+    """
+    task, ctx = handler.task, handler.ctx
+    motion = CompensatedMotion(
+        ctx,
+        handler.index,
+        reference,
+        chain,
+        task.loop_config(),
+        settle_s=task.settle_s,
+        window_s=task.window_s,
+        speed_mps=speed_mps,
+    )
+    motion.approach(joint=joint_approach)
+    yield
+    try:
+        while not motion.done:
+            iteration = motion.iterate()
+            handler.iterations = motion.corrections
+            handler.residual = residual_of(iteration.position_error_m, iteration.rotation_error_rad)
+            handler.feedback_message = iteration.reason
+            if not motion.done:
+                yield
+    finally:
+        if truth is not None and motion.iterations:
+            handler.truth_residual = ctx.truth_residual(reference, truth)

@@ -1,0 +1,95 @@
+"""``dock``: stand-off, compensated alignment, straight in along the capto axis, clamp, and the
+chuck's relation measured by eq. 6.19 (fig. 8.6b-c)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+from cell.controller.chain import reflector_capto_name
+from cell.controller.context import truth_body
+from cell.controller.handlers.base import ControllerHandler
+from cell.controller.handlers.compensated import compensated
+from cell.controller.measure import measure_reflector
+from cell.controller.motion import move_point_by
+from cell.geometry import Pose, pose_error
+from cell.tasks.core import DockTask
+
+
+class DockHandler(ControllerHandler[DockTask]):
+    """Docks the chuck with a module whose capto was probed (thesis 8.4, 9.2).
+
+    1. The chuck opens (it is spring-clamped when de-energised).
+    2. The chuck's capto point goes to the stand-off on the module's capto axis, and the
+       loop aligns it there to the task's tolerance.
+    3. A straight MoveL along the axis brings it onto the module's capto (a relative
+       motion, which the robot makes accurately); the chuck clamps, and the PLC's sensors
+       must confirm the module docked and the chuck clamped.
+    4. Eq. 6.19: with the reflector on c2 measured now and the module's capto as probed,
+       T_c2_capto = T_world_c2⁻¹ · T_world_capto, saved with its spread and its difference
+       from the chain it replaces. Every later task that controls the clamped capto (an
+       adjust, the drill's bushing) uses it.
+    """
+
+    def prepare(self) -> None:
+        self.ctx.relations.world_base()
+
+    def steps(self) -> Iterator[None]:
+        task, ctx = self.task, self.ctx
+        plc, settings = ctx.clients.plc, ctx.settings
+        T_world_capto, where = ctx.location(task.at)
+        chain = ctx.chain("capto", task.label)
+        standoff = T_world_capto @ Pose.from_translation([0.0, 0.0, task.standoff_m])
+        plc.release_chuck()
+        ctx.sleep(settings.chuck_open_s)
+        yield
+        yield from compensated(
+            self, standoff, chain, speed_mps=task.speed_mps, truth=truth_body("capto")
+        )
+        move_point_by(
+            ctx,
+            chain,
+            Pose.from_translation([0.0, 0.0, -task.standoff_m]),
+            speed_mps=task.approach_speed_mps,
+        )
+        yield
+        robot, soft = ctx.clients.robot, settings.soft_servo_docking
+        if soft:
+            robot.soft_servo(True)
+        try:
+            plc.clamp_chuck()
+            plc.wait_input(f"docked.{task.module}", True, timeout_s=settings.plant_timeout_s)
+            plc.wait_input("chuck_clamped", True, timeout_s=settings.plant_timeout_s)
+            ctx.plant.docked = task.module
+            yield
+            measurement = measure_reflector(
+                ctx, self.index, settle_s=task.settle_s, window_s=task.window_s
+            )
+        finally:
+            if soft:
+                robot.soft_servo(False)
+        T_c2_capto = measurement.T_world_reflector.inv() @ T_world_capto  # thesis eq. 6.19
+        replaced = pose_error(chain.T_reflector_P, T_c2_capto)
+        probe = ctx.store.latest_location(task.at)
+        probe_p = probe.residual_position_m if probe and probe.residual_position_m else 0.0
+        probe_r = probe.residual_rotation_rad if probe and probe.residual_rotation_rad else 0.0
+        name = reflector_capto_name(chain.mount)
+        ctx.store.save_calibration(
+            name,
+            T_c2_capto,
+            residual_position_m=math.hypot(measurement.std_position_m, probe_p),
+            residual_rotation_rad=math.hypot(measurement.std_rotation_rad, probe_r),
+            run_id=ctx.run_id,
+            task_index=self.index,
+            detail={
+                "method": "thesis eq. 6.19",
+                "module": task.module,
+                "mount": chain.mount,
+                "capto": f"{task.at} ({where})",
+                "n": measurement.n,
+                "replaced": chain.sources.get(name, ""),
+                "change_position_m": replaced.position_m,
+                "change_rotation_rad": replaced.rotation_rad,
+            },
+        )
+        self.saved.append(name)

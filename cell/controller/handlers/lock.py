@@ -1,0 +1,33 @@
+"""``unlock`` and ``lock``: a docked module's brakes through the PLC (fig. 8.6c, f).
+
+The PLC refuses an unlock unless the chuck is clamped on that module (the interlock's
+reason ends the task); the module's own sensor must then confirm the new state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+from cell.controller.handlers.base import ControllerHandler
+from cell.tasks.core import LockTask, UnlockTask
+
+
+class UnlockHandler(ControllerHandler[UnlockTask]):
+    def steps(self) -> Iterator[None]:
+        task, ctx = self.task, self.ctx
+        plc = ctx.clients.plc
+        plc.unlock(task.module)
+        plc.wait_input(f"locked.{task.module}", False, timeout_s=ctx.settings.plant_timeout_s)
+        ctx.plant.unlocked.add(task.module)
+        yield
+
+
+class LockHandler(ControllerHandler[LockTask]):
+    def steps(self) -> Iterator[None]:
+        task, ctx = self.task, self.ctx
+        plc = ctx.clients.plc
+        plc.lock(task.module)
+        plc.wait_input(f"locked.{task.module}", True, timeout_s=ctx.settings.plant_timeout_s)
+        ctx.plant.unlocked.discard(task.module)
+        ctx.sleep(task.settle_s)
+        yield

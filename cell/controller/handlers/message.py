@@ -1,0 +1,57 @@
+"""``message``: the operator's instruction, and what it changes in the cell (thesis 8.4)."""
+
+from __future__ import annotations
+
+from typing import cast
+
+from cell.clients import DeviceError
+from cell.controller.context import ControllerContext
+from cell.geometry import Pose
+from cell.tasks.core import SimAction
+from cell.tasks.handler import TaskStatus
+from cell.tasks.message import MessageHandler
+
+
+class ControllerMessageHandler(MessageHandler):
+    """`cell.tasks.message.MessageHandler`, then the plant state the message leaves behind.
+
+    Whether an operator did it on the real cell or the simulation carried it out, the
+    controller then knows where the reflector is and what the chuck holds; a mounted
+    drill is also declared to the robot controller as its tool load (ABB tooldata).
+    """
+
+    def update(self) -> TaskStatus:
+        try:
+            status = super().update()
+        except DeviceError as exc:
+            context = cast(ControllerContext, self.context)
+            context.fault(exc, self.index)
+            self.error = f"the simulated cell could not carry out the instruction: {exc}"
+            return TaskStatus.FAILED
+        if status is TaskStatus.COMPLETED:
+            for action in self.task.simulate:
+                self._apply(action)
+        return status
+
+    def _apply(self, action: SimAction) -> None:
+        context = cast(ControllerContext, self.context)
+        plant = context.plant
+        if action.action == "mount-reflector":
+            plant.reflector_on = action.body
+        elif action.action == "mount-tool":
+            plant.tool = action.tool
+            drill = context.relations.cell.drill
+            parts = [
+                context.relations.find(name)
+                for name in ("T_flange_chuck", "T_chuck_capto", "T_capto_bushing")
+            ]
+            T_flange_bushing = Pose.identity()
+            for part in parts:
+                if part is None:
+                    return  # no tool frame known; the robot keeps its flange as the tool
+                T_flange_bushing = T_flange_bushing @ part.pose
+            mass_kg = drill.mass_kg if drill is not None else 0.0
+            context.clients.robot.set_tool("drill", T_flange_bushing, mass_kg=mass_kg)
+        else:
+            plant.tool = None
+            context.clients.robot.set_tool("tool0", Pose.identity(), mass_kg=0.0)

@@ -1,0 +1,107 @@
+"""Tracker measurements the loop may trust: windowed means after settling, never stale data.
+
+A measurement is the mean over a window of samples taken after the request (the tracker
+agent guarantees that), started ``settle_s`` after the motion ended, with the proper mean
+of rotations (thesis 3.2.5). A window that saw the beam break is thrown away whole: the
+samples after a re-acquisition carry a new distance-meter offset, and a mean across the
+break would mix two sessions. On a break the controller waits a bounded time for the
+tracker to re-acquire (`Tracker.wait_ok`), settles again and measures again; if the beam
+does not come back, the task fails with the tracker's reason. Nothing here ever returns an
+old value as new.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from cell.clients import BeamBroken, DeviceDeadline
+from cell.controller.errors import MeasurementError
+from cell.geometry import Pose
+
+if TYPE_CHECKING:
+    from cell.controller.context import ControllerContext
+
+MIN_SAMPLE_RATE_HZ = 10.0
+"""A window must hold at least this many ok samples per second (the LTD800 gives 100)."""
+
+MAX_BEAM_BREAKS = 3
+"""Breaks tolerated within one measurement before the task gives up."""
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """The mean reflector pose over one window, with its spread."""
+
+    T_world_reflector: Pose
+    n: int
+    std_position_m: float
+    std_rotation_rad: float
+    beam_breaks: int = 0
+
+
+def min_samples(window_s: float) -> int:
+    return max(3, math.floor(window_s * MIN_SAMPLE_RATE_HZ))
+
+
+def measure_reflector(
+    context: ControllerContext, task_index: int, *, settle_s: float, window_s: float
+) -> Measurement:
+    """Settle, then the mean of one window of ok samples; waits out beam breaks (bounded)."""
+    tracker, settings = context.clients.tracker, context.settings
+    breaks = 0
+    context.sleep(settle_s)
+    while True:
+        context.check()
+        try:
+            result = tracker.measure(
+                window_s=window_s,
+                min_samples=min_samples(window_s),
+                timeout_s=window_s + settings.device_timeout_s,
+            )
+            broken = None
+            if result.n_rejected > 0:
+                broken = (
+                    f"{result.n_rejected} of {result.n + result.n_rejected} samples of the "
+                    "window were not ok"
+                )
+        except BeamBroken as exc:
+            context.fault(exc, task_index)
+            broken = exc.reason
+        if broken is None:
+            return Measurement(
+                result.pose(), result.n, result.std_position_m, result.std_rotation_rad, breaks
+            )
+        breaks += 1
+        if breaks > MAX_BEAM_BREAKS:
+            raise MeasurementError(
+                f"the beam broke {breaks} times while measuring ({broken}); clear the line "
+                "of sight from the tracker to the reflector",
+                code="beam_broken",
+            )
+        _wait_for_beam(context, task_index, broken)
+        context.sleep(settle_s)
+
+
+def _wait_for_beam(context: ControllerContext, task_index: int, broken: str) -> None:
+    timeout_s = context.settings.reacquire_timeout_s
+    context.note(
+        f"tracker beam broken ({broken}); waiting up to {timeout_s:g} s for it to "
+        "re-acquire the reflector",
+        task_index,
+        level="warning",
+    )
+    start = context.clock.now()
+    try:
+        context.clients.tracker.wait_ok(timeout_s)
+    except (BeamBroken, DeviceDeadline) as exc:
+        raise MeasurementError(
+            f"the tracker did not re-acquire the reflector within {timeout_s:g} s "
+            f"({exc.reason}); clear the line of sight and lock the beam on the reflector",
+            code="beam_broken",
+        ) from exc
+    context.note(
+        f"beam re-acquired after {context.clock.now() - start:.1f} s; measuring again",
+        task_index,
+    )

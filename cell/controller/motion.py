@@ -1,0 +1,239 @@
+"""Motions of the controlled point: uncompensated moves, and moves closed through the tracker.
+
+A compensated motion (thesis ch. 4, 7.3) first approaches the reference, then repeats,
+one measurement at a time: settle, measure L (a window mean), take a fresh report R,
+step the pure `cell.compensation.CompensationLoop`, journal the step, publish it, and
+command T_base_flange = T_world_base⁻¹ · S · T_flange_P⁻¹, until ε_p ≤ a_p and ε_r ≤ a_r
+or a limit ends it.
+
+The approach. Sent through the robot's model alone, P would land as far from B as the
+calibration is wrong: with the nominal T_world_base of an uncalibrated cell, about 10 mm,
+which the loop's per-step saturation (2 mm, thesis 4.5.1: the robot's own deviation is
+bounded by about ±2 mm) would take five steps to cover. So where the tracker sees the
+reflector before the motion, the approach is itself the law: L₀ and R₀ measured where
+the robot stands, S₀ = B·L₀⁻¹·R₀ commanded unsaturated, which leaves only the robot's
+relative error over the approach. As a guard against a measurement of the wrong thing,
+L₀ may differ from R₀ (the calibration's error at P) by at most `MODEL_ERROR_LIMIT_M`
+and `MODEL_ERROR_LIMIT_RAD`; beyond that the task fails. Where the reflector is not in
+view, the approach goes through the model. The loop's clock starts when the approach
+has ended, so its timeout is the thesis's "within 10 s" of adjusting (8.2).
+``iterations`` counts the loop's corrections after the approach; the journal holds one
+more step, the measurement that ended the loop.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING
+
+from cell.clients import BeamBroken, DeviceDeadline
+from cell.compensation import (
+    CompensationLoop,
+    Iteration,
+    LoopConfig,
+    LoopStatus,
+    steer_pose,
+)
+from cell.controller.chain import PointChain
+from cell.controller.errors import ControllerError, LoopError
+from cell.controller.measure import Measurement, measure_reflector, min_samples
+from cell.geometry import Pose, pose_error
+from cell.pose_model import PoseModel
+from cell.protocol import CompensationIteration, MotionResult
+
+if TYPE_CHECKING:
+    from cell.controller.context import ControllerContext
+
+MODEL_ERROR_LIMIT_M = 0.03
+MODEL_ERROR_LIMIT_RAD = 0.05
+"""How far the tracker may see P from where the robot's model and the calibration put it.
+
+A nominal T_world_base is off by about 5 mm and 0.2° per axis (floor layout), tools by a
+few tenths of a millimetre; 30 mm or 3° at P means the tracker measures something else
+(another reflector, a reflector on another mount) or the cell was moved: recalibrate.
+"""
+
+
+def move_point(
+    context: ControllerContext,
+    chain: PointChain,
+    T_world_P: Pose,
+    *,
+    speed_mps: float,
+    joint: bool = False,
+) -> MotionResult:
+    """Send P to a world pose through the robot's model, uncompensated (MoveL or MoveJ)."""
+    context.check()
+    robot, timeout_s = context.clients.robot, context.settings.motion_timeout_s
+    target = chain.command(T_world_P)
+    if joint:
+        return robot.move_j(target, speed_m_s=speed_mps, timeout_s=timeout_s)
+    return robot.move_l(target, speed_m_s=speed_mps, timeout_s=timeout_s)
+
+
+def move_point_by(
+    context: ControllerContext, chain: PointChain, T_P_motion: Pose, *, speed_mps: float
+) -> MotionResult:
+    """Move P by ``T_P_motion`` in its own frame from where the robot reports it (MoveL)."""
+    context.check()
+    robot = context.clients.robot
+    here = robot.state().T_base_flange.to_pose()
+    return robot.move_l(
+        chain.moved(here, T_P_motion),
+        speed_m_s=speed_mps,
+        timeout_s=context.settings.motion_timeout_s,
+    )
+
+
+class CompensatedMotion:
+    """One compensated motion of P to the reference B; the handler steps it with `iterate`."""
+
+    def __init__(
+        self,
+        context: ControllerContext,
+        task_index: int,
+        reference: Pose,
+        chain: PointChain,
+        config: LoopConfig,
+        *,
+        settle_s: float,
+        window_s: float,
+        speed_mps: float,
+    ) -> None:
+        self.context = context
+        self.task_index = task_index
+        self.reference = reference
+        self.chain = chain
+        self.loop = CompensationLoop(reference, config)
+        self.settle_s, self.window_s, self.speed_mps = settle_s, window_s, speed_mps
+        self.last_measurement: Measurement | None = None
+        self._B = PoseModel.from_pose(reference)
+        self._t0: float | None = None
+
+    @property
+    def done(self) -> bool:
+        return self.loop.status is not LoopStatus.RUNNING
+
+    @property
+    def iterations(self) -> tuple[Iteration, ...]:
+        return self.loop.iterations
+
+    @property
+    def corrections(self) -> int:
+        """Steer commands sent so far."""
+        return sum(1 for i in self.loop.iterations if i.steer is not None)
+
+    def approach(self, *, joint: bool = False) -> None:
+        """Bring P near B: by the law from a measurement where the robot stands, else by the
+        model (see the module docstring). The loop's clock starts when it has ended."""
+        context, chain = self.context, self.chain
+        robot, tracker = context.clients.robot, context.clients.tracker
+        context.sleep(self.settle_s)
+        target = self.reference
+        result, before = None, 0
+        for _ in range(2):  # a beam re-acquiring (the reflector was just mounted): wait once
+            try:
+                before = robot.state().seq
+                result = tracker.measure(
+                    window_s=self.window_s,
+                    min_samples=min_samples(self.window_s),
+                    timeout_s=self.window_s + context.settings.device_timeout_s,
+                )
+                if result.n_rejected == 0:
+                    break
+                result = None
+            except BeamBroken as exc:
+                reason = exc.reason
+            else:
+                reason = "samples of the window were not ok"
+            sample = tracker.latest()
+            if sample is None or sample.status != "beam_broken":
+                break  # out of angle or range where the robot stands: no use waiting
+            try:
+                tracker.wait_ok(context.settings.reacquire_timeout_s)
+            except (BeamBroken, DeviceDeadline):
+                break
+            context.sleep(self.settle_s)
+        if result is None:
+            context.note(
+                f"the approach goes through the robot's model: the tracker does not see the "
+                f"reflector where the robot stands ({reason})",
+                self.task_index,
+            )
+        if result is not None:
+            state = robot.wait_state_after(before, timeout_s=context.settings.device_timeout_s)
+            assert result is not None
+            measured = chain.measured(result.pose())
+            reported = chain.reported(state.T_base_flange.to_pose())
+            offset = pose_error(measured, reported)
+            too_far = offset.position_m > MODEL_ERROR_LIMIT_M
+            if too_far or offset.rotation_rad > MODEL_ERROR_LIMIT_RAD:
+                raise ControllerError(
+                    f"the tracker sees {chain.point} {offset.position_m * 1e3:.1f} mm and "
+                    f"{offset.rotation_rad:.4f} rad from where the robot's model puts it, more "
+                    f"than the calibration can be off ({MODEL_ERROR_LIMIT_M * 1e3:g} mm, "
+                    f"{MODEL_ERROR_LIMIT_RAD:g} rad): check which reflector the tracker follows "
+                    "and where it is mounted, or recalibrate (T_world_base: "
+                    f"{chain.sources.get('T_world_base')})",
+                    code="model_error",
+                )
+            target = steer_pose(self.reference, measured, reported)
+        move_point(context, chain, target, speed_mps=self.speed_mps, joint=joint)
+        self._t0 = context.clock.now()
+
+    def iterate(self) -> Iteration:
+        """Measure, step the law, journal and publish; command S while the loop runs.
+
+        Raises `LoopError` with the loop's reason when it ends without converging.
+        """
+        context, robot = self.context, self.context.clients.robot
+        if self._t0 is None:
+            self._t0 = context.clock.now()
+        before = robot.state().seq
+        measurement = measure_reflector(
+            context, self.task_index, settle_s=self.settle_s, window_s=self.window_s
+        )
+        # R: a report published after the motion ended and the window was taken.
+        state = robot.wait_state_after(before, timeout_s=context.settings.device_timeout_s)
+        started = time.perf_counter()
+        chain = self.chain
+        measured = chain.measured(measurement.T_world_reflector)
+        reported = chain.reported(state.T_base_flange.to_pose())
+        iteration = self.loop.update(measured, reported, context.clock.now() - self._t0)
+        command = chain.command(iteration.steer) if iteration.steer is not None else None
+        computed = time.perf_counter()
+        context.store.record_iteration(
+            context.run_id, self.task_index, iteration, measured=measured, reported=reported
+        )
+        config = self.loop.config
+        context.events.publish(
+            CompensationIteration(
+                t_s=context.events.now(),
+                run_id=context.run_id,
+                task_id=context.task_id(self.task_index),
+                task_index=self.task_index,
+                point=chain.point,
+                iteration=iteration.index,
+                B=self._B,
+                L=PoseModel.from_pose(measured),
+                R=PoseModel.from_pose(reported),
+                S=PoseModel.from_pose(iteration.steer) if iteration.steer is not None else None,
+                V=PoseModel.from_pose(iteration.error),
+                eps_p_m=iteration.position_error_m,
+                eps_r_rad=iteration.rotation_error_rad,
+                within_tolerance=iteration.status is LoopStatus.CONVERGED,
+                status=iteration.status.value,
+                position_tolerance_m=config.position_tolerance_m,
+                rotation_tolerance_rad=config.rotation_tolerance_rad,
+            )
+        )
+        context.timings.record(computed - started, time.perf_counter() - started)
+        self.last_measurement = measurement
+        if command is not None:
+            context.check()
+            robot.move_l(
+                command, speed_m_s=self.speed_mps, timeout_s=context.settings.motion_timeout_s
+            )
+        elif iteration.status is not LoopStatus.CONVERGED:
+            raise LoopError(iteration.reason, code=iteration.status.value)
+        return iteration

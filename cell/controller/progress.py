@@ -1,0 +1,233 @@
+"""The run on the terminal: the current task and its iterations live, a summary at the end.
+
+It reads the controller events, as the dashboard does. On a terminal it redraws one
+panel (rich ``Live``): every task with its state, and for a compensated task the last
+iteration's ε_p and ε_r against a_p and a_r. Elsewhere (a pipe, a CI log) it prints one
+line per event. Either way the run ends with a table of every task.
+"""
+
+from __future__ import annotations
+
+import threading
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+from rich.console import Console, Group
+from rich.live import Live
+from rich.table import Table
+from rich.text import Text
+
+from cell.protocol import (
+    CompensationIteration,
+    ControllerNote,
+    DeviceFault,
+    Message,
+    RunFinished,
+    RunStarted,
+    TaskFailed,
+    TaskFinished,
+    TaskInfo,
+    TaskStarted,
+)
+
+if TYPE_CHECKING:
+    from collections.abc import Iterator
+
+    from cell.operator import Acknowledgement, Operator
+    from cell.report import Residual, RunReport
+
+_MARK = {
+    "pending": ("·", "dim"),
+    "running": ("▶", "bold cyan"),
+    "completed": ("✓", "green"),
+    "failed": ("✗", "bold red"),
+    "aborted": ("■", "yellow"),
+    "not_run": ("·", "dim"),
+}
+
+
+@dataclass
+class _Task:
+    info: TaskInfo
+    state: str = "pending"
+    detail: str = ""
+
+
+@dataclass
+class _Run:
+    run_id: str = ""
+    tasks: list[_Task] = field(default_factory=list)
+    current: int | None = None
+    log: list[str] = field(default_factory=list)
+
+
+def _iteration_text(event: CompensationIteration) -> str:
+    a_p = event.position_tolerance_m
+    a_r = event.rotation_tolerance_rad
+    p = f"ε_p {event.eps_p_m * 1e6:8.1f} µm" + (f" / {a_p * 1e6:.0f}" if a_p else "")
+    r = f"ε_r {event.eps_r_rad * 1e6:7.0f} µrad" + (f" / {a_r * 1e6:.0f}" if a_r else "")
+    return f"iteration {event.iteration}: {p}, {r} ({event.status.replace('_', ' ')})"
+
+
+class Progress:
+    """An event sink that shows the run. Use as a context manager around the run."""
+
+    def __init__(self, console: Console | None = None, live: bool | None = None) -> None:
+        self.console = console or Console(highlight=False)
+        self.live = self.console.is_terminal if live is None else live
+        self._run = _Run()
+        self._lock = threading.Lock()
+        self._display: Live | None = None
+
+    def __enter__(self) -> Progress:
+        if self.live:
+            self._display = Live(
+                self._render(), console=self.console, refresh_per_second=4, transient=True
+            )
+            self._display.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._display is not None:
+            self._display.stop()
+            self._display = None
+
+    @contextmanager
+    def paused(self) -> Iterator[None]:
+        """Stop redrawing while the operator is asked something on this terminal."""
+        display = self._display
+        if display is not None:
+            display.stop()
+        try:
+            yield
+        finally:
+            if display is not None:
+                display.start()
+
+    # -- the event sink ------------------------------------------------------------------
+    def publish(self, event: Message) -> None:
+        with self._lock:
+            line = self._apply(event)
+        if line is not None and not self.live:
+            self.console.print(line, markup=False)
+        elif self._display is not None:
+            self._display.update(self._render())
+
+    def _label(self, index: int | None) -> str:
+        if index is None or index >= len(self._run.tasks):
+            return ""
+        info = self._run.tasks[index].info
+        name = f" {info.task_id!r}" if not info.task_id.startswith("#") else ""
+        return f"[{index + 1}/{len(self._run.tasks)}] {info.task_kind}{name}"
+
+    def _apply(self, event: Message) -> str | None:
+        run = self._run
+        if isinstance(event, RunStarted):
+            run.run_id = event.run_id
+            run.tasks = [_Task(info) for info in event.tasks]
+            for task in run.tasks[: event.first_task]:
+                task.state = "completed"
+            mode = "simulated cell" if event.simulation else "cell"
+            resumed = f", resuming at task {event.first_task + 1}" if event.first_task else ""
+            return (
+                f"run {event.run_id}: {len(event.tasks)} tasks on {mode} {event.cell_id!r}"
+                f"{resumed}; T_world_base from {event.T_world_base_source or 'nowhere'}"
+            )
+        index = getattr(event, "task_index", None)
+        task = run.tasks[index] if index is not None and index < len(run.tasks) else None
+        if isinstance(event, TaskStarted) and task is not None:
+            run.current, task.state = index, "running"
+            return f"{self._label(index)} line {task.info.sourceline}: {task.info.summary}"
+        if isinstance(event, CompensationIteration) and task is not None:
+            task.detail = _iteration_text(event)
+            return f"      {task.detail}"
+        if isinstance(event, TaskFinished) and task is not None:
+            task.state = "completed"
+            task.detail = f"done in {event.duration_s:.1f} s" + (
+                f", {event.iterations} iterations" if event.iterations is not None else ""
+            )
+            return f"{self._label(index)} completed in {event.duration_s:.1f} s"
+        if isinstance(event, TaskFailed) and task is not None:
+            task.state = event.status
+            task.detail = event.reason
+            return f"{self._label(index)} {event.status}: {event.reason}"
+        if isinstance(event, DeviceFault):
+            text = f"{event.device} {event.code}: {event.reason}"
+            run.log.append(text)
+            return f"      fault: {text}"
+        if isinstance(event, ControllerNote):
+            run.log.append(event.text)
+            return f"      {event.text}"
+        if isinstance(event, RunFinished):
+            run.current = None
+            return f"run {event.run_id} {event.status}" + (
+                f": {event.error}" if event.error else ""
+            )
+        return None
+
+    def _render(self) -> Group:
+        run = self._run
+        table = Table.grid(padding=(0, 1))
+        for i, task in enumerate(run.tasks):
+            mark, style = _MARK.get(task.state, ("?", ""))
+            detail = task.detail if task.state != "pending" else task.info.summary
+            table.add_row(
+                Text(mark, style=style),
+                Text(f"{i + 1:>2}"),
+                Text(f"{task.info.task_kind:<9}", style=style),
+                Text(task.info.task_id if not task.info.task_id.startswith("#") else ""),
+                Text(detail, style="dim" if task.state == "pending" else ""),
+            )
+        header = Text(f"run {run.run_id}", style="bold")
+        lines = [Text(line, style="yellow") for line in run.log[-3:]]
+        return Group(header, table, *lines)
+
+    # -- the end -------------------------------------------------------------------------
+    def summary(self, report: RunReport) -> None:
+        """The table of every task, printed once the run has ended."""
+        table = Table(title=f"run {report.run_id}: {report.status}", title_justify="left")
+        for column in ("#", "line", "task", "id", "status", "time", "iter.", "residual", "truth"):
+            right = column in ("#", "line", "iter.")
+            table.add_column(column, justify="right" if right else "left")
+        for task in report.tasks:
+            mark, style = _MARK.get(task.status, ("?", ""))
+            truth = _residual(task.truth_residual)
+            if task.truth_hole_position_error_m is not None:
+                truth = f"hole {task.truth_hole_position_error_m * 1e6:.0f} µm"
+            table.add_row(
+                str(task.index + 1),
+                str(task.sourceline),
+                task.type,
+                task.id or "",
+                Text(f"{mark} {task.status}", style=style),
+                f"{task.duration_s:.1f} s" if task.duration_s is not None else "",
+                str(task.iterations) if task.iterations is not None else "",
+                _residual(task.residual),
+                truth,
+            )
+        self.console.print(table)
+        if report.error:
+            self.console.print(Text(report.error, style="bold red"))
+        if report.simulation:
+            self.console.print(
+                Text("truth: simulation ground truth, never seen by the controller", style="dim")
+            )
+
+
+def _residual(residual: Residual | None) -> str:
+    if residual is None:
+        return ""
+    return f"{residual.position_m * 1e6:.1f} µm / {residual.rotation_rad * 1e6:.0f} µrad"
+
+
+class PausingOperator:
+    """An operator whose questions pause the live display while they wait for an answer."""
+
+    def __init__(self, operator: Operator, progress: Progress) -> None:
+        self._operator = operator
+        self._progress = progress
+
+    def acknowledge(self, text: str, timeout_s: float | None = None) -> Acknowledgement:
+        with self._progress.paused():
+            return self._operator.acknowledge(text, timeout_s=timeout_s)

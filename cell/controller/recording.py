@@ -1,0 +1,75 @@
+"""The run's Rerun recording: the dashboard process started beside the run, never inside it.
+
+Every run records ``runs/<run-id>/recording.rrd`` unless ``--no-recording``; ``--rerun``
+changes where (``save=PATH``) or adds a live viewer (``serve`` for the web viewer on
+localhost, ``spawn`` for a native one). The recorder is `cell.dashboard`'s own process,
+a subscriber of the controller's events and the devices' state like any other, so a slow
+or absent viewer costs the control loop nothing. It is started and confirmed subscribed
+before the first event of the run, and asked to flush and close after the last.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+RECORDING_NAME = "recording.rrd"
+READY_TIMEOUT_S = 15.0
+FINISH_TIMEOUT_S = 15.0
+
+
+class Recorder(Protocol):
+    def wait_ready(self, timeout_s: float) -> None: ...
+
+    def finish(self, timeout_s: float) -> None: ...
+
+
+@dataclass(frozen=True)
+class RecordingOptions:
+    """What ``--rerun`` and ``--no-recording`` ask for."""
+
+    save: Path | None = None
+    serve: bool = False
+    spawn: bool = False
+    off: bool = False
+
+    @classmethod
+    def parse(cls, rerun: str | None, no_recording: bool) -> RecordingOptions:
+        """``--rerun serve | spawn | save=PATH``; raises `ValueError` naming the choices."""
+        if rerun is None:
+            return cls(off=no_recording)
+        mode, sep, value = rerun.partition("=")
+        if not sep:
+            mode, sep, value = rerun.partition(":")
+        if mode == "save" and value:
+            return cls(save=Path(value), off=False)
+        if mode in ("serve", "spawn") and not value:
+            return cls(serve=mode == "serve", spawn=mode == "spawn", off=no_recording)
+        raise ValueError(
+            f"--rerun {rerun!r}: use serve (web viewer on localhost), spawn (native viewer) "
+            "or save=PATH (an .rrd file)"
+        )
+
+    def wanted(self) -> bool:
+        return not self.off or self.serve or self.spawn
+
+
+def start_recording(
+    options: RecordingOptions, *, endpoints: list[str], cell_id: str, run_dir: Path
+) -> tuple[Any | None, str]:
+    """The running recorder (or None) and a line saying what happens to the recording."""
+    if not options.wanted():
+        return None, "recording off (--no-recording)"
+    try:
+        from cell.dashboard import start_recorder  # type: ignore[attr-defined]
+    except ImportError:
+        return None, "no recording: the dashboard (cell.dashboard) is not part of this install"
+    save = None if options.off else (options.save or run_dir / RECORDING_NAME)
+    recorder = start_recorder(
+        endpoints, cell_id, save=save, serve=options.serve, spawn=options.spawn
+    )
+    recorder.wait_ready(READY_TIMEOUT_S)
+    viewers = [v for v, on in (("web viewer", options.serve), ("viewer", options.spawn)) if on]
+    where = f"recording to {save}" if save else "not saving the recording"
+    return recorder, where + (f", live in the {viewers[0]}" if viewers else "")

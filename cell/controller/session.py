@@ -1,0 +1,320 @@
+"""One ``cell execute``: check the inputs, reach the cell, run, record, report, exit status.
+
+Nothing moves before every input is known good: the cell description, the task file
+(schema, models, names, docking order, reach: `cell.taskxml`), a resumed run's task file
+unchanged, an operator available for every message, and every task's handler set up on
+this cell. Those problems exit 2, each as ``file:line: ...``. A run that ends failed or
+aborted exits 1, as does a cell that cannot be reached; a completed run exits 0.
+
+The run goes on a worker thread so that the main thread can take the operator's Ctrl-C
+at once even while a command waits on a device: the first Ctrl-C stops the robot and
+aborts the run, which then ends cleanly (journal, report); a second exits at once (the
+journal is still consistent, each event being its own transaction).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import sys
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import TYPE_CHECKING
+
+from rich.console import Console
+
+from cell.controller.clock import WallClock
+from cell.controller.connection import ConnectedCell, ConnectError, connect_cell
+from cell.controller.context import ControllerSettings
+from cell.controller.events import Events
+from cell.controller.executor import Executor, RunResult, SetupError
+from cell.controller.handlers import bind_core_handlers
+from cell.controller.progress import PausingOperator, Progress
+from cell.controller.recording import FINISH_TIMEOUT_S, RecordingOptions, start_recording
+from cell.controller.watchdog import Watchdog
+
+if TYPE_CHECKING:
+    from cell.celldesc import CellDescription
+    from cell.store import Store
+    from cell.tasks import TaskRegistry
+    from cell.tasks.sequence import TaskSequence
+
+EXIT_COMPLETED, EXIT_FAILED, EXIT_INVALID = 0, 1, 2
+
+Connector = Callable[..., AbstractContextManager[ConnectedCell]]
+
+
+@dataclass
+class ExecuteOptions:
+    file: Path
+    cell_file: Path | None = None
+    connect: list[str] = field(default_factory=list)
+    no_sim: bool = False
+    yes: bool = False
+    resume: str | None = None
+    report: Path | None = None
+    runs_dir: Path = Path("runs")
+    seed: int | None = None
+    rerun: str | None = None
+    no_recording: bool = False
+    settings: ControllerSettings = field(default_factory=ControllerSettings)
+
+
+class InvalidInput(Exception):  # noqa: N818 - a reason to exit 2, not an error of the code
+    def __init__(self, lines: list[str]) -> None:
+        super().__init__("\n".join(lines))
+        self.lines = lines
+
+
+def execute(
+    options: ExecuteOptions,
+    *,
+    console: Console | None = None,
+    connector: Connector | None = None,
+) -> int:
+    """Run ``cell execute`` and return its exit status.
+
+    ``connector`` reaches the cell (default `connect_cell`); tests give an in-process one.
+    """
+    console = console or Console(highlight=False)
+    connector = connector or connect_cell
+    errors = Console(stderr=True, highlight=False)
+    from cell.store import Store, StoreError
+
+    try:
+        cell, recording = _inputs(options)
+        store = Store.open(options.runs_dir)
+    except (InvalidInput, StoreError) as exc:
+        lines = exc.lines if isinstance(exc, InvalidInput) else [str(exc)]
+        for line in lines:
+            errors.print(f"cell execute: {line}", markup=False)
+        return EXIT_INVALID
+    with store:
+        try:
+            registry = bind_core_handlers(_registry(errors))
+            sequence = _sequence(options, cell, store, registry, errors)
+            operator = _operator(options, sequence, store)
+        except InvalidInput as exc:
+            for line in exc.lines:
+                errors.print(line, markup=False)
+            errors.print(f"{options.file}: nothing was run", markup=False)
+            return EXIT_INVALID
+
+        def say(text: str) -> None:
+            console.print(text, markup=False)
+
+        try:
+            with connector(
+                cell,
+                connect=options.connect or None,
+                no_sim=options.no_sim,
+                seed=options.seed,
+                runs_dir=options.runs_dir,
+                say=say,
+            ) as connected:
+                return _run(
+                    options,
+                    cell,
+                    store,
+                    registry,
+                    sequence,
+                    operator,
+                    connected,
+                    recording,
+                    console,
+                )
+        except ConnectError as exc:
+            errors.print(f"cell execute: {exc}", markup=False)
+            return EXIT_FAILED
+        except InvalidInput as exc:
+            for line in exc.lines:
+                errors.print(line, markup=False)
+            errors.print(f"{options.file}: nothing was run", markup=False)
+            return EXIT_INVALID
+
+
+def _inputs(options: ExecuteOptions) -> tuple[CellDescription, RecordingOptions]:
+    from cell.celldesc import CellDescriptionError, load_cell
+
+    try:
+        recording = RecordingOptions.parse(options.rerun, options.no_recording)
+        cell = load_cell(options.cell_file)
+    except (ValueError, CellDescriptionError) as exc:
+        raise InvalidInput([str(exc)]) from exc
+    if not options.file.exists():
+        raise InvalidInput([f"{options.file}: no such task file"])
+    return cell, recording
+
+
+def _registry(errors: Console) -> TaskRegistry:
+    from cell.tasks import TaskRegistry
+
+    registry = TaskRegistry.default()
+    for broken in registry.broken:
+        errors.print(f"warning: {broken}", markup=False)
+    return registry
+
+
+def _sequence(
+    options: ExecuteOptions,
+    cell: CellDescription,
+    store: Store,
+    registry: TaskRegistry,
+    errors: Console,
+) -> TaskSequence:
+    from cell import taskxml
+    from cell.reachability import default_inverse_kinematics
+    from cell.store import StoreError
+    from cell.tasks import Environment
+
+    environment = Environment.for_cell(cell, store, default_inverse_kinematics())
+    result = taskxml.validate(options.file, environment=environment, registry=registry)
+    for problem in result.warnings:
+        errors.print(str(problem), markup=False)
+    if result.sequence is None:
+        raise InvalidInput([str(p) for p in result.errors])
+    sequence = result.sequence
+    if options.resume is not None:
+        try:
+            record = store.find_run(options.resume)
+        except StoreError as exc:
+            raise InvalidInput([str(exc)]) from exc
+        if record.status == "completed":
+            raise InvalidInput([f"run {record.run_id} completed; there is nothing to resume"])
+        if record.task_sha256 != sequence.sha256:
+            raise InvalidInput(
+                [
+                    f"{options.file} is not the task file run {record.run_id} started with "
+                    f"({record.task_file}, sha256 {record.task_sha256[:12]}…, now "
+                    f"{sequence.sha256[:12]}…): it changed; start a new run instead"
+                ]
+            )
+    return sequence
+
+
+def _operator(options: ExecuteOptions, sequence: TaskSequence, store: Store) -> object:
+    from cell.operator import AutoOperator, TerminalOperator
+    from cell.tasks import MessageTask
+
+    if options.yes:
+        return AutoOperator()
+    first = 0
+    if options.resume is not None:
+        first = store.first_unfinished_task(store.find_run(options.resume).run_id) or 0
+    messages = [t for t in sequence.tasks[first:] if isinstance(t, MessageTask)]
+    if messages and not sys.stdin.isatty():
+        where = sequence.where(messages[0])
+        raise InvalidInput(
+            [
+                f"{where}: {messages[0].label} needs an operator's acknowledgement, but stdin "
+                "is not a terminal: pass --yes to acknowledge every message automatically"
+            ]
+        )
+    return TerminalOperator()
+
+
+def _run(
+    options: ExecuteOptions,
+    cell: CellDescription,
+    store: Store,
+    registry: TaskRegistry,
+    sequence: TaskSequence,
+    operator: object,
+    connected: ConnectedCell,
+    recording: RecordingOptions,
+    console: Console,
+) -> int:
+    clients = connected.clients
+    watchdog = Watchdog(clients.robot.stop)
+    clients.on_fault(watchdog.device_fault)
+    progress = Progress(console)
+    events = Events(progress)
+    if connected.events is not None:
+        events.add(connected.events)
+    executor = Executor(
+        sequence=sequence,
+        cell=cell,
+        store=store,
+        clients=clients,
+        operator=PausingOperator(operator, progress),  # type: ignore[arg-type]
+        registry=registry,
+        events=events,
+        clock=connected.clock or WallClock(watchdog.interrupt),
+        watchdog=watchdog,
+        truth=connected.truth,
+        settings=options.settings,
+    )
+    try:
+        executor.prepare(options.resume)
+    except SetupError as exc:
+        raise InvalidInput([str(exc)]) from exc
+    run_dir = store.run_dir(executor.run_id)
+    recorder, line = start_recording(
+        recording, endpoints=connected.endpoints, cell_id=cell.id, run_dir=run_dir
+    )
+    console.print(line, markup=False)
+    try:
+        with progress, _interruptible(watchdog, console):
+            result = _in_worker(executor.run)
+    finally:
+        if recorder is not None:
+            recorder.finish(FINISH_TIMEOUT_S)
+    progress.summary(result.report)
+    console.print(f"report: {result.report_path}", markup=False)
+    if options.report is not None:
+        options.report.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(result.report_path, options.report)
+        console.print(f"report copied to {options.report}", markup=False)
+    return EXIT_COMPLETED if result.report.status == "completed" else EXIT_FAILED
+
+
+def _in_worker(run: Callable[[], RunResult]) -> RunResult:
+    """Run on a worker thread; the main thread stays free for the operator's Ctrl-C."""
+    outcome: list[RunResult | BaseException] = []
+
+    def target() -> None:
+        try:
+            outcome.append(run())
+        except BaseException as exc:
+            outcome.append(exc)
+
+    worker = threading.Thread(target=target, name="cell run", daemon=True)
+    worker.start()
+    while worker.is_alive():
+        worker.join(0.2)
+    result = outcome[0]
+    if isinstance(result, BaseException):
+        raise result
+    return result
+
+
+@contextmanager
+def _interruptible(watchdog: Watchdog, console: Console) -> Iterator[None]:
+    """First Ctrl-C: stop the robot and abort the run. Second: exit at once."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    presses = 0
+
+    def on_interrupt(signum: int, frame: FrameType | None) -> None:
+        nonlocal presses
+        presses += 1
+        if presses == 1:
+            console.print(
+                "Ctrl-C: stopping the robot and aborting the run (Ctrl-C again to exit now)",
+                markup=False,
+            )
+            watchdog.abort("aborted by the operator (Ctrl-C)")
+        else:
+            os._exit(130)
+
+    previous = signal.signal(signal.SIGINT, on_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)

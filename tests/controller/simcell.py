@@ -1,0 +1,393 @@
+"""A `cell.clients.CellClients` on the pure `devices.sim.world.SimWorld`, in one process.
+
+The controller's tests drive handlers and whole runs against it: the same proxies'
+API as CLIENTS-CONTRACT.md fixes, answered by the simulated cell stepped in simulated
+time. Waiting (a motion, a settle time, a measurement window) advances the world, so a
+run is deterministic for a seed and runs faster than real time. Faults are injected
+with `lose`, `stall` and `estop`; the beam with the world's own `tracker.break_beam`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cell.celldesc import CellDescription, load_cell
+from cell.clients import (
+    BeamBroken,
+    DeviceDeadline,
+    DeviceError,
+    DeviceLost,
+    DeviceRefused,
+    EStopActive,
+)
+from cell.geometry import Pose
+from cell.kinematics import KinematicsError
+from cell.pose_model import PoseModel
+from cell.protocol import (
+    MotionResult,
+    ProcessImage,
+    RobotState,
+    TrackerMeasurement,
+    TrackerSample,
+)
+from devices.sim.plc import InterlockError
+from devices.sim.robot import RobotBusyError
+from devices.sim.tracker import TrackerReading
+from devices.sim.world import ROBOT_TICK_S, SimWorld
+
+REST_TIMEOUT_S = 30.0
+
+
+class SimClock:
+    """The world's simulated time: sleeping steps the whole cell."""
+
+    def __init__(self, world: SimWorld) -> None:
+        self.world = world
+
+    def now(self) -> float:
+        return self.world.t_s
+
+    def sleep(self, seconds: float) -> None:
+        if seconds > 0.0:
+            self.world.step(seconds)
+
+
+@dataclass
+class Faults:
+    """Injected faults: devices that are gone, and the e-stop."""
+
+    lost: set[str] = field(default_factory=set)
+    estop: str | None = None
+    listeners: list[Callable[[DeviceError], None]] = field(default_factory=list)
+
+    def raise_for(self, device: str) -> None:
+        if device in self.lost:
+            raise DeviceLost(device, "lost", "its liveliness token vanished")
+        if self.estop is not None and device != "tracker/t1":
+            raise EStopActive("plc/p1", "estop", f"e-stop active: {self.estop}")
+
+
+_STATUS = {"ok", "beam_broken", "out_of_angle", "out_of_range", "stopped"}
+
+
+def _sample(reading: TrackerReading, seq: int) -> TrackerSample:
+    ok = reading.ok and reading.pose is not None
+    status = reading.status.value if reading.status.value in _STATUS else "beam_broken"
+    return TrackerSample(
+        seq=seq,
+        t_s=reading.t_s,
+        target="reflector",
+        mode="6dof",
+        status="ok" if ok else status,
+        T_world_reflector=PoseModel.from_pose(reading.pose) if ok and reading.pose else None,
+    )
+
+
+class Tracker:
+    def __init__(self, cell: SimCellClients) -> None:
+        self._cell = cell
+        self._seq = 0
+        self.device = f"tracker/{cell.description.tracker.id}"
+
+    def latest(self) -> TrackerSample | None:
+        self._cell.faults.raise_for(self.device)
+        reading = self._cell.world.latest_reading
+        if reading is None:
+            return None
+        self._seq = max(self._seq, round(reading.t_s * 1000))
+        return _sample(reading, self._seq)
+
+    def measure(
+        self,
+        *,
+        samples: int | None = None,
+        window_s: float | None = None,
+        min_samples: int = 1,
+        timeout_s: float = 5.0,
+    ) -> TrackerMeasurement:
+        self._cell.faults.raise_for(self.device)
+        world = self._cell.world
+        world.take_readings()  # only samples taken after the request
+        world.step(window_s if window_s is not None else (samples or 1) / 100.0)
+        readings = world.take_readings()
+        batch = [_sample(r, i) for i, r in enumerate(readings)]
+        if not batch:
+            raise DeviceDeadline(self.device, "deadline", "no samples in the window")
+        result = TrackerMeasurement.from_samples(batch)
+        if result.n < min_samples:
+            last = next((r for r in reversed(readings) if not r.ok), readings[-1])
+            raise BeamBroken(self.device, "beam_broken", last.reason or last.status.value)
+        return result
+
+    def wait_ok(self, timeout_s: float) -> TrackerSample:
+        self._cell.faults.raise_for(self.device)
+        world = self._cell.world
+
+        def locked(w: SimWorld) -> bool:
+            return w.latest_reading is not None and w.latest_reading.ok
+
+        if world.run_until(locked, timeout_s):
+            sample = self.latest()
+            assert sample is not None
+            return sample
+        reading = world.latest_reading
+        reason = reading.reason if reading is not None else "no sample"
+        raise BeamBroken(self.device, "beam_broken", f"not re-acquired: {reason}")
+
+
+class Robot:
+    def __init__(self, cell: SimCellClients) -> None:
+        self._cell = cell
+        self.device = f"robot/{cell.description.robot.id}"
+        self.stops = 0
+        self.tools: list[str] = []
+
+    def _state_seq(self) -> int:
+        return round(self._cell.world.t_s / ROBOT_TICK_S)
+
+    def state(self) -> RobotState:
+        self._cell.faults.raise_for(self.device)
+        robot = self._cell.world.robot
+        q = tuple(float(v) for v in robot.joints_rad)
+        return RobotState(
+            seq=self._state_seq(),
+            t_s=self._cell.world.t_s,
+            T_base_flange=PoseModel.from_pose(robot.reported_flange_pose()),
+            joints_rad=q,  # type: ignore[arg-type]
+            moving=robot.moving,
+            settled=robot.settled,
+        )
+
+    def wait_state_after(self, t_or_seq: int, timeout_s: float) -> RobotState:
+        while self._state_seq() <= t_or_seq:
+            self._cell.world.step(ROBOT_TICK_S)
+        return self.state()
+
+    def _move(self, command: Callable[[], None], timeout_s: float) -> MotionResult:
+        self._cell.faults.raise_for(self.device)
+        world = self._cell.world
+        robot = world.robot
+        world.step(float(robot.latency.write_variable_s()))
+        try:
+            command()
+        except KinematicsError as exc:
+            code = "joint_limit" if "limit" in str(exc) else "unreachable"
+            raise DeviceRefused(self.device, code, str(exc)) from exc
+        except RobotBusyError as exc:
+            raise DeviceRefused(self.device, "busy", str(exc)) from exc
+        start = world.t_s
+
+        def ended(w: SimWorld) -> bool:
+            status = w.robot.motion
+            return status is not None and status.phase in ("done", "stopped")
+
+        if not world.run_until(ended, timeout_s):
+            robot.stop()
+            raise DeviceDeadline(self.device, "deadline", f"motion not done in {timeout_s} s")
+        status = robot.motion
+        assert status is not None
+        if status.phase == "stopped":
+            self._cell.faults.raise_for(self.device)
+            raise DeviceRefused(self.device, "stopped", status.fault or "the motion was stopped")
+        world.step(float(robot.latency.read_position_s()))
+        q = tuple(float(v) for v in robot.joints_rad)
+        return MotionResult(
+            T_base_flange=PoseModel.from_pose(robot.reported_flange_pose()),
+            joints_rad=q,  # type: ignore[arg-type]
+            duration_s=world.t_s - start,
+        )
+
+    def move_l(
+        self,
+        T_base_flange: Pose,
+        *,
+        speed_m_s: float,
+        zone_m: float | None = None,
+        timeout_s: float = 60.0,
+    ) -> MotionResult:
+        robot = self._cell.world.robot
+        return self._move(lambda: robot.move_l(T_base_flange, speed_mps=speed_m_s), timeout_s)
+
+    def move_j(
+        self, T_base_flange: Pose, *, speed_m_s: float, timeout_s: float = 60.0
+    ) -> MotionResult:
+        robot = self._cell.world.robot
+        fraction = min(1.0, max(0.05, speed_m_s / 2.0))
+        return self._move(lambda: robot.move_j(T_base_flange, speed_fraction=fraction), timeout_s)
+
+    def stop(self) -> None:
+        self._cell.faults.raise_for(self.device) if self.device in self._cell.faults.lost else None
+        self.stops += 1
+        world = self._cell.world
+        world.robot.stop()
+        world.run_until(lambda w: not w.robot.moving, REST_TIMEOUT_S)
+
+    def soft_servo(self, active: bool, softness_percent: tuple[float, ...] | None = None) -> None:
+        self._cell.faults.raise_for(self.device)
+        robot = self._cell.world.robot
+        if active:
+            softness = softness_percent or (70.0, 100.0, 100.0, 100.0, 100.0, 100.0)
+            robot.soft_servo({axis + 1: value for axis, value in enumerate(softness)})
+        else:
+            robot.soft_servo_off()
+        self._cell.world.step(robot.params.soft_servo_ramp_s)
+
+    def set_tool(self, name: str, T_flange_tool: Pose, mass_kg: float = 0.0) -> None:
+        self._cell.faults.raise_for(self.device)
+        self.tools.append(name)
+
+
+class Plc:
+    def __init__(self, cell: SimCellClients) -> None:
+        self._cell = cell
+        self.device = f"plc/{cell.description.plc.id}"
+
+    def image(self) -> ProcessImage:
+        self._cell.faults.raise_for(self.device)
+        world = self._cell.world
+        raw = world.plc.process_image()
+        inputs = {k: bool(v) for k, v in raw.inputs.items() if isinstance(v, bool)}
+        outputs = {k: bool(v) for k, v in raw.outputs.items() if isinstance(v, bool)}
+        return ProcessImage(
+            seq=raw.cycle,
+            t_s=world.t_s,
+            inputs=inputs,
+            outputs=outputs,
+            estop=world.plc.estop_active,
+        )
+
+    def set_outputs(self, **outputs: bool) -> None:
+        self._cell.faults.raise_for(self.device)
+        try:
+            self._cell.world.plc.request_outputs(outputs)
+        except InterlockError as exc:
+            raise DeviceRefused(self.device, "interlock", str(exc)) from exc
+        self._cell.world.step(2 * self._cell.world.plc.cycle_s)
+
+    def clamp_chuck(self) -> None:
+        self.set_outputs(chuck_release=False)
+
+    def release_chuck(self) -> None:
+        self.set_outputs(chuck_release=True)
+
+    def lock(self, module_id: str) -> None:
+        self.set_outputs(**{f"unlock.{module_id}": False})
+
+    def unlock(self, module_id: str) -> None:
+        self.set_outputs(**{f"unlock.{module_id}": True})
+
+    def spindle(self, on: bool) -> None:
+        self.set_outputs(spindle_on=on)
+
+    def feed(self, on: bool) -> None:
+        self.set_outputs(drill_feed=on)
+
+    def wait_input(self, name: str, value: bool, timeout_s: float) -> ProcessImage:
+        def reached(w: SimWorld) -> bool:
+            return bool(w.plc.process_image().inputs.get(name)) is value
+
+        if not self._cell.world.run_until(reached, timeout_s):
+            raise DeviceDeadline(
+                self.device, "deadline", f"input {name} did not become {value} in {timeout_s} s"
+            )
+        return self.image()
+
+    def estop(self) -> None:
+        return None
+
+
+class SimOperator:
+    def __init__(self, cell: SimCellClients) -> None:
+        self._cell = cell
+        self.actions: list[tuple[str, str | None]] = []
+
+    def mount_reflector(self, target: str, body: str, timeout_s: float = 5.0) -> None:
+        self.actions.append(("mount_reflector", body))
+        self._cell.world.mount_reflector(body)
+
+    def mount_tool(self, tool: str | None, timeout_s: float = 5.0) -> None:
+        self.actions.append(("mount_tool", tool))
+        self._cell.world.mount_tool(tool)
+
+
+class SimCellClients:
+    """The controller's view of the simulated cell (the CLIENTS-CONTRACT `CellClients`)."""
+
+    def __init__(self, world: SimWorld) -> None:
+        self.world = world
+        self.description = world.cell
+        self.faults = Faults()
+        self.tracker = Tracker(self)
+        self.robot = Robot(self)
+        self.plc = Plc(self)
+        self.modules: dict[str, object] = {}
+        self.sim: SimOperator | None = SimOperator(self)
+
+    @classmethod
+    def for_cell(
+        cls, cell: CellDescription | None = None, seed: int | None = None
+    ) -> SimCellClients:
+        cell = cell or load_cell()
+        if seed is not None:
+            cell = cell.model_copy(update={"sim": cell.sim.model_copy(update={"seed": seed})})
+        return cls(SimWorld.from_cell(cell))
+
+    def on_fault(self, callback: Callable[[DeviceError], None]) -> None:
+        self.faults.listeners.append(callback)
+
+    def _report(self, error: DeviceError) -> None:
+        for listener in self.faults.listeners:
+            listener(error)
+
+    def lose(self, device: str) -> None:
+        """The device's agent vanished: every call to it fails, the watchdog hears of it."""
+        self.faults.lost.add(device)
+        self._report(DeviceLost(device, "lost", "its liveliness token vanished"))
+
+    def press_estop(self, reason: str = "operator") -> None:
+        self.faults.estop = reason
+        self.world.plc.estop(True, reason)
+        self._report(EStopActive("plc/p1", "estop", f"e-stop active: {reason}"))
+
+    def check(self) -> None:
+        return None
+
+    def close(self) -> None:
+        return None
+
+
+class SimTruth:
+    """`cell.simtruth.TruthMonitor` on the world: the true pose of each body by name."""
+
+    def __init__(self, world: SimWorld) -> None:
+        self.world = world
+
+    def pose(self, body: str, timeout_s: float = 1.0) -> Pose:
+        poses = self.world.body_poses()
+        truth = self.world.truth
+        if body.endswith(".capto"):
+            owner = body.removesuffix(".capto")
+            if owner == "chuck":
+                return poses["robot/chuck"] @ truth.T_chuck_capto
+            if f"module/{owner}" in poses:
+                return poses[f"module/{owner}"]
+            return poses[f"frame/{owner}/capto"]
+        if body == "bushing":
+            return poses["drill/bushing"]
+        if body == "base":
+            return poses["robot/base"]
+        return poses[f"robot/{body}"]
+
+    def holes(self) -> list[object]:
+        return list(self.world.drilled_holes)
+
+    def close(self) -> None:
+        return None
+
+
+def rms(values: list[float]) -> float:
+    return math.sqrt(float(np.mean(np.square(values)))) if values else 0.0
