@@ -37,15 +37,8 @@ def unreachable_reason(
 
 
 def default_inverse_kinematics() -> InverseKinematics | None:
-    """The IRB4400's inverse kinematics, for checks before a run.
+    """The IRB4400's inverse kinematics (`cell.kinematics`), for checks before a run."""
+    from cell.kinematics import irb4400
 
-    WIRING POINT: `cell.kinematics` (``irb4400().inverse``) is written in
-    parallel; until it is part of the product this returns None and task files
-    are checked without reachability (the check says so).
-    """
-    try:
-        from cell.kinematics import irb4400  # type: ignore[import-not-found]
-    except ImportError:
-        return None
     arm = irb4400()
     return lambda T_base_flange: arm.inverse(T_base_flange)

@@ -86,7 +86,9 @@ def test_validate_knows_locations_saved_by_earlier_runs(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
     assert cell("validate", str(task_file), "--runs-dir", str(runs))[0] == 2
     with Store.open(runs) as store:
-        store.save_location("hexapod-1.as-found", Pose.from_translation([3.9, -0.6, 0.7]))
+        store.save_location(
+            "hexapod-1.as-found", Pose.from_quat([4.0, 0.35, -0.3], [0.0, 0.0, 0.0, 1.0])
+        )
     code, out, err = cell("validate", str(task_file), "--runs-dir", str(runs))
     assert code == 0, err
     assert "2 tasks" in out

@@ -41,7 +41,7 @@ class Events:
 
     def __init__(self, *sinks: EventSink) -> None:
         self._sinks = list(sinks)
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # a sink may cause an event (a fault) itself
 
     def add(self, sink: EventSink) -> None:
         self._sinks.append(sink)

@@ -8,6 +8,7 @@ line per event. Either way the run ends with a table of every task.
 
 from __future__ import annotations
 
+import sys
 import threading
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -62,6 +63,11 @@ class _Run:
     log: list[str] = field(default_factory=list)
 
 
+def terminal_console() -> Console:
+    """stdout; 120 columns wide when it is not a terminal (a log keeps its tables whole)."""
+    return Console(highlight=False, width=None if sys.stdout.isatty() else 120)
+
+
 def _iteration_text(event: CompensationIteration) -> str:
     a_p = event.position_tolerance_m
     a_r = event.rotation_tolerance_rad
@@ -74,7 +80,7 @@ class Progress:
     """An event sink that shows the run. Use as a context manager around the run."""
 
     def __init__(self, console: Console | None = None, live: bool | None = None) -> None:
-        self.console = console or Console(highlight=False)
+        self.console = console or terminal_console()
         self.live = self.console.is_terminal if live is None else live
         self._run = _Run()
         self._lock = threading.Lock()
@@ -110,7 +116,7 @@ class Progress:
         with self._lock:
             line = self._apply(event)
         if line is not None and not self.live:
-            self.console.print(line, markup=False)
+            self.console.print(line, markup=False, soft_wrap=True)
         elif self._display is not None:
             self._display.update(self._render())
 
@@ -187,38 +193,42 @@ class Progress:
     def summary(self, report: RunReport) -> None:
         """The table of every task, printed once the run has ended."""
         table = Table(title=f"run {report.run_id}: {report.status}", title_justify="left")
-        for column in ("#", "line", "task", "id", "status", "time", "iter.", "residual", "truth"):
-            right = column in ("#", "line", "iter.")
-            table.add_column(column, justify="right" if right else "left")
+        columns = ("#", "line", "task", "id", "status", "s", "it", "ε_p µm", "ε_r µrad")
+        truth_columns = ("true ε_p µm", "true ε_r µrad") if report.simulation else ()
+        for column in (*columns, *truth_columns):
+            left = column in ("task", "id", "status")
+            table.add_column(column, justify="left" if left else "right")
         for task in report.tasks:
             mark, style = _MARK.get(task.status, ("?", ""))
-            truth = _residual(task.truth_residual)
-            if task.truth_hole_position_error_m is not None:
-                truth = f"hole {task.truth_hole_position_error_m * 1e6:.0f} µm"
-            table.add_row(
+            row = [
                 str(task.index + 1),
                 str(task.sourceline),
                 task.type,
                 task.id or "",
                 Text(f"{mark} {task.status}", style=style),
-                f"{task.duration_s:.1f} s" if task.duration_s is not None else "",
+                f"{task.duration_s:.1f}" if task.duration_s is not None else "",
                 str(task.iterations) if task.iterations is not None else "",
-                _residual(task.residual),
-                truth,
-            )
+                *_residual(task.residual),
+            ]
+            if report.simulation:
+                truth = _residual(task.truth_residual)
+                if task.truth_hole_position_error_m is not None:
+                    truth = (f"hole {task.truth_hole_position_error_m * 1e6:.0f}", "")
+                row += truth
+            table.add_row(*row)
         self.console.print(table)
         if report.error:
             self.console.print(Text(report.error, style="bold red"))
         if report.simulation:
             self.console.print(
-                Text("truth: simulation ground truth, never seen by the controller", style="dim")
+                Text("true: simulation ground truth, never seen by the controller", style="dim")
             )
 
 
-def _residual(residual: Residual | None) -> str:
+def _residual(residual: Residual | None) -> tuple[str, str]:
     if residual is None:
-        return ""
-    return f"{residual.position_m * 1e6:.1f} µm / {residual.rotation_rad * 1e6:.0f} µrad"
+        return "", ""
+    return f"{residual.position_m * 1e6:.1f}", f"{residual.rotation_rad * 1e6:.0f}"
 
 
 class PausingOperator:

@@ -34,7 +34,7 @@ from cell.controller.context import ControllerSettings
 from cell.controller.events import Events
 from cell.controller.executor import Executor, RunResult, SetupError
 from cell.controller.handlers import bind_core_handlers
-from cell.controller.progress import PausingOperator, Progress
+from cell.controller.progress import PausingOperator, Progress, terminal_console
 from cell.controller.recording import FINISH_TIMEOUT_S, RecordingOptions, start_recording
 from cell.controller.watchdog import Watchdog
 
@@ -81,29 +81,36 @@ def execute(
 
     ``connector`` reaches the cell (default `connect_cell`); tests give an in-process one.
     """
-    console = console or Console(highlight=False)
+    console = console or terminal_console()
     connector = connector or connect_cell
-    errors = Console(stderr=True, highlight=False)
-    from cell.store import Store, StoreError
+    from cell.store import DATABASE_NAME, Store, StoreError
 
     try:
         cell, recording = _inputs(options)
-        store = Store.open(options.runs_dir)
+        existing = (options.runs_dir / DATABASE_NAME).exists()
+        store = Store.open(options.runs_dir, create=False) if existing else None
     except (InvalidInput, StoreError) as exc:
         lines = exc.lines if isinstance(exc, InvalidInput) else [str(exc)]
         for line in lines:
-            errors.print(f"cell execute: {line}", markup=False)
+            _error(f"cell execute: {line}")
+        return EXIT_INVALID
+    try:
+        registry = bind_core_handlers(_registry())
+        sequence = _sequence(options, cell, store, registry)
+        operator = _operator(options, sequence, store)
+        if store is None:
+            store = Store.open(options.runs_dir)
+    except InvalidInput as exc:
+        for line in exc.lines:
+            _error(line)
+        _error(f"{options.file}: nothing was run")
+        if store is not None:
+            store.close()
+        return EXIT_INVALID
+    except StoreError as exc:
+        _error(f"cell execute: {exc}")
         return EXIT_INVALID
     with store:
-        try:
-            registry = bind_core_handlers(_registry(errors))
-            sequence = _sequence(options, cell, store, registry, errors)
-            operator = _operator(options, sequence, store)
-        except InvalidInput as exc:
-            for line in exc.lines:
-                errors.print(line, markup=False)
-            errors.print(f"{options.file}: nothing was run", markup=False)
-            return EXIT_INVALID
 
         def say(text: str) -> None:
             console.print(text, markup=False)
@@ -129,12 +136,12 @@ def execute(
                     console,
                 )
         except ConnectError as exc:
-            errors.print(f"cell execute: {exc}", markup=False)
+            _error(f"cell execute: {exc}")
             return EXIT_FAILED
         except InvalidInput as exc:
             for line in exc.lines:
-                errors.print(line, markup=False)
-            errors.print(f"{options.file}: nothing was run", markup=False)
+                _error(line)
+            _error(f"{options.file}: nothing was run")
             return EXIT_INVALID
 
 
@@ -151,21 +158,25 @@ def _inputs(options: ExecuteOptions) -> tuple[CellDescription, RecordingOptions]
     return cell, recording
 
 
-def _registry(errors: Console) -> TaskRegistry:
+def _error(line: str) -> None:
+    """One problem per line on stderr, never wrapped: tools read ``file:line: ...``."""
+    print(line, file=sys.stderr, flush=True)
+
+
+def _registry() -> TaskRegistry:
     from cell.tasks import TaskRegistry
 
     registry = TaskRegistry.default()
     for broken in registry.broken:
-        errors.print(f"warning: {broken}", markup=False)
+        _error(f"warning: {broken}")
     return registry
 
 
 def _sequence(
     options: ExecuteOptions,
     cell: CellDescription,
-    store: Store,
+    store: Store | None,
     registry: TaskRegistry,
-    errors: Console,
 ) -> TaskSequence:
     from cell import taskxml
     from cell.reachability import default_inverse_kinematics
@@ -175,11 +186,13 @@ def _sequence(
     environment = Environment.for_cell(cell, store, default_inverse_kinematics())
     result = taskxml.validate(options.file, environment=environment, registry=registry)
     for problem in result.warnings:
-        errors.print(str(problem), markup=False)
+        _error(str(problem))
     if result.sequence is None:
         raise InvalidInput([str(p) for p in result.errors])
     sequence = result.sequence
     if options.resume is not None:
+        if store is None:
+            raise InvalidInput([f"{options.runs_dir}: no runs here to resume; pass --runs-dir"])
         try:
             record = store.find_run(options.resume)
         except StoreError as exc:
@@ -197,14 +210,14 @@ def _sequence(
     return sequence
 
 
-def _operator(options: ExecuteOptions, sequence: TaskSequence, store: Store) -> object:
+def _operator(options: ExecuteOptions, sequence: TaskSequence, store: Store | None) -> object:
     from cell.operator import AutoOperator, TerminalOperator
     from cell.tasks import MessageTask
 
     if options.yes:
         return AutoOperator()
     first = 0
-    if options.resume is not None:
+    if options.resume is not None and store is not None:
         first = store.first_unfinished_task(store.find_run(options.resume).run_id) or 0
     messages = [t for t in sequence.tasks[first:] if isinstance(t, MessageTask)]
     if messages and not sys.stdin.isatty():

@@ -85,7 +85,9 @@ class Environment:
                 source = f"calibration #{base.id} of {base.created_at:%Y-%m-%d %H:%M} UTC{run}"
             offsets = {name: saved.pose for name, saved in calibrations.items()}
             locations = {name: saved.pose for name, saved in store.latest_all("location").items()}
-        # WIRING POINT: a nominal T_world_base from the cell description, once it has one.
+        if T_world_base is None and cell.robot.base is not None:
+            T_world_base = cell.robot.base.to_pose()
+            source = f"cell {cell.id!r} nominal [robot.base]"
         return cls(cell, T_world_base, source, offsets, locations, inverse_kinematics)
 
 
@@ -484,10 +486,16 @@ class SequenceState:
         offset = self.sequence.references.offset(name)
         if offset is not None:
             return offset.pose.to_pose()
+        cell = self.environment.cell
         mount = name.removeprefix("T_flange_")
-        if mount != name and mount in self.environment.cell.robot.mounts:
-            return self.environment.cell.robot.mounts[mount].to_pose()
-        return None
+        if mount != name and mount in cell.robot.mounts:
+            return cell.robot.mounts[mount].to_pose()
+        nominal = {
+            "T_chuck_capto": cell.robot.chuck_capto,
+            "T_capto_bushing": cell.drill.bushing if cell.drill is not None else None,
+            "T_capto_reflector": cell.tracker.reflector_adapter,
+        }.get(name)
+        return nominal.to_pose() if nominal is not None else None
 
     def require_reachable(
         self, task: TaskModel, what: str, T_world_point: Pose, point: str

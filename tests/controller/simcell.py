@@ -9,11 +9,13 @@ with `lose`, `stall` and `estop`; the beam with the world's own `tracker.break_b
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable
+import os
+import sys
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
-
-import numpy as np
+from pathlib import Path
 
 from cell.celldesc import CellDescription, load_cell
 from cell.clients import (
@@ -24,6 +26,7 @@ from cell.clients import (
     DeviceRefused,
     EStopActive,
 )
+from cell.controller.connection import ConnectedCell
 from cell.geometry import Pose
 from cell.kinematics import KinematicsError
 from cell.pose_model import PoseModel
@@ -168,6 +171,10 @@ class Robot:
         return self.state()
 
     def _move(self, command: Callable[[], None], timeout_s: float) -> MotionResult:
+        with self._cell.lock:
+            return self._move_locked(command, timeout_s)
+
+    def _move_locked(self, command: Callable[[], None], timeout_s: float) -> MotionResult:
         self._cell.faults.raise_for(self.device)
         world = self._cell.world
         robot = world.robot
@@ -220,11 +227,14 @@ class Robot:
         return self._move(lambda: robot.move_j(T_base_flange, speed_fraction=fraction), timeout_s)
 
     def stop(self) -> None:
-        self._cell.faults.raise_for(self.device) if self.device in self._cell.faults.lost else None
-        self.stops += 1
-        world = self._cell.world
-        world.robot.stop()
-        world.run_until(lambda w: not w.robot.moving, REST_TIMEOUT_S)
+        if self.device in self._cell.faults.lost:
+            self._cell.faults.raise_for(self.device)
+        with self._cell.lock:
+            self.stops += 1
+            world = self._cell.world
+            world.robot.stop()
+            world.run_until(lambda w: not w.robot.moving, REST_TIMEOUT_S)
+        print(f"{self.device}: stopped", file=sys.stderr, flush=True)
 
     def soft_servo(self, active: bool, softness_percent: tuple[float, ...] | None = None) -> None:
         self._cell.faults.raise_for(self.device)
@@ -321,6 +331,7 @@ class SimCellClients:
         self.world = world
         self.description = world.cell
         self.faults = Faults()
+        self.lock = threading.RLock()  # the operator's Ctrl-C stops the robot from another thread
         self.tracker = Tracker(self)
         self.robot = Robot(self)
         self.plc = Plc(self)
@@ -389,5 +400,50 @@ class SimTruth:
         return None
 
 
-def rms(values: list[float]) -> float:
-    return math.sqrt(float(np.mean(np.square(values)))) if values else 0.0
+class FaultOnEvent:
+    """An event sink that loses a device at a task's first compensation iteration.
+
+    ``CELL_TEST_FAULT=lose:<device>:<task index>`` asks for it in a ``cell execute``
+    started through ``tests/controller/sim_cli.py``.
+    """
+
+    def __init__(self, clients: SimCellClients, spec: str) -> None:
+        verb, device, index = spec.split(":")
+        if verb != "lose":
+            raise ValueError(f"CELL_TEST_FAULT: unknown fault {spec!r}")
+        self.clients, self.device, self.index = clients, device, int(index)
+
+    def publish(self, event: object) -> None:
+        if getattr(event, "event", "") != "compensation_iteration":
+            return
+        if (
+            getattr(event, "task_index", None) == self.index
+            and self.device not in self.clients.faults.lost
+        ):
+            print(f"test: {self.device} vanishes", file=sys.stderr, flush=True)
+            self.clients.lose(self.device)
+
+
+@contextmanager
+def connect_double(
+    cell: CellDescription,
+    *,
+    connect: list[str] | None,
+    no_sim: bool,
+    seed: int | None,
+    runs_dir: Path,
+    say: Callable[[str], None],
+) -> Iterator[ConnectedCell]:
+    """`cell.controller.connection.connect_cell` for the in-process simulated cell."""
+    clients = SimCellClients.for_cell(cell, seed)
+    say("simulated cell in this process (controller tests)")
+    fault = os.environ.get("CELL_TEST_FAULT")
+    events = FaultOnEvent(clients, fault) if fault else None
+    yield ConnectedCell(
+        clients,  # type: ignore[arg-type]
+        SimTruth(clients.world),  # type: ignore[arg-type]
+        events,  # type: ignore[arg-type]
+        [],
+        True,
+        clock=SimClock(clients.world),
+    )

@@ -2,7 +2,7 @@
 <tasks xmlns="urn:cell:tasks:1" version="1">
   <references>
     <location id="hexapod-1.ref" module="hexapod-1">
-      <position x="3905" y="-592.5" z="712"/>
+      <position x="4003" y="352.5" z="-288"/><euler-zyx alpha="3.151593" beta="-0.0040" gamma="0.0060"/>
     </location>
   </references>
   <sequence>

@@ -1,0 +1,103 @@
+"""Runs task sequences through the real executor on the in-process simulated cell."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from cell import taskxml
+from cell.celldesc import CellDescription, load_cell
+from cell.controller.context import ControllerSettings
+from cell.controller.events import Events
+from cell.controller.executor import Executor, RunResult
+from cell.controller.handlers import bind_core_handlers
+from cell.controller.watchdog import Watchdog
+from cell.operator import AutoOperator
+from cell.protocol import Message
+from cell.reachability import default_inverse_kinematics
+from cell.store import Store
+from cell.tasks import Environment, TaskRegistry
+from cell.tasks.sequence import TaskSequence
+from tests.controller.simcell import SimCellClients, SimClock, SimTruth
+
+ROOT = Path(__file__).resolve().parents[2]
+TASKS = ROOT / "tasks"
+
+
+@dataclass
+class Recorder:
+    """An event sink that keeps every event and calls hooks on them (fault injection)."""
+
+    events: list[Message] = field(default_factory=list)
+    hooks: list[Callable[[Message], None]] = field(default_factory=list)
+
+    def publish(self, event: Message) -> None:
+        self.events.append(event)
+        for hook in list(self.hooks):
+            hook(event)
+
+    def of(self, kind: type[Message]) -> list[Message]:
+        return [e for e in self.events if isinstance(e, kind)]
+
+
+@dataclass
+class Cell:
+    """A simulated cell, its store and a recorder, shared by the runs of one test."""
+
+    runs_dir: Path
+    description: CellDescription = field(default_factory=load_cell)
+    seed: int | None = None
+    clients: SimCellClients = field(init=False)
+    store: Store = field(init=False)
+    recorder: Recorder = field(default_factory=Recorder)
+
+    def __post_init__(self) -> None:
+        self.clients = SimCellClients.for_cell(self.description, self.seed)
+        self.store = Store.open(self.runs_dir)
+
+    def load(self, source: Path | str, tmp: Path | None = None) -> TaskSequence:
+        """A task file, or XML text written to ``tmp`` first."""
+        path = Path(source) if tmp is None else tmp
+        if tmp is not None:
+            tmp.write_text(str(source), encoding="utf-8")
+        environment = Environment.for_cell(
+            self.description, self.store, default_inverse_kinematics()
+        )
+        return taskxml.load(path, environment=environment, registry=self.registry())
+
+    def registry(self) -> TaskRegistry:
+        return bind_core_handlers(TaskRegistry.default())
+
+    def executor(
+        self,
+        sequence: TaskSequence,
+        *,
+        registry: TaskRegistry | None = None,
+        settings: ControllerSettings | None = None,
+    ) -> Executor:
+        clients = self.clients
+        watchdog = Watchdog(clients.robot.stop)
+        clients.faults.listeners.clear()
+        clients.on_fault(watchdog.device_fault)
+        return Executor(
+            sequence=sequence,
+            cell=self.description,
+            store=self.store,
+            clients=clients,  # type: ignore[arg-type]
+            operator=AutoOperator(),
+            registry=registry or self.registry(),
+            events=Events(self.recorder),
+            clock=SimClock(clients.world),
+            watchdog=watchdog,
+            truth=SimTruth(clients.world),  # type: ignore[arg-type]
+            settings=settings,
+        )
+
+    def run(self, sequence: TaskSequence, resume: str | None = None, **kw: object) -> RunResult:
+        executor = self.executor(sequence, **kw)  # type: ignore[arg-type]
+        executor.prepare(resume)
+        return executor.run()
+
+    def close(self) -> None:
+        self.store.close()

@@ -1,0 +1,312 @@
+"""``cell execute`` driven as a user does, in subprocesses.
+
+Inputs are checked before anything connects, so those tests run the plain ``python -m
+cell`` (once `cell.clients` is there to import). Runs that need a cell go through
+``tests/controller/sim_cli.py``: the real command line and controller with the simulated
+cell in-process as the device layer.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from cell.report import read_report
+from cell.store import Store
+from cell.tasks import ENTRY_POINT_GROUP
+
+ROOT = Path(__file__).resolve().parents[2]
+CLIENTS = (ROOT / "cell" / "clients").is_dir()
+"""Until `cell.clients` is part of the product, the plain CLI cannot load the controller."""
+SIM_CLI = ROOT / "tests" / "controller" / "sim_cli.py"
+HEXAPOD = ROOT / "tasks" / "hexapod.xml"
+A_P, A_R = 5e-5, 5e-4
+
+MOVES = """<?xml version="1.0" encoding="UTF-8"?>
+<tasks xmlns="urn:cell:tasks:1" version="1" length-unit="mm">
+  <references>
+    <location id="a"><position x="4000" y="-100" z="-250"/>
+      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
+    <location id="b"><position x="4040" y="-60" z="-210"/>
+      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
+  </references>
+  <sequence>
+    <message id="reflector"><text>Mount the reflector on c2.</text>
+      <simulate action="mount-reflector" body="c2"/></message>
+    <move id="to-a" to="a" point="c2" speed="200"/>
+    <move id="to-b" to="b" point="c2" compensated="true"/>
+    <move id="back" to="a" point="c2" compensated="true"/>
+  </sequence>
+</tasks>
+"""
+
+
+def env(**extra: str) -> dict[str, str]:
+    environment = dict(os.environ)
+    environment["PYTHONPATH"] = os.pathsep.join(
+        [str(ROOT), *filter(None, [extra.pop("PYTHONPATH", "")])]
+    )
+    environment.update(extra)
+    return environment
+
+
+def cell(
+    *args: str, cwd: Path, sim: bool = True, stdin: int | None = subprocess.DEVNULL, **extra: str
+) -> subprocess.CompletedProcess[str]:
+    plain = not sim and (CLIENTS or args[0] != "execute")
+    command = [sys.executable, "-m", "cell"] if plain else [sys.executable, str(SIM_CLI)]
+    return subprocess.run(
+        [*command, *args],
+        cwd=cwd,
+        env=env(**extra),
+        capture_output=True,
+        text=True,
+        timeout=600,
+        stdin=stdin,
+    )
+
+
+def only_report(runs: Path) -> Path:
+    (report,) = runs.glob("*/report.json")
+    return report
+
+
+@pytest.fixture(scope="module")
+def hexapod_run(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> tuple[Path, subprocess.CompletedProcess[str]]:
+    where = tmp_path_factory.mktemp("user")
+    result = cell("execute", str(HEXAPOD), "--yes", "--report", "copy/report.json", cwd=where)
+    return where, result
+
+
+def test_the_hexapod_file_runs_to_completed_from_any_folder(
+    hexapod_run: tuple[Path, subprocess.CompletedProcess[str]],
+) -> None:
+    where, result = hexapod_run
+    assert result.returncode == 0, result.stderr + result.stdout
+    path = only_report(where / "runs")  # the runs folder is where the user is
+    report = read_report(path)
+    assert report.status == "completed"
+    assert report.simulation
+    adjusts = [t for t in report.tasks if t.type == "adjust"]
+    assert adjusts
+    for task in adjusts:
+        assert task.residual is not None
+        assert task.residual.position_m <= A_P
+        assert task.residual.rotation_rad <= A_R
+        assert task.truth_residual is not None
+    assert (where / "copy" / "report.json").read_text() == path.read_text()
+    assert "adjust" in result.stdout
+    assert "iteration" in result.stdout
+    assert f"run {report.run_id}: completed" in result.stdout
+
+
+def test_runs_show_reads_the_run_back(
+    hexapod_run: tuple[Path, subprocess.CompletedProcess[str]],
+) -> None:
+    where, _ = hexapod_run
+    shown = cell("runs", "show", "latest", cwd=where, sim=False)
+    assert shown.returncode == 0, shown.stderr
+    assert "completed" in shown.stdout
+    assert "adjust" in shown.stdout
+
+
+@pytest.mark.parametrize(
+    ("text", "line", "message"),
+    [
+        (MOVES.replace('to="b" point', 'to="c" point'), 13, "refers to location 'c'"),
+        (MOVES.replace('speed="200"', 'speed="-1"'), 12, "speed"),
+        (MOVES.replace("</sequence>", "<sequence>"), 16, "not well-formed XML"),
+    ],
+    ids=["unknown-location", "bad-number", "not-xml"],
+)
+def test_an_invalid_file_exits_2_at_its_line_before_anything_connects(
+    tmp_path: Path, text: str, line: int, message: str
+) -> None:
+    path = tmp_path / "moves.xml"
+    path.write_text(text)
+    result = cell("execute", str(path), "--yes", cwd=tmp_path, sim=False)
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert f"{path}:{line}:" in result.stderr
+    assert message in result.stderr
+    assert "nothing was run" in result.stderr
+    assert not (tmp_path / "runs").exists()
+
+
+def test_messages_need_a_terminal_or_yes(tmp_path: Path) -> None:
+    path = tmp_path / "moves.xml"
+    path.write_text(MOVES)
+    result = cell("execute", str(path), cwd=tmp_path, sim=False)
+    assert result.returncode == 2
+    assert f"{path}:10: message 'reflector' needs an operator's acknowledgement" in result.stderr
+    assert "pass --yes" in result.stderr
+
+
+def test_bad_options_and_missing_files_exit_2(tmp_path: Path) -> None:
+    path = tmp_path / "moves.xml"
+    path.write_text(MOVES)
+    bad = cell("execute", str(path), "--yes", "--rerun", "film", cwd=tmp_path, sim=False)
+    assert bad.returncode == 2
+    assert "--rerun 'film': use serve" in bad.stderr
+    missing = cell("execute", "nowhere.xml", cwd=tmp_path, sim=False)
+    assert missing.returncode == 2
+    assert "nowhere.xml: no such task file" in missing.stderr
+    cell_file = tmp_path / "cell.toml"
+    cell_file.write_text('id = "lab"\n[robot]\nmodel = "KR120"\n')
+    wrong = cell("execute", str(path), "--cell", str(cell_file), cwd=tmp_path, sim=False)
+    assert wrong.returncode == 2
+    assert "cell.toml" in wrong.stderr
+
+
+def test_a_device_lost_mid_run_fails_it_stops_the_robot_and_resume_finishes(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "moves.xml"
+    path.write_text(MOVES)
+    failed = cell("execute", str(path), "--yes", cwd=tmp_path, CELL_TEST_FAULT="lose:tracker/t1:2")
+    assert failed.returncode == 1, failed.stderr
+    assert "robot/r1: stopped" in failed.stderr
+    report = read_report(only_report(tmp_path / "runs"))
+    assert report.status == "failed"
+    assert [t.status for t in report.tasks] == ["completed", "completed", "failed", "not_run"]
+    assert "tracker/t1" in report.tasks[2].error
+    assert "tracker/t1" in report.error
+    with Store.open(tmp_path / "runs", create=False) as store:
+        assert store.integrity_check() == "ok"
+        assert [f.device for f in store.faults(report.run_id)] == ["tracker/t1"]
+        assert store.run(report.run_id).status == "failed"
+    # a changed file is refused, the same file resumes at the task that failed
+    changed = tmp_path / "changed.xml"
+    changed.write_text(MOVES.replace('x="4040"', 'x="4041"'))
+    refused = cell("execute", str(changed), "--yes", "--resume", report.run_id, cwd=tmp_path)
+    assert refused.returncode == 2
+    assert "it changed; start a new run instead" in refused.stderr
+    resumed = cell("execute", str(path), "--yes", "--resume", report.run_id, cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr + resumed.stdout
+    again = read_report(only_report(tmp_path / "runs"))
+    assert again.run_id == report.run_id
+    assert again.status == "completed"
+    assert [t.status for t in again.tasks] == ["completed"] * 4
+    assert again.tasks[2].residual.position_m <= A_P
+    assert "resuming at task 3" in resumed.stdout
+
+
+def test_a_kill_9_leaves_a_consistent_journal_that_resumes(tmp_path: Path) -> None:
+    path = tmp_path / "moves.xml"
+    path.write_text(MOVES)
+    process = subprocess.Popen(
+        [sys.executable, str(SIM_CLI), "execute", str(path), "--yes"],
+        cwd=tmp_path,
+        env=env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        stdin=subprocess.DEVNULL,
+        text=True,
+    )
+    assert process.stdout is not None
+    for line in process.stdout:
+        if "iteration 0" in line:
+            break
+    process.send_signal(signal.SIGKILL)
+    process.wait(timeout=30)
+    with sqlite3.connect(tmp_path / "runs" / "cell.sqlite") as db:
+        assert db.execute("PRAGMA integrity_check").fetchone() == ("ok",)
+        (run_id, status) = db.execute("SELECT run_id, status FROM runs").fetchone()
+        assert status == "running"  # the process is gone: `cell runs` says interrupted
+        rows = db.execute("SELECT task_index, status FROM tasks ORDER BY task_index").fetchall()
+        assert rows[:2] == [(0, "completed"), (1, "completed")]
+        assert all(s in ("completed", "running") for _, s in rows)
+    shown = cell("runs", cwd=tmp_path, sim=False)
+    assert "interrupted" in shown.stdout
+    resumed = cell("execute", str(path), "--yes", "--resume", run_id, cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr + resumed.stdout
+    report = read_report(tmp_path / "runs" / run_id / "report.json")
+    assert report.status == "completed"
+
+
+def test_ctrl_c_stops_the_robot_and_aborts_the_run_cleanly(tmp_path: Path) -> None:
+    path = tmp_path / "moves.xml"
+    path.write_text(MOVES)
+    process = subprocess.Popen(
+        [sys.executable, str(SIM_CLI), "execute", str(path), "--yes"],
+        cwd=tmp_path,
+        env=env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        stdin=subprocess.DEVNULL,
+        text=True,
+    )
+    assert process.stdout is not None
+    for line in process.stdout:
+        if "to-b" in line:
+            break
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == 1, out + err
+    assert "Ctrl-C: stopping the robot" in out
+    assert "robot/r1: stopped" in err
+    report = read_report(only_report(tmp_path / "runs"))
+    assert report.status == "aborted"
+    assert "Ctrl-C" in report.error
+
+
+PLUGIN = '''
+"""A process the core does not know, from its own package."""
+
+from __future__ import annotations
+
+from pydantic import Field
+
+from cell.tasks import TaskHandler, TaskModel, TaskStatus, TaskType
+
+
+class CountTask(TaskModel):
+    NAMESPACE = "urn:acme:cell-tasks:1"
+    ELEMENT = "count"
+
+    to: int = Field(3, ge=1)
+
+
+class CountHandler(TaskHandler[CountTask]):
+    def update(self) -> TaskStatus:
+        self.iterations = (self.iterations or 0) + 1
+        return TaskStatus.COMPLETED if self.iterations >= self.task.to else TaskStatus.RUNNING
+
+
+TASK_TYPES = [TaskType(CountTask, CountHandler)]
+'''
+
+
+def test_a_plug_in_task_type_runs_through_its_entry_point(tmp_path: Path) -> None:
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "acme_count.py").write_text(textwrap.dedent(PLUGIN))
+    info = site / "acme_count-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: acme-count\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(
+        f"[{ENTRY_POINT_GROUP}]\ncount = acme_count:TASK_TYPES\n"
+    )
+    path = tmp_path / "count.xml"
+    path.write_text(
+        '<tasks xmlns="urn:cell:tasks:1" xmlns:acme="urn:acme:cell-tasks:1" version="1">\n'
+        '  <sequence>\n    <acme:count id="four" to="4"/>\n  </sequence>\n</tasks>\n'
+    )
+    result = cell("execute", str(path), cwd=tmp_path, PYTHONPATH=str(site))
+    assert result.returncode == 0, result.stderr + result.stdout
+    report = read_report(only_report(tmp_path / "runs"))
+    assert report.status == "completed"
+    (task,) = report.tasks
+    assert task.type == "{urn:acme:cell-tasks:1}count"
+    assert task.iterations == 4
+    data = json.loads(only_report(tmp_path / "runs").read_text())
+    assert data["tasks"][0]["status"] == "completed"

@@ -1,0 +1,346 @@
+"""Whole runs through the executor and the core handlers, on the in-process simulated cell."""
+
+from __future__ import annotations
+
+import sqlite3
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from cell.compensation import LoopStatus
+from cell.controller.executor import RunResult, SetupError
+from cell.geometry import pose_error
+from cell.protocol import (
+    CompensationIteration,
+    ControllerEvent,
+    ControllerNote,
+    DeviceFault,
+    DrillDeviation,
+    Message,
+    RunFinished,
+    RunStarted,
+    TaskFailed,
+    TaskFinished,
+    TaskStarted,
+    decode,
+    encode,
+)
+from cell.report import read_report
+from cell.tasks import TaskRegistry, TaskType, UnlockTask
+from cell.tasks.sequence import TaskSequence
+from tests.controller.harness import TASKS, Cell
+
+HEXAPOD = TASKS / "hexapod.xml"
+A_P, A_R = 5e-5, 5e-4
+
+
+@pytest.fixture(scope="module")
+def hexapod(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Cell, RunResult]]:
+    cell = Cell(tmp_path_factory.mktemp("hexapod") / "runs")
+    result = cell.run(cell.load(HEXAPOD))
+    yield cell, result
+    cell.close()
+
+
+def test_the_hexapod_sequence_completes_within_tolerance(hexapod: tuple[Cell, RunResult]) -> None:
+    _, result = hexapod
+    report = result.report
+    assert report.status == "completed", report.error
+    assert [t.type for t in report.tasks] == [
+        "message", "probe", "message", "dock", "unlock", "adjust", "lock", "undock"
+    ]  # fmt: skip
+    assert all(t.status == "completed" for t in report.tasks)
+    for task in report.tasks:
+        if task.type in ("dock", "adjust"):
+            assert task.iterations is not None
+            assert task.residual is not None
+            assert task.residual.position_m <= A_P
+            assert task.residual.rotation_rad <= A_R
+            assert task.truth_residual is not None
+    assert report.tasks[1].saved == ["hexapod-1.as-found"]
+    assert report.tasks[3].saved == ["T_c2_capto"]
+    assert read_report(result.report_path) == report
+
+
+def test_the_journal_holds_every_iteration_as_the_events_show_it(
+    hexapod: tuple[Cell, RunResult],
+) -> None:
+    cell, result = hexapod
+    run_id = result.report.run_id
+    journal = cell.store.iterations(run_id)
+    events = [e for e in cell.recorder.of(CompensationIteration) if e.run_id == run_id]
+    assert len(journal) == len(events) > 0
+    for row, event in zip(journal, events, strict=True):
+        assert (row.task_index, row.iteration) == (event.task_index, event.iteration)
+        assert row.eps_p_m == event.eps_p_m
+        assert row.eps_r_rad == event.eps_r_rad
+        assert pose_error(row.V, event.V.to_pose()).position_m < 1e-9
+        assert (row.S is None) == (event.S is None)
+        assert row.L is not None
+        assert pose_error(row.L, event.L.to_pose()).position_m < 1e-9
+    # the last step of every loop converged and commands nothing
+    for task_index in {row.task_index for row in journal}:
+        rows = [r for r in journal if r.task_index == task_index]
+        assert rows[-1].status == LoopStatus.CONVERGED.value
+        assert rows[-1].S is None
+        assert all(r.S is not None for r in rows[:-1])
+        report = result.report.tasks[task_index]
+        assert report.iterations == len(rows) - 1
+    tasks = cell.store.tasks(run_id)
+    assert [t.status for t in tasks] == ["completed"] * 8
+    assert cell.store.run(run_id).status == "completed"
+
+
+def test_the_events_tell_the_whole_run_in_order(hexapod: tuple[Cell, RunResult]) -> None:
+    cell, result = hexapod
+    run_id = result.report.run_id
+    events = [e for e in cell.recorder.events if getattr(e, "run_id", None) == run_id]
+    assert isinstance(events[0], RunStarted)
+    assert isinstance(events[-1], RunFinished)
+    assert events[-1].status == "completed"
+    started = [e.task_index for e in events if isinstance(e, TaskStarted)]
+    finished = [e.task_index for e in events if isinstance(e, TaskFinished)]
+    assert started == finished == list(range(8))
+    start = events[0]
+    assert [t.task_kind for t in start.tasks][5] == "adjust"
+    assert start.T_world_base is not None
+    assert "nominal" in start.T_world_base_source
+    for event in events:  # every event survives the wire
+        assert decode(encode(event), ControllerEvent).root == event
+
+
+def test_a_plant_refusal_fails_the_task_with_the_interlock_reason(tmp_path: Path) -> None:
+    cell = Cell(tmp_path / "runs")
+    sequence = TaskSequence(
+        source=tmp_path / "unlock.xml",
+        sha256="0" * 64,
+        tasks=(UnlockTask(id="unlock", module="hexapod-1", sourceline=3),),
+    )
+    result = cell.run(sequence)
+    task = result.report.tasks[0]
+    assert result.report.status == "failed"
+    assert task.status == "failed"
+    assert "plc/p1" in task.error
+    assert "not on hexapod-1; dock it first" in task.error
+    faults = cell.store.faults(result.report.run_id)
+    assert [(f.device, f.code) for f in faults] == [("plc/p1", "interlock")]
+    assert cell.recorder.of(DeviceFault)[0].code == "interlock"
+    assert cell.clients.robot.stops >= 1  # every failure ends in a controlled stop
+
+
+def test_the_loop_gives_up_at_its_iteration_limit(tmp_path: Path) -> None:
+    cell = Cell(tmp_path / "runs")
+    text = """<?xml version="1.0"?>
+<tasks xmlns="urn:cell:tasks:1" version="1">
+  <references>
+    <location id="here"><position x="4100" y="-100" z="100"/>
+      <quaternion q0="0" q1="0" q2="1" q3="0"/></location>
+  </references>
+  <sequence>
+    <move id="tight" to="here" point="flange" compensated="true" speed="100"
+          position-tolerance="0.0001" max-iterations="2"/>
+  </sequence>
+</tasks>"""
+    result = cell.run(cell.load(text, tmp_path / "tight.xml"))
+    task = result.report.tasks[0]
+    assert task.status == "failed"
+    assert "no convergence after 2 steps" in task.error
+    assert task.iterations == 2
+    failed = cell.recorder.of(TaskFailed)[0]
+    assert failed.code == LoopStatus.ITERATION_LIMIT.value
+    assert cell.clients.robot.stops >= 1
+
+
+def _lose_on(cell: Cell, device: str, task_index: int, iteration: int = 0) -> None:
+    def hook(event: Message) -> None:
+        if (
+            isinstance(event, CompensationIteration)
+            and event.task_index == task_index
+            and event.iteration == iteration
+            and device not in cell.clients.faults.lost
+        ):
+            cell.clients.lose(device)
+
+    cell.recorder.hooks.append(hook)
+
+
+def test_a_device_lost_mid_adjust_fails_the_run_and_stops_the_robot(tmp_path: Path) -> None:
+    cell = Cell(tmp_path / "runs")
+    _lose_on(cell, "tracker/t1", task_index=5)
+    stops_before = cell.clients.robot.stops
+    result = cell.run(cell.load(HEXAPOD))
+    report = result.report
+    assert report.status == "failed"
+    adjust = report.tasks[5]
+    assert adjust.status == "failed"
+    assert "tracker/t1" in adjust.error
+    assert [t.status for t in report.tasks[6:]] == ["not_run", "not_run"]
+    assert cell.clients.robot.stops > stops_before
+    run_id = report.run_id
+    faults = cell.store.faults(run_id)
+    assert ("tracker/t1", "lost", 5) in [(f.device, f.code, f.task_index) for f in faults]
+    # The journal is consistent: every started task ended, and nothing after the failure.
+    assert [t.status for t in cell.store.tasks(run_id)] == ["completed"] * 5 + ["failed"]
+    with sqlite3.connect(cell.store.path) as db:
+        assert db.execute("PRAGMA integrity_check").fetchone() == ("ok",)
+    # The run resumes at the adjust once the tracker is back.
+    cell.clients.faults.lost.clear()
+    cell.recorder.hooks.clear()
+    resumed = cell.run(cell.load(HEXAPOD), resume=run_id)
+    assert resumed.report.status == "completed", resumed.report.error
+    assert resumed.report.run_id == run_id
+    assert [t.status for t in resumed.report.tasks] == ["completed"] * 8
+    assert resumed.report.tasks[5].residual.position_m <= A_P
+    assert [t.attempt for t in cell.store.tasks(run_id)][5] == 2
+    started = [e for e in cell.recorder.of(RunStarted) if e.run_id == run_id]
+    assert started[-1].first_task == 5
+
+
+def test_the_operator_abort_stops_the_robot_and_ends_the_run_aborted(tmp_path: Path) -> None:
+    cell = Cell(tmp_path / "runs")
+    executor = cell.executor(cell.load(HEXAPOD))
+
+    def hook(event: Message) -> None:
+        if isinstance(event, CompensationIteration) and event.task_index == 3:
+            executor.watchdog.abort("aborted by the operator (Ctrl-C)")
+
+    cell.recorder.hooks.append(hook)
+    executor.prepare()
+    result = executor.run()
+    assert result.report.status == "aborted"
+    dock = result.report.tasks[3]
+    assert dock.status == "aborted"
+    assert "Ctrl-C" in dock.error
+    assert cell.clients.robot.stops >= 1
+    assert result.report_path.exists()
+    assert cell.store.run(result.report.run_id).status == "aborted"
+
+
+def test_the_e_stop_aborts_the_run(tmp_path: Path) -> None:
+    cell = Cell(tmp_path / "runs")
+
+    def hook(event: Message) -> None:
+        if isinstance(event, CompensationIteration) and event.task_index == 3:
+            cell.clients.press_estop("light curtain")
+
+    cell.recorder.hooks.append(hook)
+    result = cell.run(cell.load(HEXAPOD))
+    assert result.report.status == "aborted"
+    assert "light curtain" in result.report.tasks[3].error
+
+
+def test_a_broken_beam_mid_adjust_pauses_the_loop_and_converges(tmp_path: Path) -> None:
+    cell = Cell(tmp_path / "runs")
+    sim_times: list[float] = []
+
+    def hook(event: Message) -> None:
+        if isinstance(event, CompensationIteration) and event.task_index == 5:
+            sim_times.append(cell.clients.world.t_s)
+            if event.iteration == 0:
+                cell.clients.world.tracker.break_beam(1.0)
+
+    cell.recorder.hooks.append(hook)
+    result = cell.run(cell.load(HEXAPOD))
+    assert result.report.status == "completed", result.report.error
+    adjust = result.report.tasks[5]
+    assert adjust.residual.position_m <= A_P
+    notes = [e.text for e in cell.recorder.of(ControllerNote) if e.task_index == 5]
+    assert any(text.startswith("tracker beam broken") for text in notes), notes
+    assert any(text.startswith("beam re-acquired") for text in notes), notes
+    # The window that saw the break was thrown away: the next step was measured only once
+    # the beam was back (the break lasts 1 s, re-acquiring takes the tracker longer).
+    reacquire_s = cell.clients.world.tracker.spec.reacquire_s
+    assert sim_times[1] - sim_times[0] > 1.0 + reacquire_s
+    steps = cell.store.iterations(result.report.run_id, 5)
+    assert len(steps) == len(sim_times)
+    assert steps[-1].eps_p_m <= A_P
+
+
+def test_a_task_that_cannot_run_on_this_cell_is_refused_before_anything_moves(
+    tmp_path: Path,
+) -> None:
+    cell = Cell(tmp_path / "runs")
+    cell.description = cell.description.model_copy(update={"drill": None})
+    text = (TASKS / "drill.xml").read_text(encoding="utf-8")
+    start = text.index("    <!-- the bushing tip")
+    text = text[:start] + text[text.index("  </references>") :]
+    sequence = cell.load(text, tmp_path / "drill.xml")
+    executor = cell.executor(sequence)
+    with pytest.raises(SetupError, match=r"drill\.xml:\d+: drill 'drill-h1': T_capto_bushing"):
+        executor.prepare()
+    assert cell.store.runs() == []
+
+
+def test_the_drill_presses_feeds_and_watches_the_bushing(tmp_path: Path) -> None:
+    cell = Cell(tmp_path / "runs")
+    text = (TASKS / "drill.xml").read_text(encoding="utf-8")
+    start = text.index('    <drill id="drill-h2"')
+    end = text.index('    <message id="remove-drill">')
+    one_hole = text[:start] + text[end:]
+    result = cell.run(cell.load(one_hole, tmp_path / "one-hole.xml"))
+    assert result.report.status == "completed", result.report.error
+    drill = result.report.tasks[3]
+    assert drill.type == "drill"
+    assert drill.residual.position_m <= A_P
+    assert drill.truth_hole_position_error_m is not None
+    deviations = cell.recorder.of(DrillDeviation)
+    assert len(deviations) > 50  # the feed is watched at the tracker's rate
+    assert all(d.hole == "h1" and d.task_index == 3 for d in deviations)
+    assert max(d.deviation_m for d in deviations) < 3e-4
+    holes = cell.clients.world.drilled_holes
+    assert [h.hole_id for h in holes] == ["h1"]
+    assert cell.clients.sim.actions[1:3] == [("mount_tool", "drill"), ("mount_reflector", "c2")]
+    assert "drill" in cell.clients.robot.tools
+
+
+def test_a_calibration_is_saved_and_used_by_the_next_run(tmp_path: Path) -> None:
+    cell = Cell(tmp_path / "runs")
+    text = (TASKS / "calibrate.xml").read_text(encoding="utf-8").replace('poses="24"', 'poses="8"')
+    result = cell.run(cell.load(text, tmp_path / "calibrate.xml"))
+    assert result.report.status == "completed", result.report.error
+    calibrate = result.report.tasks[1]
+    assert calibrate.saved == ["T_world_base", "T_flange_reflector"]
+    assert calibrate.iterations == 8
+    assert calibrate.residual.position_m < 1e-3
+    saved = cell.store.latest_calibration("T_world_base")
+    assert saved is not None
+    assert saved.detail["mount"] == "c2"
+    assert saved.detail["poses"] == 8
+    truth = cell.clients.world.truth.T_world_base
+    nominal = cell.description.robot.base.to_pose()
+    # closer to the truth than the nominal floor layout
+    assert pose_error(saved.pose, truth).position_m < pose_error(nominal, truth).position_m
+    again = cell.run(cell.load(HEXAPOD))
+    assert again.report.status == "completed", again.report.error
+    assert "T_world_base" in [c.name for c in again.report.calibrations]
+    assert "calibration" in cell.recorder.of(RunStarted)[-1].T_world_base_source
+
+
+def test_a_plug_in_task_runs_with_its_own_handler(tmp_path: Path) -> None:
+    from tests.controller.plugin import CountHandler, CountTask
+
+    cell = Cell(tmp_path / "runs")
+    registry = cell.registry()
+    registry.register(TaskType(CountTask, CountHandler, origin="test"))
+    text = """<?xml version="1.0"?>
+<tasks xmlns="urn:cell:tasks:1" xmlns:t="urn:test:cell-tasks:1" version="1">
+  <sequence><t:count id="three" to="3"/></sequence>
+</tasks>"""
+    path = tmp_path / "count.xml"
+    path.write_text(text)
+    from cell import taskxml
+
+    sequence = taskxml.load(path, registry=registry)
+    result = cell.run(sequence, registry=registry)
+    assert result.report.status == "completed"
+    assert result.report.tasks[0].type == "{urn:test:cell-tasks:1}count"
+    assert result.report.tasks[0].iterations == 3
+
+
+def test_registry_default_has_no_controller_handlers_until_bound() -> None:
+    registry = TaskRegistry.default()
+    from cell.tasks import ProbeTask, TaskTypeError
+
+    with pytest.raises(TaskTypeError, match="no handler is bound"):
+        registry.handler_for(ProbeTask(target="hexapod-1", save_as="x"), 0)
