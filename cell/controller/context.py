@@ -13,7 +13,8 @@ from cell.controller.clock import Clock
 from cell.controller.errors import ControllerError
 from cell.controller.events import Events
 from cell.geometry import Pose, pose_error
-from cell.protocol import ControllerNote, DeviceFault, DeviceId
+from cell.pose_model import PoseModel
+from cell.protocol import ControllerNote, DeviceFault, DeviceId, PoseSaved
 from cell.report import Residual
 from cell.tasks.core import SimAction
 from cell.tasks.sequence import TaskSequence
@@ -23,7 +24,7 @@ if TYPE_CHECKING:
     from cell.controller.watchdog import Watchdog
     from cell.operator import Operator
     from cell.simtruth import TruthMonitor
-    from cell.store import Store
+    from cell.store import SavedPose, Store
 
 REFLECTOR = "reflector"
 """The 6DOF reflector's name as the tracker and the simulation's operator know it."""
@@ -75,12 +76,23 @@ class LoopTimings:
     the measurement window: ``compute_s`` the frames and the law, ``total_s`` that plus
     the journal's commit and the event's publication."""
 
+    task_index: list[int] = field(default_factory=list)
     compute_s: list[float] = field(default_factory=list)
     total_s: list[float] = field(default_factory=list)
 
-    def record(self, compute_s: float, total_s: float) -> None:
+    def record(self, task_index: int, compute_s: float, total_s: float) -> None:
+        self.task_index.append(task_index)
         self.compute_s.append(compute_s)
         self.total_s.append(total_s)
+
+    def of(self, task_index: int) -> tuple[list[float], list[float]]:
+        """The (compute, total) times of one task's iterations."""
+        rows = [
+            (c, t)
+            for i, c, t in zip(self.task_index, self.compute_s, self.total_s, strict=True)
+            if i == task_index
+        ]
+        return [c for c, _ in rows], [t for _, t in rows]
 
 
 class ControllerContext:
@@ -194,6 +206,22 @@ class ControllerContext:
                 reason=error.reason,
                 run_id=self.run_id,
                 task_index=task_index,
+            )
+        )
+
+    def saved(self, task_index: int, saved: SavedPose, subject: str | None = None) -> None:
+        """Publish a calibration or location just saved in the store."""
+        self.events.publish(
+            PoseSaved(
+                t_s=self.events.now(),
+                run_id=self.run_id,
+                task_id=self.task_id(task_index),
+                kind=saved.kind,
+                name=saved.name,
+                subject=subject,
+                pose=PoseModel.from_pose(saved.pose),
+                residual_position_m=saved.residual_position_m,
+                residual_rotation_rad=saved.residual_rotation_rad,
             )
         )
 

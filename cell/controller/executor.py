@@ -21,19 +21,21 @@ from cell.controller.context import ControllerContext, ControllerSettings, Plant
 from cell.controller.errors import ControllerError
 from cell.controller.events import Events
 from cell.controller.watchdog import Watchdog
+from cell.geometry import Pose
 from cell.pose_model import PoseModel
 from cell.protocol import (
     RunFinished,
     RunStarted,
+    RunTask,
     TaskFailed,
     TaskFinished,
-    TaskInfo,
     TaskStarted,
 )
 from cell.report import CalibrationUsed, RunReport, TaskReport, write_report
 from cell.store import new_run_id
 from cell.tasks import TaskHandler, TaskRegistry, TaskStatus
 from cell.tasks.core import DockTask, LockTask, MessageTask, UndockTask, UnlockTask
+from cell.tasks.model import TaskModel
 from cell.tasks.sequence import TaskSequence
 
 if TYPE_CHECKING:
@@ -249,31 +251,36 @@ class Executor:
         base = relations.find("T_world_base")
         mount = context.plant.reflector_on if context.plant.reflector_on in ("c1", "c2") else "c2"
         try:
-            flange_reflector = PoseModel.from_pose(relations.flange_reflector(mount).pose)
+            flange_reflector = relations.flange_reflector(mount)
         except ControllerError:
             flange_reflector = None
+        saved = [s for r in (base, flange_reflector) if r is not None for s in r.saved]
+        calibration = ", ".join(f"{s.name} #{s.id}" for s in saved) or (
+            "nominal" if base is not None else "unknown"
+        )
         self.events.publish(
             RunStarted(
                 t_s=self.events.now(),
                 run_id=context.run_id,
-                task_file=str(self.sequence.source),
                 cell_id=self.cell.id,
-                simulation=context.simulation,
+                task_file=str(self.sequence.source),
                 tasks=tuple(
-                    TaskInfo(
-                        index=i,
-                        task_id=context.task_id(i),
-                        task_kind=t.type_name(),
-                        sourceline=t.sourceline,
+                    RunTask(
+                        id=context.task_id(i),
+                        kind=t.type_name(),
+                        subject=_subject(t),
                         summary=t.summary(),
+                        sourceline=t.sourceline,
                     )
                     for i, t in enumerate(self.sequence.tasks)
                 ),
+                T_world_base=PoseModel.from_pose(base.pose if base else Pose.identity()),
+                T_flange_reflector=(
+                    PoseModel.from_pose(flange_reflector.pose) if flange_reflector else None
+                ),
+                calibration=calibration,
+                simulated=context.simulation,
                 first_task=self.first,
-                T_world_base=PoseModel.from_pose(base.pose) if base is not None else None,
-                T_world_base_source=base.source if base is not None else "",
-                T_flange_reflector=flange_reflector,
-                reflector_mount=mount,
             )
         )
 
@@ -290,11 +297,17 @@ class Executor:
             status = "aborted" if self.watchdog.aborted else "failed"
             error = self.watchdog.reason()
         store.finish_run(run_id, status, error)  # type: ignore[arg-type]
-        self.events.publish(
-            RunFinished(t_s=self.events.now(), run_id=run_id, status=status, error=error)  # type: ignore[arg-type]
-        )
         report = self._report(status, error)
         path = write_report(report, store.runs_dir)
+        self.events.publish(
+            RunFinished(
+                t_s=self.events.now(),
+                run_id=run_id,
+                status=status,  # type: ignore[arg-type]
+                reason=error or "",
+                report=str(path),
+            )
+        )
         return RunResult(report, path, context)
 
     def _report(self, status: str, error: str | None) -> RunReport:
@@ -349,6 +362,16 @@ def _task_report(record: TaskRecord) -> TaskReport:
     if fields["duration_s"] is not None and not math.isfinite(fields["duration_s"]):
         fields["duration_s"] = None
     return TaskReport.model_validate(fields)
+
+
+def _subject(task: TaskModel) -> str | None:
+    """What a task acts on, for viewers: a module, a probed fixture, a drill frame's hole."""
+    for name in ("module", "target"):
+        value = getattr(task, name, None)
+        if isinstance(value, str):
+            return value
+    hole = getattr(task, "hole", None)
+    return hole if isinstance(hole, str) else None
 
 
 def _plant_after(sequence: TaskSequence, first: int) -> PlantState:

@@ -217,17 +217,18 @@ class CompensatedMotion:
                 B=self._B,
                 L=PoseModel.from_pose(measured),
                 R=PoseModel.from_pose(reported),
-                S=PoseModel.from_pose(iteration.steer) if iteration.steer is not None else None,
+                # the step that ends the loop commands nothing: the robot stays at R
+                S=PoseModel.from_pose(iteration.steer if iteration.steer is not None else reported),
                 V=PoseModel.from_pose(iteration.error),
                 eps_p_m=iteration.position_error_m,
                 eps_r_rad=iteration.rotation_error_rad,
                 within_tolerance=iteration.status is LoopStatus.CONVERGED,
                 status=iteration.status.value,
-                position_tolerance_m=config.position_tolerance_m,
-                rotation_tolerance_rad=config.rotation_tolerance_rad,
+                tolerance_position_m=config.position_tolerance_m,
+                tolerance_rotation_rad=config.rotation_tolerance_rad,
             )
         )
-        context.timings.record(computed - started, time.perf_counter() - started)
+        context.timings.record(self.task_index, computed - started, time.perf_counter() - started)
         self.last_measurement = measurement
         if command is not None:
             context.check()

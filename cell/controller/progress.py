@@ -26,9 +26,9 @@ from cell.protocol import (
     Message,
     RunFinished,
     RunStarted,
+    RunTask,
     TaskFailed,
     TaskFinished,
-    TaskInfo,
     TaskStarted,
 )
 
@@ -50,7 +50,7 @@ _MARK = {
 
 @dataclass
 class _Task:
-    info: TaskInfo
+    info: RunTask
     state: str = "pending"
     detail: str = ""
 
@@ -69,8 +69,8 @@ def terminal_console() -> Console:
 
 
 def _iteration_text(event: CompensationIteration) -> str:
-    a_p = event.position_tolerance_m
-    a_r = event.rotation_tolerance_rad
+    a_p = event.tolerance_position_m
+    a_r = event.tolerance_rotation_rad
     p = f"ε_p {event.eps_p_m * 1e6:8.1f} µm" + (f" / {a_p * 1e6:.0f}" if a_p else "")
     r = f"ε_r {event.eps_r_rad * 1e6:7.0f} µrad" + (f" / {a_r * 1e6:.0f}" if a_r else "")
     return f"iteration {event.iteration}: {p}, {r} ({event.status.replace('_', ' ')})"
@@ -124,8 +124,8 @@ class Progress:
         if index is None or index >= len(self._run.tasks):
             return ""
         info = self._run.tasks[index].info
-        name = f" {info.task_id!r}" if not info.task_id.startswith("#") else ""
-        return f"[{index + 1}/{len(self._run.tasks)}] {info.task_kind}{name}"
+        name = f" {info.id!r}" if not info.id.startswith("#") else ""
+        return f"[{index + 1}/{len(self._run.tasks)}] {info.kind}{name}"
 
     def _apply(self, event: Message) -> str | None:
         run = self._run
@@ -134,11 +134,11 @@ class Progress:
             run.tasks = [_Task(info) for info in event.tasks]
             for task in run.tasks[: event.first_task]:
                 task.state = "completed"
-            mode = "simulated cell" if event.simulation else "cell"
+            mode = "simulated cell" if event.simulated else "cell"
             resumed = f", resuming at task {event.first_task + 1}" if event.first_task else ""
             return (
                 f"run {event.run_id}: {len(event.tasks)} tasks on {mode} {event.cell_id!r}"
-                f"{resumed}; T_world_base from {event.T_world_base_source or 'nowhere'}"
+                f"{resumed}; calibration: {event.calibration}"
             )
         index = getattr(event, "task_index", None)
         task = run.tasks[index] if index is not None and index < len(run.tasks) else None
@@ -168,7 +168,7 @@ class Progress:
         if isinstance(event, RunFinished):
             run.current = None
             return f"run {event.run_id} {event.status}" + (
-                f": {event.error}" if event.error else ""
+                f": {event.reason}" if event.reason else ""
             )
         return None
 
@@ -181,8 +181,8 @@ class Progress:
             table.add_row(
                 Text(mark, style=style),
                 Text(f"{i + 1:>2}"),
-                Text(f"{task.info.task_kind:<9}", style=style),
-                Text(task.info.task_id if not task.info.task_id.startswith("#") else ""),
+                Text(f"{task.info.kind:<9}", style=style),
+                Text(task.info.id if not task.info.id.startswith("#") else ""),
                 Text(detail, style="dim" if task.state == "pending" else ""),
             )
         header = Text(f"run {run.run_id}", style="bold")

@@ -20,9 +20,20 @@ FINISH_TIMEOUT_S = 15.0
 
 
 class Recorder(Protocol):
-    def wait_ready(self, timeout_s: float) -> None: ...
+    def wait_ready(self, timeout_s: float, bus: Any | None = None) -> None: ...
 
-    def finish(self, timeout_s: float) -> None: ...
+    def finish(self, timeout_s: float) -> int: ...
+
+
+def finish_recording(recorder: Recorder | None) -> str | None:
+    """Flush and close the recording; a line saying what went wrong, or None."""
+    if recorder is None:
+        return None
+    try:
+        recorder.finish(FINISH_TIMEOUT_S)
+    except Exception as exc:  # the run is done and journalled; the recording is extra
+        return f"the recording did not close cleanly: {exc}"
+    return None
 
 
 @dataclass(frozen=True)
@@ -56,7 +67,12 @@ class RecordingOptions:
 
 
 def start_recording(
-    options: RecordingOptions, *, endpoints: list[str], cell_id: str, run_dir: Path
+    options: RecordingOptions,
+    *,
+    endpoints: list[str],
+    cell_id: str,
+    run_dir: Path,
+    bus: Any | None = None,
 ) -> tuple[Any | None, str]:
     """The running recorder (or None) and a line saying what happens to the recording."""
     if not options.wanted():
@@ -69,7 +85,7 @@ def start_recording(
     recorder = start_recorder(
         endpoints, cell_id, save=save, serve=options.serve, spawn=options.spawn
     )
-    recorder.wait_ready(READY_TIMEOUT_S)
+    recorder.wait_ready(READY_TIMEOUT_S, bus=bus)  # our bus sees it: no event is missed
     viewers = [v for v, on in (("web viewer", options.serve), ("viewer", options.spawn)) if on]
     where = f"recording to {save}" if save else "not saving the recording"
     return recorder, where + (f", live in the {viewers[0]}" if viewers else "")

@@ -31,15 +31,16 @@ from rich.console import Console
 from cell.controller.clock import WallClock
 from cell.controller.connection import ConnectedCell, ConnectError, connect_cell
 from cell.controller.context import ControllerSettings
-from cell.controller.events import Events
+from cell.controller.events import Events, EventSink
 from cell.controller.executor import Executor, RunResult, SetupError
 from cell.controller.handlers import bind_core_handlers
 from cell.controller.progress import PausingOperator, Progress, terminal_console
-from cell.controller.recording import FINISH_TIMEOUT_S, RecordingOptions, start_recording
+from cell.controller.recording import RecordingOptions, finish_recording, start_recording
 from cell.controller.watchdog import Watchdog
 
 if TYPE_CHECKING:
     from cell.celldesc import CellDescription
+    from cell.operator import Operator
     from cell.store import Store
     from cell.tasks import TaskRegistry
     from cell.tasks.sequence import TaskSequence
@@ -242,41 +243,38 @@ def _run(
     recording: RecordingOptions,
     console: Console,
 ) -> int:
-    clients = connected.clients
-    watchdog = Watchdog(clients.robot.stop)
-    clients.on_fault(watchdog.device_fault)
     progress = Progress(console)
-    events = Events(progress)
-    if connected.events is not None:
-        events.add(connected.events)
-    executor = Executor(
+    executor = make_executor(
         sequence=sequence,
         cell=cell,
         store=store,
-        clients=clients,
-        operator=PausingOperator(operator, progress),  # type: ignore[arg-type]
         registry=registry,
-        events=events,
-        clock=connected.clock or WallClock(watchdog.interrupt),
-        watchdog=watchdog,
-        truth=connected.truth,
+        operator=PausingOperator(operator, progress),  # type: ignore[arg-type]
+        connected=connected,
+        sinks=[progress],
         settings=options.settings,
     )
+    watchdog = executor.watchdog
     try:
         executor.prepare(options.resume)
     except SetupError as exc:
         raise InvalidInput([str(exc)]) from exc
     run_dir = store.run_dir(executor.run_id)
     recorder, line = start_recording(
-        recording, endpoints=connected.endpoints, cell_id=cell.id, run_dir=run_dir
+        recording,
+        endpoints=connected.endpoints,
+        cell_id=cell.id,
+        run_dir=run_dir,
+        bus=connected.bus,
     )
     console.print(line, markup=False)
     try:
         with progress, _interruptible(watchdog, console):
             result = _in_worker(executor.run)
     finally:
-        if recorder is not None:
-            recorder.finish(FINISH_TIMEOUT_S)
+        problem = finish_recording(recorder)
+        if problem is not None:
+            _error(f"warning: {problem}")
     progress.summary(result.report)
     console.print(f"report: {result.report_path}", markup=False)
     if options.report is not None:
@@ -284,6 +282,40 @@ def _run(
         shutil.copyfile(result.report_path, options.report)
         console.print(f"report copied to {options.report}", markup=False)
     return EXIT_COMPLETED if result.report.status == "completed" else EXIT_FAILED
+
+
+def make_executor(
+    *,
+    sequence: TaskSequence,
+    cell: CellDescription,
+    store: Store,
+    registry: TaskRegistry,
+    operator: Operator,
+    connected: ConnectedCell,
+    sinks: list[EventSink],
+    settings: ControllerSettings | None = None,
+) -> Executor:
+    """An executor on a connected cell: its watchdog hears the clients' faults, its events
+    go to ``sinks`` and to the bus."""
+    clients = connected.clients
+    watchdog = Watchdog(clients.robot.stop)
+    clients.on_fault(watchdog.device_fault)
+    events = Events(*sinks)
+    if connected.events is not None:
+        events.add(connected.events)
+    return Executor(
+        sequence=sequence,
+        cell=cell,
+        store=store,
+        clients=clients,
+        operator=operator,
+        registry=registry,
+        events=events,
+        clock=connected.clock or WallClock(watchdog.interrupt),
+        watchdog=watchdog,
+        truth=connected.truth,
+        settings=settings,
+    )
 
 
 def _in_worker(run: Callable[[], RunResult]) -> RunResult:

@@ -15,9 +15,11 @@ from cell.protocol import (
     CompensationIteration,
     ControllerEvent,
     ControllerNote,
+    DeviationSample,
     DeviceFault,
-    DrillDeviation,
+    HoleDrilled,
     Message,
+    PoseSaved,
     RunFinished,
     RunStarted,
     TaskFailed,
@@ -76,7 +78,10 @@ def test_the_journal_holds_every_iteration_as_the_events_show_it(
         assert row.eps_p_m == event.eps_p_m
         assert row.eps_r_rad == event.eps_r_rad
         assert pose_error(row.V, event.V.to_pose()).position_m < 1e-9
-        assert (row.S is None) == (event.S is None)
+        if row.S is None:  # the step that ended the loop commanded nothing: S is R
+            assert event.S == event.R
+        else:
+            assert pose_error(row.S, event.S.to_pose()).position_m < 1e-9
         assert row.L is not None
         assert pose_error(row.L, event.L.to_pose()).position_m < 1e-9
     # the last step of every loop converged and commands nothing
@@ -103,9 +108,17 @@ def test_the_events_tell_the_whole_run_in_order(hexapod: tuple[Cell, RunResult])
     finished = [e.task_index for e in events if isinstance(e, TaskFinished)]
     assert started == finished == list(range(8))
     start = events[0]
-    assert [t.task_kind for t in start.tasks][5] == "adjust"
-    assert start.T_world_base is not None
-    assert "nominal" in start.T_world_base_source
+    assert [t.kind for t in start.tasks][5] == "adjust"
+    assert start.tasks[5].subject == "hexapod-1"
+    assert start.tasks[5].sourceline == 29
+    assert start.calibration == "nominal"
+    assert start.simulated
+    saved = [e for e in events if isinstance(e, PoseSaved)]
+    assert [(e.kind, e.name, e.subject) for e in saved] == [
+        ("location", "hexapod-1.as-found", "hexapod-1"),
+        ("calibration", "T_c2_capto", "hexapod-1"),
+    ]
+    assert events[-1].report == str(result.report_path)
     for event in events:  # every event survives the wire
         assert decode(encode(event), ControllerEvent).root == event
 
@@ -284,10 +297,15 @@ def test_the_drill_presses_feeds_and_watches_the_bushing(tmp_path: Path) -> None
     assert drill.type == "drill"
     assert drill.residual.position_m <= A_P
     assert drill.truth_hole_position_error_m is not None
-    deviations = cell.recorder.of(DrillDeviation)
+    deviations = cell.recorder.of(DeviationSample)
     assert len(deviations) > 50  # the feed is watched at the tracker's rate
-    assert all(d.hole == "h1" and d.task_index == 3 for d in deviations)
-    assert max(d.deviation_m for d in deviations) < 3e-4
+    assert all(d.point == "bushing" and d.task_id == "drill-h1" for d in deviations)
+    worst = max(pose_error(d.B.to_pose(), d.L.to_pose()).position_m for d in deviations)
+    assert worst < 3e-4
+    (hole,) = cell.recorder.of(HoleDrilled)
+    assert (hole.frame, hole.hole) == ("frame-1", "h1")
+    assert hole.planned_m == pytest.approx((0.05, 0.04, 0.0))
+    assert hole.error_m < 5e-3
     holes = cell.clients.world.drilled_holes
     assert [h.hole_id for h in holes] == ["h1"]
     assert cell.clients.sim.actions[1:3] == [("mount_tool", "drill"), ("mount_reflector", "c2")]
@@ -314,7 +332,7 @@ def test_a_calibration_is_saved_and_used_by_the_next_run(tmp_path: Path) -> None
     again = cell.run(cell.load(HEXAPOD))
     assert again.report.status == "completed", again.report.error
     assert "T_world_base" in [c.name for c in again.report.calibrations]
-    assert "calibration" in cell.recorder.of(RunStarted)[-1].T_world_base_source
+    assert "T_world_base #" in cell.recorder.of(RunStarted)[-1].calibration
 
 
 def test_a_plug_in_task_runs_with_its_own_handler(tmp_path: Path) -> None:

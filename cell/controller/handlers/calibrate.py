@@ -128,7 +128,7 @@ class CalibrateHandler(ControllerHandler[CalibrateTask]):
         ):
             change = pose_error(prior.pose, pose)
             prefix = f"{name}."
-            ctx.store.save_calibration(
+            saved = ctx.store.save_calibration(
                 name,
                 pose,
                 residual_position_m=rms_p,
@@ -147,6 +147,7 @@ class CalibrateHandler(ControllerHandler[CalibrateTask]):
                     "change_rotation_rad": change.rotation_rad,
                 },
             )
+            ctx.saved(self.index, saved)
             self.saved.append(name)
         if ctx.truth is not None:
             self.truth_residual = ctx.truth_residual(fit.T_world_base, "base")

@@ -74,7 +74,7 @@ class DockHandler(ControllerHandler[DockTask]):
         probe_p = probe.residual_position_m if probe and probe.residual_position_m else 0.0
         probe_r = probe.residual_rotation_rad if probe and probe.residual_rotation_rad else 0.0
         name = reflector_capto_name(chain.mount)
-        ctx.store.save_calibration(
+        saved = ctx.store.save_calibration(
             name,
             T_c2_capto,
             residual_position_m=math.hypot(measurement.std_position_m, probe_p),
@@ -92,4 +92,5 @@ class DockHandler(ControllerHandler[DockTask]):
                 "change_rotation_rad": replaced.rotation_rad,
             },
         )
+        ctx.saved(self.index, saved, subject=task.module)
         self.saved.append(name)

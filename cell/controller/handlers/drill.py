@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Iterator
 
-from scipy.spatial.transform import Rotation
+import numpy as np
 
 from cell.clients import DeviceError
 from cell.controller.chain import PointChain
@@ -16,7 +16,8 @@ from cell.controller.handlers.compensated import compensated
 from cell.controller.measure import measure_reflector
 from cell.controller.motion import move_point_by
 from cell.geometry import Pose, mean_pose, pose_error
-from cell.protocol import DrillDeviation
+from cell.pose_model import PoseModel
+from cell.protocol import DeviationSample, HoleDrilled
 from cell.tasks.core import DrillTask
 
 CLEARANCE_M = 1e-4
@@ -54,6 +55,8 @@ class DrillHandler(ControllerHandler[DrillTask]):
     beyond ``max-deviation``. Then the feed stops, the drill retracts, the spindle stops
     and the bushing backs off.
     """
+
+    _feed_positions: list[np.ndarray] | None = None
 
     def prepare(self) -> None:
         relations = self.ctx.relations
@@ -103,6 +106,7 @@ class DrillHandler(ControllerHandler[DrillTask]):
         plc.feed(True)
         yield
         yield from self._feed(chain.T_reflector_P, T_world_bushing_0)
+        self._publish_hole(T_world_hole)
         plc.feed(False)
         plc.wait_input("depth_reached", False, timeout_s=settings.plant_timeout_s)
         plc.spindle(False)
@@ -158,7 +162,8 @@ class DrillHandler(ControllerHandler[DrillTask]):
         last_seq: int | None = None
         worst = 0.0
         recent: deque[Pose] = deque(maxlen=SMOOTHING_SAMPLES)
-        R0 = T_world_bushing_0.rotation_matrix
+        B0 = PoseModel.from_pose(T_world_bushing_0)
+        positions = self._feed_positions = []
         while True:
             ctx.sleep(settings.drill_sample_period_s)
             now = clock.now()
@@ -189,23 +194,19 @@ class DrillHandler(ControllerHandler[DrillTask]):
             recent.append(sample.T_world_reflector.to_pose())
             T_world_bushing = mean_pose(list(recent)) @ T_reflector_bushing
             error = pose_error(T_world_bushing_0, T_world_bushing)
-            offset = T_world_bushing.position - T_world_bushing_0.position
-            turn = Rotation.from_matrix(T_world_bushing.rotation_matrix @ R0.T).as_rotvec()
             worst = max(worst, error.position_m)
             ctx.events.publish(
-                DrillDeviation(
+                DeviationSample(
                     t_s=ctx.events.now(),
                     run_id=ctx.run_id,
                     task_id=ctx.task_id(self.index),
-                    task_index=self.index,
-                    hole=task.hole,
-                    elapsed_s=now - started,
-                    offset_m=(float(offset[0]), float(offset[1]), float(offset[2])),
-                    rotation_rad=(float(turn[0]), float(turn[1]), float(turn[2])),
-                    deviation_m=error.position_m,
-                    rotation_deviation_rad=error.rotation_rad,
+                    point="bushing",
+                    phase="feed",
+                    B=B0,
+                    L=PoseModel.from_pose(T_world_bushing),
                 )
             )
+            positions.append(T_world_bushing.position.copy())
             if error.position_m > task.max_deviation_m:
                 raise ControllerError(
                     f"{task.label}: the bushing moved {error.position_m * 1e3:.3f} mm during the "
@@ -216,6 +217,30 @@ class DrillHandler(ControllerHandler[DrillTask]):
             self.feedback_message = f"feeding, deviation {error.position_m * 1e6:.0f} µm"
             yield
         self.feedback_message = f"depth reached; largest deviation {worst * 1e6:.0f} µm"
+
+    def _publish_hole(self, T_world_hole: Pose) -> None:
+        """The hole as drilled, measured: the bushing's mean position during the feed."""
+        task, ctx = self.task, self.ctx
+        frame = ctx.sequence.references.drill_frame(task.frame)
+        assert frame is not None
+        hole = frame.hole(task.hole)
+        assert hole is not None
+        T_frame_world = (T_world_hole @ hole.pose.to_pose().inv()).inv()
+        positions = self._feed_positions or [T_world_hole.position]
+        measured = T_frame_world.apply(np.mean(positions, axis=0))
+        planned = hole.pose.position_m
+        ctx.events.publish(
+            HoleDrilled(
+                t_s=ctx.events.now(),
+                run_id=ctx.run_id,
+                task_id=ctx.task_id(self.index),
+                frame=task.frame,
+                hole=task.hole,
+                planned_m=(float(planned[0]), float(planned[1]), float(planned[2])),
+                measured_m=(float(measured[0]), float(measured[1]), float(measured[2])),
+                depth_m=hole.depth_m,
+            )
+        )
 
     def make_safe(self) -> None:
         plc = self.ctx.clients.plc

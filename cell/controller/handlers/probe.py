@@ -35,7 +35,7 @@ class ProbeHandler(ControllerHandler[ProbeTask]):
         )
         adapter = ctx.relations.get("T_capto_reflector")
         T_world_capto = measurement.T_world_reflector @ adapter.pose.inv()
-        ctx.store.save_location(
+        saved = ctx.store.save_location(
             task.save_as,
             T_world_capto,
             residual_position_m=measurement.std_position_m,
@@ -51,6 +51,7 @@ class ProbeHandler(ControllerHandler[ProbeTask]):
                 "T_capto_reflector": adapter.source,
             },
         )
+        ctx.saved(self.index, saved, subject=task.target)
         self.saved.append(task.save_as)
         self.truth_residual = ctx.truth_residual(T_world_capto, truth_body("capto", task.target))
         self.feedback_message = (
