@@ -47,6 +47,11 @@ class ControllerSettings(BaseModel):
     spindle_spinup_s: float = Field(
         1.5, ge=0.0, description="wait before the feed: the PLC refuses a slow spindle"
     )
+    approach_clearance_m: float = Field(
+        0.1,
+        ge=0.0,
+        description="docking and drilling arrive along the tool axis from this far back",
+    )
     approach_speed_mps: float = Field(
         0.005, gt=0.0, description="the drill's last millimetres onto the plate"
     )

@@ -39,6 +39,8 @@ class Measurement:
     std_position_m: float
     std_rotation_rad: float
     beam_breaks: int = 0
+    paused_s: float = 0.0
+    """Time spent waiting for the beam and settling again; the loop's clock leaves it out."""
 
 
 def min_samples(window_s: float) -> int:
@@ -50,7 +52,7 @@ def measure_reflector(
 ) -> Measurement:
     """Settle, then the mean of one window of ok samples; waits out beam breaks (bounded)."""
     tracker, settings = context.clients.tracker, context.settings
-    breaks = 0
+    breaks, paused_s = 0, 0.0
     context.sleep(settle_s)
     while True:
         context.check()
@@ -71,7 +73,12 @@ def measure_reflector(
             broken = exc.reason
         if broken is None:
             return Measurement(
-                result.pose(), result.n, result.std_position_m, result.std_rotation_rad, breaks
+                result.pose(),
+                result.n,
+                result.std_position_m,
+                result.std_rotation_rad,
+                breaks,
+                paused_s,
             )
         breaks += 1
         if breaks > MAX_BEAM_BREAKS:
@@ -80,8 +87,10 @@ def measure_reflector(
                 "of sight from the tracker to the reflector",
                 code="beam_broken",
             )
+        started = context.clock.now()
         _wait_for_beam(context, task_index, broken)
         context.sleep(settle_s)
+        paused_s += context.clock.now() - started
 
 
 def _wait_for_beam(context: ControllerContext, task_index: int, broken: str) -> None:

@@ -4,7 +4,8 @@ A compensated motion (thesis ch. 4, 7.3) first approaches the reference, then re
 one measurement at a time: settle, measure L (a window mean), take a fresh report R,
 step the pure `cell.compensation.CompensationLoop`, journal the step, publish it, and
 command T_base_flange = T_world_base⁻¹ · S · T_flange_P⁻¹, until ε_p ≤ a_p and ε_r ≤ a_r
-or a limit ends it.
+or a limit ends it. A broken beam pauses the loop: its clock stops while the tracker
+re-acquires (`cell.controller.measure`), and the window that saw the break is not used.
 
 The approach. Sent through the robot's model alone, P would land as far from B as the
 calibration is wrong: with the nominal T_world_base of an uncalibrated cell, about 10 mm,
@@ -109,6 +110,7 @@ class CompensatedMotion:
         self.last_measurement: Measurement | None = None
         self._B = PoseModel.from_pose(reference)
         self._t0: float | None = None
+        self._paused_s = 0.0
 
     @property
     def done(self) -> bool:
@@ -123,9 +125,14 @@ class CompensatedMotion:
         """Steer commands sent so far."""
         return sum(1 for i in self.loop.iterations if i.steer is not None)
 
-    def approach(self, *, joint: bool = False) -> None:
+    def approach(self, *, joint: bool = False, via: Pose | None = None) -> None:
         """Bring P near B: by the law from a measurement where the robot stands, else by the
-        model (see the module docstring). The loop's clock starts when it has ended."""
+        model (see the module docstring). The loop's clock starts when it has ended.
+
+        ``via`` is a motion of P in its own frame, e.g. 0.1 m back along the tool axis: the
+        approach first goes to the target moved by it, then straight to the target, so that
+        the tool arrives along its axis rather than through the workpiece.
+        """
         context, chain = self.context, self.chain
         robot, tracker = context.clients.robot, context.clients.tracker
         context.sleep(self.settle_s)
@@ -178,6 +185,9 @@ class CompensatedMotion:
                     code="model_error",
                 )
             target = steer_pose(self.reference, measured, reported)
+        if via is not None:
+            move_point(context, chain, target @ via, speed_mps=self.speed_mps, joint=joint)
+            joint = False
         move_point(context, chain, target, speed_mps=self.speed_mps, joint=joint)
         self._t0 = context.clock.now()
 
@@ -199,7 +209,9 @@ class CompensatedMotion:
         chain = self.chain
         measured = chain.measured(measurement.T_world_reflector)
         reported = chain.reported(state.T_base_flange.to_pose())
-        iteration = self.loop.update(measured, reported, context.clock.now() - self._t0)
+        self._paused_s += measurement.paused_s  # a beam break pauses the loop's clock
+        elapsed_s = context.clock.now() - self._t0 - self._paused_s
+        iteration = self.loop.update(measured, reported, elapsed_s)
         command = chain.command(iteration.steer) if iteration.steer is not None else None
         computed = time.perf_counter()
         context.store.record_iteration(

@@ -199,7 +199,11 @@ class Robot:
         assert status is not None
         if status.phase == "stopped":
             self._cell.faults.raise_for(self.device)
-            raise DeviceRefused(self.device, "stopped", status.fault or "the motion was stopped")
+            why = status.fault or next(
+                (e.message for e in reversed(world.events) if e.source in ("robot", "drill")),
+                "the motion was stopped",
+            )
+            raise DeviceRefused(self.device, "stopped", why)
         world.step(float(robot.latency.read_position_s()))
         q = tuple(float(v) for v in robot.joints_rad)
         return MotionResult(

@@ -310,3 +310,41 @@ def test_a_plug_in_task_type_runs_through_its_entry_point(tmp_path: Path) -> Non
     assert task.iterations == 4
     data = json.loads(only_report(tmp_path / "runs").read_text())
     assert data["tasks"][0]["status"] == "completed"
+
+
+def test_calibrate_then_drill_run_through_the_command_line(tmp_path: Path) -> None:
+    """The task types the hexapod file lacks, as a user runs them: the calibration is saved
+    and used by the drilling, which reports the true error of its hole; the robot goes
+    home before the drill is mounted, as a tool change needs."""
+    drill = (ROOT / "tasks" / "drill.xml").read_text(encoding="utf-8")
+    start, end = (
+        drill.index('    <drill id="drill-h2"'),
+        drill.index('    <message id="remove-drill">'),
+    )
+    drill = drill[:start] + drill[end:]
+    drill = drill.replace(
+        "  <sequence>\n",
+        '  <sequence>\n    <message id="prepare"><text>Mount the reflector on c2.</text>\n'
+        '      <simulate action="mount-reflector" body="c2"/></message>\n'
+        '    <calibrate id="calibrate" around="calibration-centre" mount="c2" poses="6"/>\n'
+        '    <move id="home" to="home" speed="250"/>\n',
+    )
+    drill = drill.replace(
+        "  <references>\n",
+        '  <references>\n    <location id="calibration-centre">'
+        '<position x="4000" y="-100" z="-250"/>\n'
+        '      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>\n'
+        '    <location id="home"><position x="4100" y="0" z="100"/>'
+        '<quaternion q0="0" q1="0" q2="1" q3="0"/></location>\n',
+    )
+    path = tmp_path / "calibrate-and-drill.xml"
+    path.write_text(drill)
+    result = cell("execute", str(path), "--yes", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr + result.stdout
+    report = read_report(only_report(tmp_path / "runs"))
+    kinds = {t.type: t for t in report.tasks}
+    assert kinds["calibrate"].saved == ["T_world_base", "T_flange_reflector"]
+    assert kinds["drill"].status == "completed"
+    assert kinds["drill"].truth_hole_position_error_m is not None
+    assert kinds["drill"].residual.position_m <= A_P
+    assert {c.name for c in report.calibrations} >= {"T_world_base", "T_flange_reflector"}

@@ -362,3 +362,30 @@ def test_registry_default_has_no_controller_handlers_until_bound() -> None:
 
     with pytest.raises(TaskTypeError, match="no handler is bound"):
         registry.handler_for(ProbeTask(target="hexapod-1", save_as="x"), 0)
+
+
+def test_a_beam_break_pauses_the_loops_clock(tmp_path: Path) -> None:
+    """A 5 s outage inside a loop allowed 4 s: the wait is not counted against it."""
+    cell = Cell(tmp_path / "runs")
+
+    def hook(event: Message) -> None:
+        if isinstance(event, CompensationIteration) and event.iteration == 0:
+            cell.clients.world.tracker.break_beam(5.0)
+
+    cell.recorder.hooks.append(hook)
+    text = """<?xml version="1.0"?>
+<tasks xmlns="urn:cell:tasks:1" version="1">
+  <references>
+    <location id="b"><position x="4040" y="-60" z="-210"/>
+      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
+  </references>
+  <sequence>
+    <move id="to-b" to="b" point="c2" compensated="true" timeout="4" position-tolerance="0.02"/>
+  </sequence>
+</tasks>"""
+    result = cell.run(cell.load(text, tmp_path / "pause.xml"))
+    move = result.report.tasks[0]
+    assert move.status == "completed", move.error
+    assert move.iterations >= 1
+    notes = [e.text for e in cell.recorder.of(ControllerNote)]
+    assert any(text.startswith("beam re-acquired after") for text in notes), notes

@@ -18,12 +18,13 @@ def compensated(
     *,
     speed_mps: float,
     truth: str | None,
-    joint_approach: bool = False,
+    via: Pose | None = None,
 ) -> Iterator[None]:
     """Close P onto ``reference`` through the tracker; the handler's report gets the figures.
 
     ``iterations`` are the corrections commanded, ``residual`` the last measured ε_p and
     ε_r, and in simulation ``truth_residual`` the true error of the body ``truth`` then.
+    ``via`` makes the approach arrive along P's axis (`CompensatedMotion.approach`).
     Raises `LoopError` (after setting the figures) when the loop ends without converging.
     """
     task, ctx = handler.task, handler.ctx
@@ -37,7 +38,7 @@ def compensated(
         window_s=task.window_s,
         speed_mps=speed_mps,
     )
-    motion.approach(joint=joint_approach)
+    motion.approach(via=via)
     yield
     try:
         while not motion.done:

@@ -20,8 +20,9 @@ class DockHandler(ControllerHandler[DockTask]):
     """Docks the chuck with a module whose capto was probed (thesis 8.4, 9.2).
 
     1. The chuck opens (it is spring-clamped when de-energised).
-    2. The chuck's capto point goes to the stand-off on the module's capto axis, and the
-       loop aligns it there to the task's tolerance.
+    2. The chuck's capto point goes to the stand-off on the module's capto axis (arriving
+       along the axis from ``approach_clearance_m`` further out), and the loop aligns it
+       there to the task's tolerance.
     3. A straight MoveL along the axis brings it onto the module's capto (a relative
        motion, which the robot makes accurately); the chuck clamps, and the PLC's sensors
        must confirm the module docked and the chuck clamped.
@@ -43,8 +44,9 @@ class DockHandler(ControllerHandler[DockTask]):
         plc.release_chuck()
         ctx.sleep(settings.chuck_open_s)
         yield
+        back = Pose.from_translation([0.0, 0.0, settings.approach_clearance_m])
         yield from compensated(
-            self, standoff, chain, speed_mps=task.speed_mps, truth=truth_body("capto")
+            self, standoff, chain, speed_mps=task.speed_mps, truth=truth_body("capto"), via=back
         )
         move_point_by(
             ctx,

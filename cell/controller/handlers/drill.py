@@ -44,7 +44,8 @@ class DrillHandler(ControllerHandler[DrillTask]):
 
     The target is T_world_hole = T_world_frame · T_frame_hole, with the frame relocated by
     a probe of its capto when ``located-by`` is given (eq. 6.14). The loop brings the
-    bushing to the stand-off on the hole's axis. With pre-pressure, straight MoveLs along
+    bushing to the stand-off on the hole's axis, arriving along that axis from
+    ``approach_clearance_m`` further back. With pre-pressure, straight MoveLs along
     the axis then search the plate: quickly to `SEARCH_M` before its nominal surface, then
     in `CREEP_STEP_M` steps until the PLC's pre-pressure sensor closes, then ``press``
     further. Without pre-pressure the bushing stops `CLEARANCE_M` short of the nominal
@@ -91,7 +92,10 @@ class DrillHandler(ControllerHandler[DrillTask]):
         T_world_hole = self.hole_pose()
         chain = ctx.chain("bushing", task.label)
         standoff = T_world_hole @ Pose.from_translation([0.0, 0.0, -task.standoff_m])
-        yield from compensated(self, standoff, chain, speed_mps=task.speed_mps, truth="bushing")
+        back = Pose.from_translation([0.0, 0.0, -settings.approach_clearance_m])
+        yield from compensated(
+            self, standoff, chain, speed_mps=task.speed_mps, truth="bushing", via=back
+        )
         speed = min(settings.approach_speed_mps, task.speed_mps)
         if task.prepressure:
             yield from self._press(chain, speed)
