@@ -36,7 +36,7 @@ from rich.table import Table
 from cell.celldesc import CellDescription, load_cell
 from cell.controller.connection import ConnectedCell, connect_cell
 from cell.controller.handlers import bind_core_handlers
-from cell.controller.session import make_executor
+from cell.controller.session import Connector, make_executor
 from cell.operator import AutoOperator
 from cell.store import Store
 from cell.tasks import TaskRegistry
@@ -47,8 +47,6 @@ TRACKER_ROTATION_2SIGMA_RAD = math.radians(0.02)
 """LTD800 orientation, ±0.02° 2σ (table 5.5); at the lever to P it adds to the position."""
 
 DEFAULT_TASK_FILE = Path(__file__).resolve().parents[2] / "tasks" / "hexapod.xml"
-
-Connector = Callable[..., AbstractContextManager[ConnectedCell]]
 
 
 @dataclass

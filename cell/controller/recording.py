@@ -72,20 +72,34 @@ def start_recording(
     endpoints: list[str],
     cell_id: str,
     run_dir: Path,
+    run_id: str,
+    cell_file: Path | None = None,
     bus: Any | None = None,
 ) -> tuple[Any | None, str]:
-    """The running recorder (or None) and a line saying what happens to the recording."""
+    """The running recorder (or None) and a line saying what happens to the recording.
+
+    A recorder that cannot start costs the run its recording, not the run: the line says so.
+    """
     if not options.wanted():
         return None, "recording off (--no-recording)"
-    try:
-        from cell.dashboard import start_recorder  # type: ignore[attr-defined]
-    except ImportError:
-        return None, "no recording: the dashboard (cell.dashboard) is not part of this install"
+    if not endpoints:
+        return None, "no recording: this cell is not reached through a bus"
+    from cell.dashboard import RecorderError, start_recorder
+
     save = None if options.off else (options.save or run_dir / RECORDING_NAME)
-    recorder = start_recorder(
-        endpoints, cell_id, save=save, serve=options.serve, spawn=options.spawn
-    )
-    recorder.wait_ready(READY_TIMEOUT_S, bus=bus)  # our bus sees it: no event is missed
+    try:
+        recorder = start_recorder(
+            endpoints,
+            cell_id,
+            save=save,
+            serve=options.serve,
+            spawn=options.spawn,
+            run_id=run_id,
+            cell_file=cell_file,
+        )
+        recorder.wait_ready(READY_TIMEOUT_S, bus=bus)  # our bus sees it: no event is missed
+    except (RecorderError, OSError) as exc:
+        return None, f"warning: no recording, the recorder did not start: {exc}"
     viewers = [v for v, on in (("web viewer", options.serve), ("viewer", options.spawn)) if on]
     where = f"recording to {save}" if save else "not saving the recording"
     return recorder, where + (f", live in the {viewers[0]}" if viewers else "")

@@ -265,6 +265,8 @@ def _run(
         endpoints=connected.endpoints,
         cell_id=cell.id,
         run_dir=run_dir,
+        run_id=executor.run_id,
+        cell_file=options.cell_file,
         bus=connected.bus,
     )
     console.print(line, markup=False)
