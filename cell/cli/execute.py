@@ -10,8 +10,17 @@ import typer
 from cell.cli import app
 from cell.store import DEFAULT_RUNS_DIR
 
+HELP = (
+    "Run a task file: probe, dock, adjust, drill, each precise motion closed through the "
+    "tracker; journal every step and write runs/<run>/report.json.\n\n"
+    "Without --connect it uses the agents at the router of deploy/controller.json5, and if "
+    "none answer (and --no-sim is not given) starts the simulated cell itself. Exit 0 when "
+    "the run completed, 1 when it failed or was aborted, 2 when an input is invalid "
+    "(nothing moved; every problem as file:line: ...)."
+)
 
-@app.command("execute")
+
+@app.command("execute", help=HELP)
 def execute_command(
     file: Annotated[Path, typer.Argument(help="task file exported from CAD (XML)")],
     cell_file: Annotated[
@@ -56,14 +65,7 @@ def execute_command(
         bool, typer.Option("--no-recording", help="do not record runs/<run>/recording.rrd")
     ] = False,
 ) -> None:
-    """Run a task file: probe, dock, adjust, drill, each precise motion closed through the
-    tracker; journal every step and write runs/<run>/report.json.
-
-    Without --connect it uses the agents at the router of deploy/controller.json5, and if
-    none answer (and --no-sim is not given) starts the simulated cell itself. Exit 0 when
-    the run completed, 1 when it failed or was aborted, 2 when an input is invalid
-    (nothing moved; every problem as file:line: ...).
-    """
+    """``cell execute``: see `HELP` and docs/controller.md."""
     from cell.controller.session import ExecuteOptions, execute
 
     status = execute(

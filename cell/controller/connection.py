@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from cell.bus import deploy_config, make_config, open_session
+from cell.bus import BusConfigError, deploy_config, make_config, open_session
 from cell.controller.clock import Clock
 from cell.controller.errors import ControllerError
 from cell.controller.events import BusEvents
@@ -96,11 +96,17 @@ def connect_cell(
                 endpoints, started_here = [sim.endpoint], True
         if seed is not None and not started_here:
             say(f"--seed {seed} applies only to a simulated cell started here; ignored")
-        bus = stack.enter_context(
-            open_session(
-                deploy_config("controller"), cell_id=cell.id, name="controller", connect=endpoints
+        try:
+            bus = stack.enter_context(
+                open_session(
+                    deploy_config("controller"),
+                    cell_id=cell.id,
+                    name="controller",
+                    connect=endpoints,
+                )
             )
-        )
+        except BusConfigError as exc:
+            raise ConnectError(str(exc)) from exc
         bus.declare_alive(CONTROLLER)
         try:
             clients = CellClients.connect(bus, cell, timeout_s=CONNECT_TIMEOUT_S)

@@ -1,0 +1,198 @@
+"""``cell execute`` against the simulated cell's agents as processes (`cell.launcher.SimCell`).
+
+The first test is a fresh clone's README command: nothing is running, so ``cell execute``
+starts the simulated cell itself. The others share one simulated cell (reset to its seed
+before each) and connect to it, as a controller connects to a plant's router.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from cell.report import read_report
+from cell.store import Store
+
+ROOT = Path(__file__).resolve().parents[2]
+HEXAPOD = ROOT / "tasks" / "hexapod.xml"
+A_P, A_R = 5e-5, 5e-4
+
+pytestmark = pytest.mark.skipif(
+    not (ROOT / "cell" / "launcher.py").exists(), reason="cell.launcher (the agents) not present"
+)
+
+MOVES = (Path(__file__).parent / "test_cli_execute.py").read_text(encoding="utf-8")
+MOVES = MOVES[MOVES.index('MOVES = """') + len('MOVES = """') :]
+MOVES = MOVES[: MOVES.index('"""')]
+
+
+def execute(*args: str, cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    environment = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run(
+        [sys.executable, "-m", "cell", "execute", *args],
+        cwd=cwd,
+        env=environment,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
+    )
+
+
+def only_report(runs: Path) -> Path:
+    (report,) = runs.glob("*/report.json")
+    return report
+
+
+@pytest.mark.slow
+def test_a_fresh_clone_runs_the_hexapod_file_on_a_simulated_cell_it_starts(
+    tmp_path: Path,
+) -> None:
+    result = execute(str(HEXAPOD), "--yes", cwd=tmp_path)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "starting the simulated cell here" in result.stdout
+    report = read_report(only_report(tmp_path / "runs"))
+    assert report.status == "completed"
+    for task in report.tasks:
+        assert task.status == "completed"
+        if task.type in ("dock", "adjust"):
+            assert task.residual is not None
+            assert task.residual.position_m <= A_P
+            assert task.residual.rotation_rad <= A_R
+            assert task.truth_residual is not None
+    recording = tmp_path / "runs" / report.run_id / "recording.rrd"
+    if (ROOT / "cell" / "dashboard").is_dir():
+        assert recording.stat().st_size > 0
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[object]:
+    from cell.launcher import SimCell
+
+    with SimCell(runs_dir=tmp_path_factory.mktemp("simcell")) as cell:
+        yield cell
+
+
+@pytest.fixture
+def fresh(sim: object) -> object:
+    """The shared simulated cell, back at its seed: robot home, reflector on c2."""
+    from cell.bus import deploy_config, open_session
+    from cell.celldesc import load_cell
+    from cell.clients.sim import SimOperator
+
+    cell = load_cell()
+    with open_session(
+        deploy_config("controller"), cell_id=cell.id, name="test", connect=[sim.endpoint]
+    ) as bus:
+        SimOperator(bus).reset(cell.sim.seed)
+    return sim
+
+
+def _robot_still(endpoint: str) -> bool:
+    from cell.bus import deploy_config, open_session
+    from cell.celldesc import load_cell
+    from cell.clients.robot import Robot
+    from cell.protocol import DeviceId
+
+    cell = load_cell()
+    with open_session(
+        deploy_config("controller"), cell_id=cell.id, name="test", connect=[endpoint]
+    ) as bus:
+        robot = Robot(bus, DeviceId("robot", cell.robot.id))
+        robot.setup(10.0)
+        try:
+            return not robot.wait_state_after(time.monotonic(), 5.0).moving
+        finally:
+            robot.close()
+
+
+@pytest.mark.slow
+def test_a_killed_tracker_fails_the_run_stops_the_robot_and_resume_finishes(
+    fresh: object, tmp_path: Path
+) -> None:
+    sim = fresh
+    path = tmp_path / "moves.xml"
+    path.write_text(MOVES)
+    environment = dict(os.environ, PYTHONPATH=str(ROOT))
+    process = subprocess.Popen(
+        [sys.executable, "-m", "cell", "execute", str(path), "--yes", "--connect", sim.endpoint],
+        cwd=tmp_path,
+        env=environment,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        stdin=subprocess.DEVNULL,
+        text=True,
+    )
+    assert process.stdout is not None
+    for line in process.stdout:
+        if "iteration 0" in line:
+            break
+    sim.kill("tracker/t1")
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == 1, out + err
+    report = read_report(only_report(tmp_path / "runs"))
+    assert report.status == "failed"
+    failed = next(t for t in report.tasks if t.status == "failed")
+    assert "tracker/t1" in failed.error
+    assert _robot_still(sim.endpoint)
+    with Store.open(tmp_path / "runs", create=False) as store:
+        assert store.integrity_check() == "ok"
+        assert "tracker/t1" in [f.device for f in store.faults(report.run_id)]
+        assert all(t.status != "running" for t in store.tasks(report.run_id))
+    sim.restart("tracker/t1")
+    resumed = execute(
+        str(path), "--yes", "--connect", sim.endpoint, "--resume", report.run_id, cwd=tmp_path
+    )
+    assert resumed.returncode == 0, resumed.stdout + resumed.stderr
+    again = read_report(only_report(tmp_path / "runs"))
+    assert again.status == "completed"
+    assert again.tasks[-1].residual.position_m <= A_P
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_the_robot_on_the_agents(fresh: object, tmp_path: Path) -> None:
+    sim = fresh
+    path = tmp_path / "moves.xml"
+    path.write_text(MOVES)
+    environment = dict(os.environ, PYTHONPATH=str(ROOT))
+    process = subprocess.Popen(
+        [sys.executable, "-m", "cell", "execute", str(path), "--yes", "--connect", sim.endpoint],
+        cwd=tmp_path,
+        env=environment,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        stdin=subprocess.DEVNULL,
+        text=True,
+    )
+    assert process.stdout is not None
+    for line in process.stdout:
+        if "to-b" in line:
+            break
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == 1, out + err
+    report = read_report(only_report(tmp_path / "runs"))
+    assert report.status == "aborted"
+    assert _robot_still(sim.endpoint)
+
+
+def test_without_agents_no_sim_and_a_dead_router_say_where_they_looked(tmp_path: Path) -> None:
+    from cell.bus import free_endpoint
+
+    path = tmp_path / "moves.xml"
+    path.write_text(MOVES)
+    alone = execute(str(path), "--yes", "--no-sim", cwd=tmp_path, timeout=120)
+    assert alone.returncode == 1
+    assert "no agents of cell 'lab' answer at tcp/127.0.0.1:7447" in alone.stderr
+    nowhere = free_endpoint()
+    dead = execute(str(path), "--yes", "--connect", nowhere, cwd=tmp_path, timeout=120)
+    assert dead.returncode == 1
+    assert "cell execute: controller: cannot open a zenoh session" in dead.stderr
+    assert nowhere in dead.stderr
