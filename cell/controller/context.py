@@ -248,7 +248,11 @@ class ControllerContext:
         """Simulation only: the true errors of ``body`` against ``reference``."""
         if self.truth is None:
             return None
-        error = pose_error(reference, self.truth.pose(body))
+        try:
+            true_pose = self.truth.pose(body)
+        except Exception:  # truth only labels the report; it never stops a run
+            return None
+        error = pose_error(reference, true_pose)
         if not (math.isfinite(error.position_m) and math.isfinite(error.rotation_rad)):
             return None
         return Residual(position_m=error.position_m, rotation_rad=error.rotation_rad)

@@ -56,20 +56,15 @@ few tenths of a millimetre; 30 mm or 3° at P means the tracker measures somethi
 
 
 def move_point(
-    context: ControllerContext,
-    chain: PointChain,
-    T_world_P: Pose,
-    *,
-    speed_mps: float,
-    joint: bool = False,
+    context: ControllerContext, chain: PointChain, T_world_P: Pose, *, speed_mps: float
 ) -> MotionResult:
-    """Send P to a world pose through the robot's model, uncompensated (MoveL or MoveJ)."""
+    """Send P to a world pose through the robot's model, uncompensated (MoveL)."""
     context.check()
-    robot, timeout_s = context.clients.robot, context.settings.motion_timeout_s
-    target = chain.command(T_world_P)
-    if joint:
-        return robot.move_j(target, speed_m_s=speed_mps, timeout_s=timeout_s)
-    return robot.move_l(target, speed_m_s=speed_mps, timeout_s=timeout_s)
+    return context.clients.robot.move_l(
+        chain.command(T_world_P),
+        speed_m_s=speed_mps,
+        timeout_s=context.settings.motion_timeout_s,
+    )
 
 
 def move_point_by(
@@ -125,7 +120,7 @@ class CompensatedMotion:
         """Steer commands sent so far."""
         return sum(1 for i in self.loop.iterations if i.steer is not None)
 
-    def approach(self, *, joint: bool = False, via: Pose | None = None) -> None:
+    def approach(self, *, via: Pose | None = None) -> None:
         """Bring P near B: by the law from a measurement where the robot stands, else by the
         model (see the module docstring). The loop's clock starts when it has ended.
 
@@ -134,44 +129,11 @@ class CompensatedMotion:
         the tool arrives along its axis rather than through the workpiece.
         """
         context, chain = self.context, self.chain
-        robot, tracker = context.clients.robot, context.clients.tracker
         context.sleep(self.settle_s)
+        here = self._measure_here()
         target = self.reference
-        result, before = None, 0
-        for _ in range(2):  # a beam re-acquiring (the reflector was just mounted): wait once
-            try:
-                before = robot.state().seq
-                result = tracker.measure(
-                    window_s=self.window_s,
-                    min_samples=min_samples(self.window_s),
-                    timeout_s=self.window_s + context.settings.device_timeout_s,
-                )
-                if result.n_rejected == 0:
-                    break
-                result = None
-            except BeamBroken as exc:
-                reason = exc.reason
-            else:
-                reason = "samples of the window were not ok"
-            sample = tracker.latest()
-            if sample is None or sample.status != "beam_broken":
-                break  # out of angle or range where the robot stands: no use waiting
-            try:
-                tracker.wait_ok(context.settings.reacquire_timeout_s)
-            except (BeamBroken, DeviceDeadline):
-                break
-            context.sleep(self.settle_s)
-        if result is None:
-            context.note(
-                f"the approach goes through the robot's model: the tracker does not see the "
-                f"reflector where the robot stands ({reason})",
-                self.task_index,
-            )
-        if result is not None:
-            state = robot.wait_state_after(before, timeout_s=context.settings.device_timeout_s)
-            assert result is not None
-            measured = chain.measured(result.pose())
-            reported = chain.reported(state.T_base_flange.to_pose())
+        if here is not None:
+            measured, reported = here
             offset = pose_error(measured, reported)
             too_far = offset.position_m > MODEL_ERROR_LIMIT_M
             if too_far or offset.rotation_rad > MODEL_ERROR_LIMIT_RAD:
@@ -186,10 +148,52 @@ class CompensatedMotion:
                 )
             target = steer_pose(self.reference, measured, reported)
         if via is not None:
-            move_point(context, chain, target @ via, speed_mps=self.speed_mps, joint=joint)
-            joint = False
-        move_point(context, chain, target, speed_mps=self.speed_mps, joint=joint)
+            move_point(context, chain, target @ via, speed_mps=self.speed_mps)
+        move_point(context, chain, target, speed_mps=self.speed_mps)
         self._t0 = context.clock.now()
+
+    def _measure_here(self) -> tuple[Pose, Pose] | None:
+        """L and R where the robot stands, or None (with a note) if the tracker cannot see.
+
+        A beam re-acquiring (the reflector was just mounted) is waited for once; a reflector
+        out of angle or range where the robot stands is not.
+        """
+        context, chain = self.context, self.chain
+        robot, tracker = context.clients.robot, context.clients.tracker
+        reason = ""
+        for _ in range(2):
+            try:
+                before = robot.state().seq
+                result = tracker.measure(
+                    window_s=self.window_s,
+                    min_samples=min_samples(self.window_s),
+                    timeout_s=self.window_s + context.settings.device_timeout_s,
+                )
+                if result.n_rejected == 0:
+                    state = robot.wait_state_after(
+                        before, timeout_s=context.settings.device_timeout_s
+                    )
+                    return (
+                        chain.measured(result.pose()),
+                        chain.reported(state.T_base_flange.to_pose()),
+                    )
+                reason = "samples of the window were not ok"
+            except BeamBroken as exc:
+                reason = exc.reason
+            sample = tracker.latest()
+            if sample is None or sample.status != "beam_broken":
+                break
+            try:
+                tracker.wait_ok(context.settings.reacquire_timeout_s)
+            except (BeamBroken, DeviceDeadline):
+                break
+            context.sleep(self.settle_s)
+        context.note(
+            "the approach goes through the robot's model: the tracker does not see the "
+            f"reflector where the robot stands ({reason})",
+            self.task_index,
+        )
+        return None
 
     def iterate(self) -> Iteration:
         """Measure, step the law, journal and publish; command S while the loop runs.

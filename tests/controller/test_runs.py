@@ -160,6 +160,8 @@ def test_the_loop_gives_up_at_its_iteration_limit(tmp_path: Path) -> None:
     assert task.status == "failed"
     assert "no convergence after 2 steps" in task.error
     assert task.iterations == 2
+    steps = cell.store.iterations(result.report.run_id, 0)
+    assert task.residual.position_m == steps[-1].eps_p_m  # the last measured, not the one before
     failed = cell.recorder.of(TaskFailed)[0]
     assert failed.code == LoopStatus.ITERATION_LIMIT.value
     assert cell.clients.robot.stops >= 1

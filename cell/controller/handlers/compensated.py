@@ -42,12 +42,14 @@ def compensated(
     yield
     try:
         while not motion.done:
-            iteration = motion.iterate()
-            handler.iterations = motion.corrections
-            handler.residual = residual_of(iteration.position_error_m, iteration.rotation_error_rad)
-            handler.feedback_message = iteration.reason
+            motion.iterate()
             if not motion.done:
                 yield
     finally:
-        if truth is not None and motion.iterations:
-            handler.truth_residual = ctx.truth_residual(reference, truth)
+        if motion.iterations:  # also when the loop failed: the figures of its last step
+            last = motion.iterations[-1]
+            handler.iterations = motion.corrections
+            handler.residual = residual_of(last.position_error_m, last.rotation_error_rad)
+            handler.feedback_message = last.reason
+            if truth is not None:
+                handler.truth_residual = ctx.truth_residual(reference, truth)
