@@ -14,6 +14,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+from rich import box
 from rich.console import Console, Group
 from rich.live import Live
 from rich.table import Table
@@ -175,6 +176,9 @@ class Progress:
     def _render(self) -> Group:
         run = self._run
         table = Table.grid(padding=(0, 1))
+        for _ in range(4):
+            table.add_column(no_wrap=True)
+        table.add_column(no_wrap=True, overflow="ellipsis")
         for i, task in enumerate(run.tasks):
             mark, style = _MARK.get(task.state, ("?", ""))
             detail = task.detail if task.state != "pending" else task.info.summary
@@ -191,21 +195,32 @@ class Progress:
 
     # -- the end -------------------------------------------------------------------------
     def summary(self, report: RunReport) -> None:
-        """The table of every task, printed once the run has ended."""
-        table = Table(title=f"run {report.run_id}: {report.status}", title_justify="left")
-        columns = ("#", "line", "task", "id", "status", "s", "it", "ε_p µm", "ε_r µrad")
-        truth_columns = ("true ε_p µm", "true ε_r µrad") if report.simulation else ()
-        for column in (*columns, *truth_columns):
-            left = column in ("task", "id", "status")
-            table.add_column(column, justify="left" if left else "right")
+        """The table of every task, printed once the run has ended; one line per task."""
+        table = Table(
+            title=f"run {report.run_id}: {report.status}",
+            title_justify="left",
+            box=box.SIMPLE_HEAD,
+            pad_edge=False,
+            collapse_padding=True,
+        )
+        numbers = ["s", "it", "εp", "εr"]
+        if report.simulation:
+            numbers += ["true εp", "true εr"]
+        table.add_column("#", justify="right", no_wrap=True, min_width=2)
+        table.add_column("task", no_wrap=True, min_width=9)
+        table.add_column("id", no_wrap=True, overflow="ellipsis", max_width=18)
+        table.add_column("", no_wrap=True, min_width=1)
+        for column in numbers:
+            table.add_column(column, justify="right", no_wrap=True, min_width=len(column))
+        table.caption = "s: seconds; it: corrections; εp in µm, εr in µrad (the last measured)"
+        table.caption_justify = "left"
         for task in report.tasks:
             mark, style = _MARK.get(task.status, ("?", ""))
             row = [
                 str(task.index + 1),
-                str(task.sourceline),
                 task.type,
                 task.id or "",
-                Text(f"{mark} {task.status}", style=style),
+                Text(mark, style=style),
                 f"{task.duration_s:.1f}" if task.duration_s is not None else "",
                 str(task.iterations) if task.iterations is not None else "",
                 *_residual(task.residual),
@@ -217,8 +232,12 @@ class Progress:
                 row += truth
             table.add_row(*row)
         self.console.print(table)
-        if report.error:
-            self.console.print(Text(report.error, style="bold red"))
+        failed = [t for t in report.tasks if t.status not in ("completed", "not_run")]
+        for task in failed:
+            mark, style = _MARK.get(task.status, ("?", ""))
+            self.console.print(
+                Text(f"{mark} {task.index + 1} line {task.sourceline}: {task.error}", style=style)
+            )
         if report.simulation:
             self.console.print(
                 Text("true: simulation ground truth, never seen by the controller", style="dim")
