@@ -36,6 +36,7 @@ from rich.table import Table
 from cell.celldesc import CellDescription, load_cell
 from cell.controller.connection import ConnectedCell, connect_cell
 from cell.controller.handlers import bind_core_handlers
+from cell.controller.progress import terminal_console
 from cell.controller.session import Connector, make_executor
 from cell.operator import AutoOperator
 from cell.store import Store
@@ -220,13 +221,13 @@ def rows(series: Series) -> list[tuple[str, str, tuple[float, float, float]]]:
         ("measured ε_r", "µrad", _stats(of("eps_r_rad", 1e6))),
         ("true ε_p (simulation truth)", "µm", _stats(of("true_p_m", 1e6))),
         ("true ε_r (simulation truth)", "µrad", _stats(of("true_r_rad", 1e6))),
-        ("controller per iteration: frames + law", "ms", _stats(compute)),
-        ("controller per iteration: + journal + event", "ms", _stats(total)),
+        ("controller / iteration: frames + law", "ms", _stats(compute)),
+        ("controller / iteration: + journal + event", "ms", _stats(total)),
     ]
 
 
 def print_tables(series: list[Series], console: Console | None = None) -> None:
-    console = console or Console(highlight=False)
+    console = console or terminal_console()
     for one in series:
         done = [r for r in one.runs if r.status == "completed"]
         table = Table(
@@ -256,7 +257,7 @@ def print_tables(series: list[Series], console: Console | None = None) -> None:
     if len(series) == 2:
         base, other = rows(series[0]), rows(series[1])
         for (name, unit, a), (_, _, b) in zip(base, other, strict=True):
-            if "controller" in name or "wall" in name:
+            if name.startswith("controller") or "wall" in name:
                 ratio = b[0] / a[0] if a[0] and math.isfinite(a[0]) else math.nan
                 console.print(
                     f"dashboard/none, p50 of {name}: {b[0]:.3g} / {a[0]:.3g} {unit} = {ratio:.2f}",

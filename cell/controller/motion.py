@@ -45,6 +45,9 @@ from cell.protocol import CompensationIteration, MotionResult
 if TYPE_CHECKING:
     from cell.controller.context import ControllerContext
 
+UNSEEN_WHERE_IT_STANDS = ("out_of_angle", "out_of_range")
+"""Tracker statuses that waiting does not mend: the reflector faces away or is too far."""
+
 MODEL_ERROR_LIMIT_M = 0.03
 MODEL_ERROR_LIMIT_RAD = 0.05
 """How far the tracker may see P from where the robot's model and the calibration put it.
@@ -181,7 +184,7 @@ class CompensatedMotion:
             except BeamBroken as exc:
                 reason = exc.reason
             sample = tracker.latest()
-            if sample is None or sample.status != "beam_broken":
+            if sample is None or sample.status in UNSEEN_WHERE_IT_STANDS:
                 break
             try:
                 tracker.wait_ok(context.settings.reacquire_timeout_s)

@@ -40,5 +40,5 @@ def test_the_benchmark_measures_each_seeded_adjust_and_prints_the_table() -> Non
     print_tables(series, Console(file=out, width=200))
     text = out.getvalue()
     assert "2 completed" in text
-    assert "controller per iteration" in text
+    assert "controller / iteration" in text
     assert "anchor: thesis 8.2" in text
