@@ -92,9 +92,7 @@ def execute(
         store = Store.open(options.runs_dir, create=False) if existing else None
     except (InvalidInput, StoreError) as exc:
         lines = exc.lines if isinstance(exc, InvalidInput) else [str(exc)]
-        for line in lines:
-            _error(f"cell execute: {line}")
-        return EXIT_INVALID
+        return _invalid([f"cell execute: {line}" for line in lines])
     try:
         registry = bind_core_handlers(_registry())
         sequence = _sequence(options, cell, store, registry)
@@ -102,19 +100,15 @@ def execute(
         if store is None:
             store = Store.open(options.runs_dir)
     except InvalidInput as exc:
-        for line in exc.lines:
-            _error(line)
-        _error(f"{options.file}: nothing was run")
         if store is not None:
             store.close()
-        return EXIT_INVALID
+        return _invalid(exc.lines, options.file)
     except StoreError as exc:
-        _error(f"cell execute: {exc}")
-        return EXIT_INVALID
+        return _invalid([f"cell execute: {exc}"])
     with store:
 
         def say(text: str) -> None:
-            console.print(text, markup=False)
+            console.print(text, markup=False, soft_wrap=True)
 
         try:
             with connector(
@@ -140,10 +134,16 @@ def execute(
             _error(f"cell execute: {exc}")
             return EXIT_FAILED
         except InvalidInput as exc:
-            for line in exc.lines:
-                _error(line)
-            _error(f"{options.file}: nothing was run")
-            return EXIT_INVALID
+            return _invalid(exc.lines, options.file)
+
+
+def _invalid(lines: list[str], file: Path | None = None) -> int:
+    """Print every problem (and that nothing ran); the exit status of invalid input."""
+    for line in lines:
+        _error(line)
+    if file is not None:
+        _error(f"{file}: nothing was run")
+    return EXIT_INVALID
 
 
 def _inputs(options: ExecuteOptions) -> tuple[CellDescription, RecordingOptions]:
@@ -269,7 +269,7 @@ def _run(
         cell_file=options.cell_file,
         bus=connected.bus,
     )
-    console.print(line, markup=False)
+    console.print(line, markup=False, soft_wrap=True)
     try:
         with progress, _interruptible(watchdog, console):
             result = _in_worker(executor.run)
@@ -278,11 +278,11 @@ def _run(
         if problem is not None:
             _error(f"warning: {problem}")
     progress.summary(result.report)
-    console.print(f"report: {result.report_path}", markup=False)
+    console.print(f"report: {result.report_path}", markup=False, soft_wrap=True)
     if options.report is not None:
         options.report.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(result.report_path, options.report)
-        console.print(f"report copied to {options.report}", markup=False)
+        console.print(f"report copied to {options.report}", markup=False, soft_wrap=True)
     return EXIT_COMPLETED if result.report.status == "completed" else EXIT_FAILED
 
 
