@@ -7,7 +7,6 @@ instead of agents on a bus.
 
 from __future__ import annotations
 
-import tests.controller.conftest  # noqa: F401 - the clients' contract, if the package is absent
 from cell.controller import session
 from tests.controller.simcell import connect_double
 

@@ -1,8 +1,8 @@
 """A `cell.clients.CellClients` on the pure `devices.sim.world.SimWorld`, in one process.
 
-The controller's tests drive handlers and whole runs against it: the same proxies'
-API as CLIENTS-CONTRACT.md fixes, answered by the simulated cell stepped in simulated
-time. Waiting (a motion, a settle time, a measurement window) advances the world, so a
+The controller's tests drive handlers and whole runs against it: the `cell.clients` API
+the controller uses, with the same typed errors, answered by the simulated cell stepped
+in simulated time. Waiting (a motion, a settle time, a measurement window) advances the world, so a
 run is deterministic for a seed and runs faster than real time. Faults are injected
 with `lose`, `stall` and `estop`; the beam with the world's own `tracker.break_beam`.
 """

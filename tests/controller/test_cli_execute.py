@@ -1,7 +1,7 @@
 """``cell execute`` driven as a user does, in subprocesses.
 
 Inputs are checked before anything connects, so those tests run the plain ``python -m
-cell`` (once `cell.clients` is there to import). Runs that need a cell go through
+cell``. Runs that need a cell go through
 ``tests/controller/sim_cli.py``: the real command line and controller with the simulated
 cell in-process as the device layer.
 """
@@ -24,8 +24,6 @@ from cell.store import Store
 from cell.tasks import ENTRY_POINT_GROUP
 
 ROOT = Path(__file__).resolve().parents[2]
-CLIENTS = (ROOT / "cell" / "clients").is_dir()
-"""Until `cell.clients` is part of the product, the plain CLI cannot load the controller."""
 SIM_CLI = ROOT / "tests" / "controller" / "sim_cli.py"
 HEXAPOD = ROOT / "tasks" / "hexapod.xml"
 A_P, A_R = 5e-5, 5e-4
@@ -61,8 +59,7 @@ def env(**extra: str) -> dict[str, str]:
 def cell(
     *args: str, cwd: Path, sim: bool = True, stdin: int | None = subprocess.DEVNULL, **extra: str
 ) -> subprocess.CompletedProcess[str]:
-    plain = not sim and (CLIENTS or args[0] != "execute")
-    command = [sys.executable, "-m", "cell"] if plain else [sys.executable, str(SIM_CLI)]
+    command = [sys.executable, str(SIM_CLI)] if sim else [sys.executable, "-m", "cell"]
     return subprocess.run(
         [*command, *args],
         cwd=cwd,

@@ -24,10 +24,6 @@ ROOT = Path(__file__).resolve().parents[2]
 HEXAPOD = ROOT / "tasks" / "hexapod.xml"
 A_P, A_R = 5e-5, 5e-4
 
-pytestmark = pytest.mark.skipif(
-    not (ROOT / "cell" / "launcher.py").exists(), reason="cell.launcher (the agents) not present"
-)
-
 MOVES = (Path(__file__).parent / "test_cli_execute.py").read_text(encoding="utf-8")
 MOVES = MOVES[MOVES.index('MOVES = """') + len('MOVES = """') :]
 MOVES = MOVES[: MOVES.index('"""')]
