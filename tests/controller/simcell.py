@@ -329,7 +329,7 @@ class SimOperator:
 
 
 class SimCellClients:
-    """The controller's view of the simulated cell (the CLIENTS-CONTRACT `CellClients`)."""
+    """The controller's view of the simulated cell, as `cell.clients.CellClients` gives it."""
 
     def __init__(self, world: SimWorld) -> None:
         self.world = world
