@@ -125,12 +125,14 @@ def error_pose(reference: Pose, measured: Pose) -> Pose:
     Its rotation is the orientation error; its translation depends on where world has
     its origin, so use `cell.geometry.pose_error` for the error metrics.
     """
-    return Pose._trusted(reference.matrix @ _inv_matrix(measured.matrix))
+    return Pose.from_matrix_unchecked(reference.matrix @ _inv_matrix(measured.matrix))
 
 
 def steer_pose(reference: Pose, measured: Pose, reported: Pose) -> Pose:
     """S = V·R = B·L⁻¹·R (thesis eq. 4.12): the pose of P to command with gain 1."""
-    return Pose._trusted(reference.matrix @ _inv_matrix(measured.matrix) @ reported.matrix)
+    return Pose.from_matrix_unchecked(
+        reference.matrix @ _inv_matrix(measured.matrix) @ reported.matrix
+    )
 
 
 @dataclass(frozen=True)
@@ -196,7 +198,7 @@ def apply_correction(reported: Pose, correction: Correction) -> Pose:
     m = np.eye(4)
     m[:3, :3] = _exp_so3(np.asarray(correction.rotation_rad, dtype=float)) @ r[:3, :3]
     m[:3, 3] = r[:3, 3] + correction.translation_m
-    return Pose._trusted(m)
+    return Pose.from_matrix_unchecked(m)
 
 
 def check_gain(gain: float) -> float:
@@ -251,8 +253,8 @@ def compensation_step(
     # through a loop, products of transposes lose orthonormality exponentially.
     steer = apply_correction(reported, clamped)
     return Step(
-        error=Pose._trusted(v),
-        steer_unit_gain=Pose._trusted(s),
+        error=Pose.from_matrix_unchecked(v),
+        steer_unit_gain=Pose.from_matrix_unchecked(s),
         correction=clamped,
         steer=steer,
         position_saturated=position_saturated,

@@ -122,8 +122,13 @@ class Pose:
         self._rotation: Rotation | None = rotation
 
     @classmethod
-    def _trusted(cls, matrix: NDArray[np.float64]) -> Pose:
-        """Wrap a matrix known to be a valid transform (a product of valid ones)."""
+    def from_matrix_unchecked(cls, matrix: NDArray[np.float64]) -> Pose:
+        """Wrap a 4×4 float64 matrix known to be a rigid transform, without validation.
+
+        For hot paths whose matrix is a product of valid poses; anything from outside
+        (a file, a message, a user) goes through :meth:`from_matrix`. The matrix is not
+        copied, so the caller must not modify it afterwards.
+        """
         pose = cls.__new__(cls)
         pose._matrix = matrix
         pose._rotation = None
@@ -132,13 +137,13 @@ class Pose:
     # -- constructors -------------------------------------------------------------------
     @classmethod
     def identity(cls) -> Pose:
-        return cls._trusted(np.eye(4))
+        return cls.from_matrix_unchecked(np.eye(4))
 
     @classmethod
     def from_matrix(cls, matrix: ArrayLike, name: str = "transform") -> Pose:
         m = check_transform(matrix, name).copy()
         m[3] = (0.0, 0.0, 0.0, 1.0)
-        return cls._trusted(m)
+        return cls.from_matrix_unchecked(m)
 
     @classmethod
     def from_quat(
@@ -174,7 +179,7 @@ class Pose:
     def from_translation(cls, position: ArrayLike) -> Pose:
         m = np.eye(4)
         m[:3, 3] = check_position(position)
-        return cls._trusted(m)
+        return cls.from_matrix_unchecked(m)
 
     # -- views -----------------------------------------------------------------------
     @property
@@ -238,7 +243,7 @@ class Pose:
         """Composition: ``T_a_b @ T_b_c == T_a_c``."""
         if not isinstance(other, Pose):
             return NotImplemented
-        return Pose._trusted(self._matrix @ other._matrix)
+        return Pose.from_matrix_unchecked(self._matrix @ other._matrix)
 
     def inv(self) -> Pose:
         """``T_a_b.inv() == T_b_a`` (thesis eq. 3.24): Rᵀ and −Rᵀ·t."""
@@ -246,7 +251,7 @@ class Pose:
         rt = self._matrix[:3, :3].T
         m[:3, :3] = rt
         m[:3, 3] = -rt @ self._matrix[:3, 3]
-        return Pose._trusted(m)
+        return Pose.from_matrix_unchecked(m)
 
     def apply(self, points: ArrayLike) -> NDArray[np.float64]:
         """Map points of shape (3,) or (N, 3) from the child frame into the parent frame."""

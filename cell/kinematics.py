@@ -252,7 +252,7 @@ class SerialArm:
 
     def forward(self, joints_rad: ArrayLike) -> Pose:
         """T_base_flange for ABB axis angles in rad (limits are not checked)."""
-        return Pose._trusted(self.forward_matrix(_joints(joints_rad)))
+        return Pose.from_matrix_unchecked(self.forward_matrix(_joints(joints_rad)))
 
     def frames(self, joints_rad: ArrayLike) -> NDArray[np.float64]:
         """T_base_link_i for i = 0..6, shape (7, 4, 4); index 0 is the base, 6 the flange."""

@@ -189,7 +189,7 @@ def _reading(sample: TrackerSample) -> TrackerReading:
     if status is not TrackerStatus.OK:
         return TrackerReading(status, sample.t_s, sample.target)
     if sample.T_world_reflector is not None:
-        pose = Pose._trusted(matrix_of(sample.T_world_reflector))  # a unit quaternion's matrix
+        pose = Pose.from_matrix_unchecked(matrix_of(sample.T_world_reflector))
         return TrackerReading(status, sample.t_s, sample.target, pose, pose.position)
     position = np.asarray(sample.position_m, dtype=float)
     return TrackerReading(status, sample.t_s, sample.target, position_m=position)

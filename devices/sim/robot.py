@@ -228,12 +228,12 @@ class SimRobot:
     def reported_flange_pose(self) -> Pose:
         """T_base_flange as the controller reports it: nominal FK of the encoder angles."""
         if self._reported is None:
-            self._reported = Pose._trusted(self.nominal.forward_matrix(self._motor))
+            self._reported = Pose.from_matrix_unchecked(self.nominal.forward_matrix(self._motor))
         return self._reported
 
     def true_flange_pose(self) -> Pose:
         """Simulation truth: T_base_flange of the real arm. Never reported to the controller."""
-        return Pose._trusted(self._T_true.copy())
+        return Pose.from_matrix_unchecked(self._T_true.copy())
 
     # -- commands -----------------------------------------------------------------------
     def move_l(

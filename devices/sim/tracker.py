@@ -480,7 +480,9 @@ class SimTracker:
         m = np.eye(4)
         m[:3, :3] = T_world_reflector.rotation_matrix @ exp_rotation(rotation_error)
         m[:3, 3] = position
-        pose = Pose._trusted(m)  # a product of proper rotations; skip the 50 µs re-check
+        pose = Pose.from_matrix_unchecked(
+            m
+        )  # a product of proper rotations; skip the 50 µs re-check
         return TrackerReading(
             TrackerStatus.OK,
             t_s,

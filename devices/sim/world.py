@@ -313,7 +313,9 @@ class SimWorld:
                 turn = log_rotation(current[:3, :3] @ previous[:3, :3].T)
                 T[:3, :3] = exp_rotation(f * turn) @ previous[:3, :3]
                 velocity = (current[:3, 3] - previous[:3, 3]) / ROBOT_TICK_S
-            pose = Pose._trusted(T)  # a product of proper rotations; skip the 50 µs check
+            pose = Pose.from_matrix_unchecked(
+                T
+            )  # a product of proper rotations; skip the 50 µs check
             line_of_sight = self._line_of_sight.clear(T[:3, 3])
         reading = self.tracker.sample(
             t_sample,
@@ -394,10 +396,12 @@ class SimWorld:
         flange = self.end_effector.T_world_flange
         poses = {
             "robot/base": self.truth.T_world_base,
-            "robot/flange": Pose._trusted(flange.copy()),
+            "robot/flange": Pose.from_matrix_unchecked(flange.copy()),
         }
         for mount in ROBOT_MOUNTS:
-            poses[f"robot/{mount}"] = Pose._trusted(self.end_effector.mount_matrix(mount))
+            poses[f"robot/{mount}"] = Pose.from_matrix_unchecked(
+                self.end_effector.mount_matrix(mount)
+            )
         for module_id, module in self.modules.items():
             poses[f"module/{module_id}"] = module.T_world_capto
         if self.frame is not None:
@@ -405,10 +409,10 @@ class SimWorld:
             poses[f"frame/{self.frame.id}"] = self.frame.T_world_frame
         bushing = self.end_effector.bodies().get("bushing")
         if bushing is not None:
-            poses["drill/bushing"] = Pose._trusted(bushing)
+            poses["drill/bushing"] = Pose.from_matrix_unchecked(bushing)
         reflector = self._reflector_matrix()
         if reflector is not None:
-            poses["reflector"] = Pose._trusted(reflector)
+            poses["reflector"] = Pose.from_matrix_unchecked(reflector)
         return poses
 
     def _event(self, t: float, source: str, message: str) -> None:

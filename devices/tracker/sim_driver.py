@@ -146,7 +146,7 @@ class SimTrackerDriver:
         line_of_sight = True if T is None else self._line_of_sight.clear(T[:3, 3])
         reading = self.tracker.sample(
             self._index / self.rate_hz,  # the tracker's own clock since the session began
-            None if T is None else Pose._trusted(T),
+            None if T is None else Pose.from_matrix_unchecked(T),
             target=target,
             line_of_sight=line_of_sight,
         )

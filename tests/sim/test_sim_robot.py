@@ -55,7 +55,7 @@ def test_move_l_keeps_the_flange_on_the_line():
         robot.step()
         p = robot.reported_flange_pose().position - A.position
         worst = max(worst, float(np.linalg.norm(p - (p @ direction) * direction)))
-        setpoint = Pose._trusted(robot.nominal.forward_matrix(robot.setpoint_rad))
+        setpoint = Pose.from_matrix_unchecked(robot.nominal.forward_matrix(robot.setpoint_rad))
         progress = robot.motion.progress
         assert setpoint.isclose(interpolate_ab(progress), 1e-9, 1e-9)
     assert worst < 5e-6  # the servo lags along the path, not across it
