@@ -51,6 +51,12 @@ class TaskReport(_Report):
     iterations: int | None = Field(None, ge=0, description="compensation steps taken")
     residual: Residual | None = Field(None, description="the last measured errors")
     truth_residual: Residual | None = Field(None, description="simulation: the true errors")
+    truth_loop_residual: Residual | None = Field(
+        None,
+        description="simulation: the true errors of the point the loop steered, through the "
+        "controller's own T_reflector_P (the tracker and the loop, without the errors of the "
+        "relations the chain assumes)",
+    )
     truth_hole_position_error_m: float | None = Field(
         None, ge=0.0, description="simulation: drilled hole against the planned one"
     )

@@ -6,6 +6,10 @@ hexapod run (and the drilling run; tests/dashboard_sequence.py), opens the viewe
 Chromium on localhost and saves what it shows. The DevTools protocol goes over
 ``--remote-debugging-pipe`` (file descriptors 3 and 4), so nothing but Debian's
 ``chromium`` is needed.
+
+``python tests/dashboard_screenshot.py docs/dashboard.png --rrd runs/<run>/recording.rrd``
+instead replays a real run's recording (``cell execute tasks/hexapod.xml --yes`` saves one)
+with ``rerun --serve-web`` on localhost and screenshots that.
 """
 
 from __future__ import annotations
@@ -235,6 +239,46 @@ def record_and_screenshot(
     return image
 
 
+def screenshot_recording(
+    rrd: Path, out: Path, *, grpc_port: int, web_port: int, size: tuple[int, int] = (1600, 900)
+) -> bytes:
+    """Replay a saved recording with ``rerun --serve-web`` on localhost and screenshot it."""
+    rerun = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
+    if rerun is None:
+        raise RuntimeError("no rerun viewer next to this Python: pip install rerun-sdk")
+    viewer = subprocess.Popen(
+        [
+            rerun,
+            "--serve-web",
+            "--bind",
+            "127.0.0.1",
+            "--port",
+            str(grpc_port),
+            "--web-viewer-port",
+            str(web_port),
+            str(rrd),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        time.sleep(3.0)  # the viewer's HTTP and gRPC servers come up
+        if viewer.poll() is not None:
+            raise RuntimeError(f"rerun --serve-web {rrd} exited with {viewer.returncode}")
+        browser = Browser(*size)
+        try:
+            url = f"http://127.0.0.1:{web_port}/?url=rerun%2Bhttp://127.0.0.1:{grpc_port}/proxy"
+            browser.open(url)
+            image = wait_for_screenshot(browser, shows_the_cell, timeout_s=120.0)
+        finally:
+            browser.close()
+    finally:
+        viewer.terminate()
+        viewer.wait(20)
+    out.write_bytes(image)
+    return image
+
+
 def shows_the_cell(png: bytes) -> bool:
     """Whether the viewer has drawn the scene: the tracker beam's green among many colours."""
     import cv2
@@ -252,7 +296,11 @@ def shows_the_cell(png: bytes) -> bool:
 def main() -> None:
     out = Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "docs" / "dashboard.png"
     drilling = "--drilling" in sys.argv[2:]
-    image = record_and_screenshot(out, grpc_port=19876, web_port=19090, drilling=drilling)
+    if "--rrd" in sys.argv[2:]:
+        rrd = Path(sys.argv[sys.argv.index("--rrd") + 1])
+        image = screenshot_recording(rrd, out, grpc_port=19876, web_port=19090)
+    else:
+        image = record_and_screenshot(out, grpc_port=19876, web_port=19090, drilling=drilling)
     print(f"{out}: {len(image)} bytes, scene drawn: {shows_the_cell(image)}")
 
 

@@ -276,7 +276,8 @@ def test_journal_is_consistent_after_kill_9(tmp_path: Path, events: int) -> None
     rest = writer.stdout.read()  # through the same buffer readline() filled
     writer.stdout.close()
     assert writer.wait(timeout=30) == -signal.SIGKILL
-    printed += [line.split() for line in rest.splitlines()]
+    # only whole lines: a line the kill cut short reports nothing
+    printed += [line.split() for line in rest.splitlines(keepends=True) if line.endswith("\n")]
 
     run_id = printed[0][1]
     with Store.open(tmp_path / "runs") as store:

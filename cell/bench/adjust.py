@@ -9,7 +9,11 @@ and the adjust is measured:
 - the adjust's wall time, approach included;
 - the last measured ε_p and ε_r (the loop's own view, within a_p and a_r when it converged);
 - the true ε_p and ε_r of the module's capto (simulation ground truth, which the controller
-  never sees), against the tracker's own uncertainty at that range;
+  never sees);
+- the true ε_p and ε_r of the point the loop steered: the true reflector through the
+  controller's own T_reflector_P. That is what the tracker and the loop leave, without the
+  errors of the relations the chain assumes (the adapter, eq. 6.19 at docking), and is held
+  against the tracker's own uncertainty at that range;
 - the controller's own time per iteration: frames and law (compute), and that plus the
   journal's commit and the event's publication (total); no motion, settling or window.
 
@@ -61,6 +65,8 @@ class AdjustRun:
     eps_r_rad: float | None = None
     true_p_m: float | None = None
     true_r_rad: float | None = None
+    loop_p_m: float | None = None
+    loop_r_rad: float | None = None
     lever_m: float | None = None
     compute_s: list[float] = field(default_factory=list)
     total_s: list[float] = field(default_factory=list)
@@ -112,6 +118,9 @@ def one_run(
         if adjust.truth_residual is not None:
             run.true_p_m = adjust.truth_residual.position_m
             run.true_r_rad = adjust.truth_residual.rotation_rad
+        if adjust.truth_loop_residual is not None:
+            run.loop_p_m = adjust.truth_loop_residual.position_m
+            run.loop_r_rad = adjust.truth_loop_residual.rotation_rad
         chain = result.context.relations.chain("capto", "c2")
         run.lever_m = float(np.linalg.norm(chain.T_reflector_P.position))
         run.compute_s, run.total_s = result.context.timings.of(adjust.index)
@@ -221,6 +230,8 @@ def rows(series: Series) -> list[tuple[str, str, tuple[float, float, float]]]:
         ("measured ε_r", "µrad", _stats(of("eps_r_rad", 1e6))),
         ("true ε_p (simulation truth)", "µm", _stats(of("true_p_m", 1e6))),
         ("true ε_r (simulation truth)", "µrad", _stats(of("true_r_rad", 1e6))),
+        ("true ε_p of the steered point", "µm", _stats(of("loop_p_m", 1e6))),
+        ("true ε_r of the steered point", "µrad", _stats(of("loop_r_rad", 1e6))),
         ("controller / iteration: frames + law", "ms", _stats(compute)),
         ("controller / iteration: + journal + event", "ms", _stats(total)),
     ]
@@ -254,6 +265,18 @@ def print_tables(series: list[Series], console: Console | None = None) -> None:
             f"µm and ±{TRACKER_ROTATION_2SIGMA_RAD * 1e6:.0f} µrad",
             markup=False,
         )
+        for one in series:
+            loop = [
+                (r.loop_p_m, r.loop_r_rad)
+                for r in one.runs
+                if r.loop_p_m is not None and r.loop_r_rad is not None
+            ]
+            inside = sum(p <= bound_p and r <= TRACKER_ROTATION_2SIGMA_RAD for p, r in loop)
+            console.print(
+                f"{one.name}: the steered point is within that uncertainty in {inside} of "
+                f"{len(loop)} runs",
+                markup=False,
+            )
     if len(series) == 2:
         base, other = rows(series[0]), rows(series[1])
         for (name, unit, a), (_, _, b) in zip(base, other, strict=True):

@@ -244,14 +244,18 @@ class ControllerContext:
         )
 
     # -- simulation truth -------------------------------------------------------------------
-    def truth_residual(self, reference: Pose, body: str) -> Residual | None:
-        """Simulation only: the true errors of ``body`` against ``reference``."""
+    def truth_residual(
+        self, reference: Pose, body: str, offset: Pose | None = None
+    ) -> Residual | None:
+        """Simulation only: the true errors of ``body`` (times ``offset``) against ``reference``."""
         if self.truth is None:
             return None
         try:
             true_pose = self.truth.pose(body)
         except Exception:  # truth only labels the report; it never stops a run
             return None
+        if offset is not None:
+            true_pose = true_pose @ offset
         error = pose_error(reference, true_pose)
         if not (math.isfinite(error.position_m) and math.isfinite(error.rotation_rad)):
             return None

@@ -355,7 +355,13 @@ def _task_report(record: TaskRecord) -> TaskReport:
         "duration_s": duration,
         "error": record.error,
     }
-    for name in ("iterations", "residual", "truth_residual", "truth_hole_position_error_m"):
+    for name in (
+        "iterations",
+        "residual",
+        "truth_residual",
+        "truth_loop_residual",
+        "truth_hole_position_error_m",
+    ):
         if name in result:
             fields[name] = result[name]
     fields["saved"] = result.get("saved", [])

@@ -86,6 +86,7 @@ class TaskHandler(ABC, Generic[T]):
         self.iterations: int | None = None
         self.residual: Residual | None = None
         self.truth_residual: Residual | None = None
+        self.truth_loop_residual: Residual | None = None
         self.truth_hole_position_error_m: float | None = None
         self.saved: list[str] = []
         self._context: TaskContext | None = None
@@ -179,6 +180,7 @@ class TaskHandler(ABC, Generic[T]):
             iterations=self.iterations,
             residual=self.residual,
             truth_residual=self.truth_residual,
+            truth_loop_residual=self.truth_loop_residual,
             truth_hole_position_error_m=self.truth_hole_position_error_m,
             saved=list(self.saved),
             error=self.error,

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from cell.report import read_report
+from cell.report import RunReport, read_report
 from cell.store import Store
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -63,9 +63,39 @@ def test_a_fresh_clone_runs_the_hexapod_file_on_a_simulated_cell_it_starts(
             assert task.residual.position_m <= A_P
             assert task.residual.rotation_rad <= A_R
             assert task.truth_residual is not None
-    recording = tmp_path / "runs" / report.run_id / "recording.rrd"
-    if (ROOT / "cell" / "dashboard").is_dir():
-        assert recording.stat().st_size > 0
+            assert task.truth_loop_residual is not None
+    _the_recording_shows_the_report(tmp_path / "runs", report)
+
+
+def _the_recording_shows_the_report(runs: Path, report: RunReport) -> None:
+    """The run's recording.rrd, read back: the scene, ε per iteration as journalled, whose
+    last values per task are the report's residuals, and every task in the log in order."""
+    from dashboard_rrd import read_rrd
+
+    from cell.dashboard import scene, series
+
+    rrd = read_rrd(runs / report.run_id / "recording.rrd")
+    expected = {scene.TRACKER, scene.BEAM, scene.LINKS, scene.FLANGE, scene.REFLECTOR}
+    expected |= {f"{scene.COMPENSATION}/{name}" for name in ("B", "L", "R", "S")}
+    expected |= {"/world/modules/hexapod-1/body", "/world/modules/hexapod-1/probed"}
+    expected |= {"/world/modules/hexapod-1/reference", "/log/tasks", "/status"}
+    assert expected <= rrd.paths, sorted(expected - rrd.paths)
+    with Store.open(runs) as store:
+        journal = store.iterations(report.run_id)
+    eps_p = [row[0] for row in rrd.series(series.EPS_P)]
+    eps_r = [row[0] for row in rrd.series(series.EPS_R)]
+    assert eps_p == pytest.approx([i.eps_p_m * 1e6 for i in journal], rel=1e-9)
+    assert eps_r == pytest.approx([i.eps_r_rad * 1e6 for i in journal], rel=1e-9)
+    compensated = [t for t in report.tasks if t.residual is not None]
+    assert [t.type for t in compensated] == ["dock", "adjust"]
+    for task in compensated:
+        last = [i for i in journal if i.task_index == task.index][-1]
+        assert last.eps_p_m == task.residual.position_m
+        assert last.eps_r_rad == task.residual.rotation_rad
+    texts = rrd.texts("/log/tasks")
+    started = [t.split()[1] for t in texts if t.startswith("▶")]
+    finished = [t.split()[1] for t in texts if t.startswith("✓")]
+    assert started == finished == [t.id for t in report.tasks]
 
 
 @pytest.fixture(scope="module")

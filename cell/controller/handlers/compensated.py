@@ -23,7 +23,9 @@ def compensated(
     """Close P onto ``reference`` through the tracker; the handler's report gets the figures.
 
     ``iterations`` are the corrections commanded, ``residual`` the last measured ε_p and
-    ε_r, and in simulation ``truth_residual`` the true error of the body ``truth`` then.
+    ε_r, and in simulation ``truth_residual`` the true error of the body ``truth`` then, and
+    ``truth_loop_residual`` that of the true reflector through the chain's T_reflector_P: what
+    the tracker and the loop leave, apart from the errors of the relations the chain assumes.
     ``via`` makes the approach arrive along P's axis (`CompensatedMotion.approach`).
     Raises `LoopError` (after setting the figures) when the loop ends without converging.
     """
@@ -53,3 +55,6 @@ def compensated(
             handler.feedback_message = last.reason
             if truth is not None:
                 handler.truth_residual = ctx.truth_residual(reference, truth)
+                handler.truth_loop_residual = ctx.truth_residual(
+                    reference, "reflector", chain.T_reflector_P
+                )
