@@ -4,8 +4,13 @@ from __future__ import annotations
 
 import select
 import sys
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, Protocol, TextIO
+
+POLL_S = 0.2
+"""How often a waiting prompt looks whether the run was aborted, s."""
 
 
 @dataclass(frozen=True)
@@ -47,6 +52,8 @@ class TerminalOperator:
     def __init__(self, stdin: TextIO | None = None, out: TextIO | None = None) -> None:
         self._in = stdin or sys.stdin
         self._out = out or sys.stdout
+        self.interrupted: Callable[[], bool] = lambda: False
+        """Polled while waiting: the run was aborted meanwhile (Ctrl-C), so stop asking."""
 
     def acknowledge(self, text: str, timeout_s: float | None = None) -> Acknowledgement:
         if not self._in.isatty():
@@ -56,10 +63,17 @@ class TerminalOperator:
             )
         print(f"\noperator: {text}", file=self._out)
         print("  [Enter] done, [a Enter] abort the run: ", end="", file=self._out, flush=True)
-        if timeout_s is not None:
-            ready, _, _ = select.select([self._in], [], [], timeout_s)
-            if not ready:
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while True:
+            if self.interrupted():
+                print(file=self._out, flush=True)
+                return Acknowledgement(False, "operator", "the run was aborted (Ctrl-C)")
+            wait_s = POLL_S if deadline is None else min(POLL_S, deadline - time.monotonic())
+            if wait_s <= 0:
                 return Acknowledgement(False, "operator", f"no answer within {timeout_s:g} s")
+            ready, _, _ = select.select([self._in], [], [], wait_s)
+            if ready:
+                break
         answer = self._in.readline().strip().lower()
         if answer in ("a", "abort"):
             return Acknowledgement(False, "operator", "the operator aborted")

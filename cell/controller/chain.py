@@ -94,10 +94,12 @@ class Relations:
         return sorted(self._used.values(), key=lambda s: s.id)
 
     def _calibration(self, name: str) -> SavedPose | None:
-        saved = self.store.latest_calibration(name)
-        if saved is not None:
-            self._used[saved.id] = saved
-        return saved
+        return self.store.latest_calibration(name)
+
+    def _saved(self, name: str, saved: SavedPose) -> Relation:
+        """A calibration the run relies on (the report lists it)."""
+        self._used[saved.id] = saved
+        return Relation(name, saved.pose, _calibration_source(saved), (saved,))
 
     def _nominal(self, name: str) -> PoseModel | None:
         cell = self.cell
@@ -117,7 +119,7 @@ class Relations:
         """A relation by name: calibrated, else the task file's offset, else nominal."""
         saved = self._calibration(name)
         if saved is not None:
-            return Relation(name, saved.pose, _calibration_source(saved), (saved,))
+            return self._saved(name, saved)
         offset = self.references.offset(name)
         if offset is not None:
             return Relation(name, offset.pose.to_pose(), f"task file line {offset.sourceline}")
@@ -146,7 +148,7 @@ class Relations:
         _check_mount(mount)
         saved = self._calibration("T_flange_reflector")
         if saved is not None and saved.detail.get("mount", "c2") == mount:
-            return Relation("T_flange_reflector", saved.pose, _calibration_source(saved), (saved,))
+            return self._saved("T_flange_reflector", saved)
         return _compose(
             "T_flange_reflector", self.get(f"T_flange_{mount}"), self.get("T_capto_reflector")
         )
@@ -161,7 +163,7 @@ class Relations:
         name = reflector_capto_name(mount)
         saved = self._calibration(name)
         if saved is not None:
-            return Relation(name, saved.pose, _calibration_source(saved), (saved,))
+            return self._saved(name, saved)
         return _compose(
             name,
             self.flange_reflector(mount),
@@ -175,7 +177,7 @@ class Relations:
         _check_mount(mount)
         saved = self._calibration("T_reflector_bushing")
         if saved is not None and saved.detail.get("mount", "c2") == mount:
-            return Relation("T_reflector_bushing", saved.pose, _calibration_source(saved), (saved,))
+            return self._saved("T_reflector_bushing", saved)
         return _compose(
             "T_reflector_bushing", self.reflector_capto(mount), self.get("T_capto_bushing")
         )

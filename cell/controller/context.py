@@ -70,7 +70,8 @@ class PlantState:
     """What the controller knows of the cell's state, from the tasks it ran."""
 
     reflector_on: str | None = "c2"
-    tool: Literal["drill"] | None = None
+    tool: Literal["unknown", "none", "drill"] = "unknown"
+    """"unknown" until a message mounts or removes the tool (the operator may have left one)."""
     docked: str | None = None
     unlocked: set[str] = field(default_factory=set)
 

@@ -16,10 +16,12 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Any
 
+from cell.clients import DeviceError
 from cell.controller.chain import Relations
 from cell.controller.context import ControllerContext, ControllerSettings, PlantState
 from cell.controller.errors import ControllerError
 from cell.controller.events import Events
+from cell.controller.handlers.base import ControllerHandler
 from cell.controller.watchdog import Watchdog
 from cell.geometry import Pose
 from cell.pose_model import PoseModel
@@ -42,7 +44,7 @@ if TYPE_CHECKING:
     from pathlib import Path
 
     from cell.celldesc import CellDescription
-    from cell.clients import CellClients, DeviceError
+    from cell.clients import CellClients
     from cell.controller.clock import Clock
     from cell.operator import Operator
     from cell.simtruth import TruthMonitor
@@ -106,6 +108,33 @@ class Executor:
         self.resumed: str | None = None
         self._new_run_id: str | None = None
         watchdog.on_fault(self._outside_fault)
+
+    def rebuild_simulation(self) -> list[str]:
+        """On a simulated cell new to this run, carry out again the instructions of the
+        tasks before the first (the reflector's mount, the tool); what was done, per line.
+
+        Raises `SetupError` when the earlier tasks left a module docked: a new cell cannot
+        be put back into that.
+        """
+        from cell.controller.handlers.message import apply_action
+
+        if self.context.plant.docked is not None:
+            raise SetupError(
+                f"the run stopped with {self.context.plant.docked} docked, which the "
+                "simulated cell started here cannot rebuild: resume against the cell that "
+                "ran it (--connect its router)"
+            )
+        done = []
+        for task in self.sequence.tasks[: self.first]:
+            if isinstance(task, MessageTask):
+                for action in task.simulate:
+                    try:
+                        self.context.simulate(action)
+                        apply_action(self.context, action)
+                    except DeviceError as exc:
+                        raise SetupError(f"{task.label} could not be done again: {exc}") from exc
+                    done.append(f"{task.label}: {action.action} {action.body or action.tool}")
+        return done
 
     def _outside_fault(self, error: DeviceError) -> None:
         if self.context.run_id:
@@ -203,8 +232,13 @@ class Executor:
                 TaskStatus.ABORTED if self.watchdog.aborted else TaskStatus.FAILED,
                 self.watchdog.reason(),
             )
-        else:
-            handler.run(self._should_stop)
+        elif isinstance(handler, ControllerHandler):
+            handler.run(self._should_stop)  # a fault reaches it through ctx.check()
+        else:  # a plug-in's handler: every outside fault stops it between ticks
+            handler.run(
+                self.watchdog.reason,
+                lambda: TaskStatus.ABORTED if self.watchdog.aborted else TaskStatus.FAILED,
+            )
         report = handler.report()
         status = handler.status.value
         code = getattr(handler, "error_code", None) or (
@@ -389,9 +423,9 @@ def _plant_after(sequence: TaskSequence, first: int) -> PlantState:
                 if action.action == "mount-reflector":
                     plant.reflector_on = action.body
                 elif action.action == "mount-tool":
-                    plant.tool = action.tool
+                    plant.tool = "drill"
                 else:
-                    plant.tool = None
+                    plant.tool = "none"
         elif isinstance(task, DockTask):
             plant.docked = task.module
         elif isinstance(task, UnlockTask):

@@ -54,6 +54,7 @@ def measure_reflector(
     tracker, settings = context.clients.tracker, context.settings
     breaks, paused_s = 0, 0.0
     context.sleep(settle_s)
+    _wait_while_acquiring(context, task_index)
     while True:
         context.check()
         try:
@@ -91,6 +92,22 @@ def measure_reflector(
         _wait_for_beam(context, task_index, broken)
         context.sleep(settle_s)
         paused_s += context.clock.now() - started
+
+
+def _wait_while_acquiring(context: ControllerContext, task_index: int) -> None:
+    """A tracker still locking onto a reflector just mounted is waited for, not a fault."""
+    tracker = context.clients.tracker
+    sample = tracker.latest()
+    if sample is None or sample.status != "acquiring":
+        return
+    timeout_s = context.settings.reacquire_timeout_s
+    context.note(
+        f"the tracker is acquiring the reflector; waiting up to {timeout_s:g} s", task_index
+    )
+    try:
+        tracker.wait_ok(timeout_s)
+    except (BeamBroken, DeviceDeadline):
+        return  # the window below fails with the tracker's reason, as a fault
 
 
 def _wait_for_beam(context: ControllerContext, task_index: int, broken: str) -> None:

@@ -87,6 +87,7 @@ def start_recording(
     from cell.dashboard import RecorderError, start_recorder
 
     save = None if options.off else (options.save or run_dir / RECORDING_NAME)
+    recorder = None
     try:
         recorder = start_recorder(
             endpoints,
@@ -99,6 +100,9 @@ def start_recording(
         )
         recorder.wait_ready(READY_TIMEOUT_S, bus=bus)  # our bus sees it: no event is missed
     except (RecorderError, OSError) as exc:
+        if recorder is not None and recorder.running:  # none runs behind "no recording"
+            recorder.process.kill()
+            recorder.process.wait()
         return None, f"warning: no recording, the recorder did not start: {exc}"
     viewers = [v for v, on in (("web viewer", options.serve), ("viewer", options.spawn)) if on]
     where = f"recording to {save}" if save else "not saving the recording"

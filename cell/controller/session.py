@@ -156,7 +156,20 @@ def _inputs(options: ExecuteOptions) -> tuple[CellDescription, RecordingOptions]
         raise InvalidInput([str(exc)]) from exc
     if not options.file.exists():
         raise InvalidInput([f"{options.file}: no such task file"])
+    if options.report is not None:
+        _check_writable(options.report)
     return cell, recording
+
+
+def _check_writable(report: Path) -> None:
+    """``--report PATH`` must be writable before anything moves, not after the run."""
+    if report.is_dir():
+        raise InvalidInput([f"--report {report}: is a folder; give a file path"])
+    folder = next((p for p in (report.parent, *report.parent.parents) if p.exists()), Path("."))
+    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+        raise InvalidInput([f"--report {report}: cannot write in {folder}; give a writable path"])
+    if report.exists() and not os.access(report, os.W_OK):
+        raise InvalidInput([f"--report {report}: the file is read-only; give another path"])
 
 
 def _error(line: str) -> None:
@@ -255,8 +268,15 @@ def _run(
         settings=options.settings,
     )
     watchdog = executor.watchdog
+    from cell.operator import TerminalOperator
+
+    if isinstance(operator, TerminalOperator):  # Ctrl-C also ends a prompt that waits
+        operator.interrupted = watchdog.interrupt.is_set
     try:
         executor.prepare(options.resume)
+        if options.resume is not None and connected.started_here and executor.first > 0:
+            for line in executor.rebuild_simulation():
+                console.print(f"new simulated cell, done again: {line}", markup=False)
     except SetupError as exc:
         raise InvalidInput([str(exc)]) from exc
     run_dir = store.run_dir(executor.run_id)
@@ -280,9 +300,13 @@ def _run(
     progress.summary(result.report)
     console.print(f"report: {result.report_path}", markup=False, soft_wrap=True)
     if options.report is not None:
-        options.report.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(result.report_path, options.report)
-        console.print(f"report copied to {options.report}", markup=False, soft_wrap=True)
+        try:
+            options.report.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(result.report_path, options.report)
+        except OSError as exc:  # the run and its own report stand; only the copy failed
+            _error(f"--report {options.report}: the copy failed: {exc}")
+        else:
+            console.print(f"report copied to {options.report}", markup=False, soft_wrap=True)
     return EXIT_COMPLETED if result.report.status == "completed" else EXIT_FAILED
 
 

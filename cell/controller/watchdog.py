@@ -29,6 +29,7 @@ class Watchdog:
         self.interrupt = threading.Event()
         self._lock = threading.Lock()
         self._fault: DeviceError | None = None
+        self._estop: EStopActive | None = None
         self._abort: str | None = None
         self._listeners: list[Callable[[DeviceError], None]] = []
 
@@ -40,15 +41,17 @@ class Watchdog:
         """A device vanished, stalled or the e-stop is active: stop, and remember why."""
         with self._lock:
             first = self._fault is None
-            if first:
-                self._fault = error
+            if first or (isinstance(error, EStopActive) and self._estop is None):
+                self._fault = error  # the e-stop outranks the stall it often follows
+            if isinstance(error, EStopActive) and self._estop is None:
+                self._estop = error
+        if first:
+            self._stop(f"{error}")  # before the journal's commit
         for listener in self._listeners:
             try:
                 listener(error)
             except Exception:
                 log.exception("fault listener failed for %s", error)
-        if first:
-            self._stop(f"{error}")
 
     def abort(self, reason: str) -> None:
         """The operator stops the run (Ctrl-C)."""
@@ -68,7 +71,7 @@ class Watchdog:
 
     @property
     def fault(self) -> DeviceError | None:
-        """The first device fault reported from outside the task."""
+        """The device fault reported from outside the task: the first, or the e-stop."""
         return self._fault
 
     @property

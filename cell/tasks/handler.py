@@ -158,12 +158,17 @@ class TaskHandler(ABC, Generic[T]):
             self.status = TaskStatus.FAILED
             self.error = f"{self.error + '; ' if self.error else ''}stopping failed: {exc}"
 
-    def run(self, should_stop: Callable[[], str | None] = lambda: None) -> TaskStatus:
-        """Tick until done; ``should_stop`` returns a reason to abort, checked between ticks."""
+    def run(
+        self,
+        should_stop: Callable[[], str | None] = lambda: None,
+        stopped_as: Callable[[], TaskStatus] = lambda: TaskStatus.ABORTED,
+    ) -> TaskStatus:
+        """Tick until done; ``should_stop`` returns a reason to stop, checked between ticks,
+        and the task then ends as ``stopped_as()`` says (ABORTED unless told)."""
         while not self.tick().done:
             reason = should_stop()
             if reason is not None:
-                self.stop(TaskStatus.ABORTED, reason)
+                self.stop(stopped_as(), reason)
         return self.status
 
     # -- report ------------------------------------------------------------------------

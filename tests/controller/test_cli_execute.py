@@ -162,6 +162,11 @@ def test_bad_options_and_missing_files_exit_2(tmp_path: Path) -> None:
     wrong = cell("execute", str(path), "--cell", str(cell_file), cwd=tmp_path, sim=False)
     assert wrong.returncode == 2
     assert "cell.toml" in wrong.stderr
+    (tmp_path / "out").mkdir()
+    folder = cell("execute", str(path), "--yes", "--report", "out", cwd=tmp_path, sim=False)
+    assert folder.returncode == 2
+    assert "--report out: is a folder; give a file path" in folder.stderr
+    assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").glob("*/report.json"))
 
 
 def test_a_device_lost_mid_run_fails_it_stops_the_robot_and_resume_finishes(

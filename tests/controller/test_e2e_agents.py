@@ -64,6 +64,8 @@ def test_a_fresh_clone_runs_the_hexapod_file_on_a_simulated_cell_it_starts(
             assert task.residual.rotation_rad <= A_R
             assert task.truth_residual is not None
             assert task.truth_loop_residual is not None
+    with Store.open(tmp_path / "runs") as store:  # the tracker re-locking is waited for
+        assert store.faults(report.run_id) == []
     _the_recording_shows_the_report(tmp_path / "runs", report)
 
 

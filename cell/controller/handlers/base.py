@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from abc import abstractmethod
 from collections.abc import Iterator
 from typing import TypeVar, cast
@@ -14,6 +15,7 @@ from cell.tasks.handler import TaskContext, TaskHandler, TaskStatus
 from cell.tasks.model import TaskModel
 
 T = TypeVar("T", bound=TaskModel)
+log = logging.getLogger(__name__)
 
 
 class ControllerHandler(TaskHandler[T]):
@@ -60,6 +62,11 @@ class ControllerHandler(TaskHandler[T]):
             return TaskStatus.COMPLETED
         except (DeviceError, ControllerError) as exc:
             return self._stopped_by(exc)
+        except Exception as exc:  # a defect, not the cell: its traceback goes to the log
+            log.exception("%s: internal error", self.task.label)
+            self.error = f"internal error: {type(exc).__name__}: {exc} (traceback in the log)"
+            self.error_code = "internal"
+            return TaskStatus.FAILED
         return TaskStatus.RUNNING
 
     def _stopped_by(self, exc: DeviceError | ControllerError) -> TaskStatus:
@@ -86,6 +93,19 @@ class ControllerHandler(TaskHandler[T]):
                 self.ctx.clients.robot.stop()
             except DeviceError as exc:  # a lost robot: its own controller stops it
                 self.ctx.note(f"could not stop the robot: {exc}", self.index, level="warning")
+            self._close_steps()
+
+    def _close_steps(self) -> None:
+        """Run the ``finally`` clauses of steps stopped between ticks (soft servo off, the
+        loop's last figures)."""
+        if self._steps is None:
+            return
+        close = getattr(self._steps, "close", None)
+        try:
+            if close is not None:
+                close()
+        except Exception as exc:
+            self.ctx.note(f"cleanup after the stop failed: {exc}", self.index, level="warning")
 
     def make_safe(self) -> None:
         """Task-specific safe state on failure (e.g. drill feed and spindle off)."""

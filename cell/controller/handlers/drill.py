@@ -87,8 +87,12 @@ class DrillHandler(ControllerHandler[DrillTask]):
     def steps(self) -> Iterator[None]:
         task, ctx = self.task, self.ctx
         plc, settings = ctx.clients.plc, ctx.settings
-        if ctx.plant.tool != "drill" and ctx.plant.tool is not None:
-            raise ControllerError(f"{task.label} needs the drill in the chuck", code="tool")
+        if ctx.plant.tool == "none":
+            raise ControllerError(
+                f"{task.label} needs the drill in the chuck, but a message removed it: mount "
+                "it with a message before this task",
+                code="tool",
+            )
         T_world_hole = self.hole_pose()
         chain = ctx.chain("bushing", task.label)
         standoff = T_world_hole @ Pose.from_translation([0.0, 0.0, -task.standoff_m])

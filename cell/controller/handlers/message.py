@@ -29,29 +29,35 @@ class ControllerMessageHandler(MessageHandler):
             self.error = f"the simulated cell could not carry out the instruction: {exc}"
             return TaskStatus.FAILED
         if status is TaskStatus.COMPLETED:
-            for action in self.task.simulate:
-                self._apply(action)
+            try:
+                for action in self.task.simulate:
+                    apply_action(cast(ControllerContext, self.context), action)
+            except DeviceError as exc:  # e.g. the robot refused the drill's tool load
+                cast(ControllerContext, self.context).fault(exc, self.index)
+                self.error = f"after the instruction: {exc}"
+                return TaskStatus.FAILED
         return status
 
-    def _apply(self, action: SimAction) -> None:
-        context = cast(ControllerContext, self.context)
-        plant = context.plant
-        if action.action == "mount-reflector":
-            plant.reflector_on = action.body
-        elif action.action == "mount-tool":
-            plant.tool = action.tool
-            drill = context.relations.cell.drill
-            parts = [
-                context.relations.find(name)
-                for name in ("T_flange_chuck", "T_chuck_capto", "T_capto_bushing")
-            ]
-            T_flange_bushing = Pose.identity()
-            for part in parts:
-                if part is None:
-                    return  # no tool frame known; the robot keeps its flange as the tool
-                T_flange_bushing = T_flange_bushing @ part.pose
-            mass_kg = drill.mass_kg if drill is not None else 0.0
-            context.clients.robot.set_tool("drill", T_flange_bushing, mass_kg=mass_kg)
-        else:
-            plant.tool = None
-            context.clients.robot.set_tool("tool0", Pose.identity(), mass_kg=0.0)
+
+def apply_action(context: ControllerContext, action: SimAction) -> None:
+    """What an instruction leaves behind: the plant state, and the drill's tool load."""
+    plant = context.plant
+    if action.action == "mount-reflector":
+        plant.reflector_on = action.body
+    elif action.action == "mount-tool":
+        plant.tool = "drill"
+        drill = context.relations.cell.drill
+        parts = [
+            context.relations.find(name)
+            for name in ("T_flange_chuck", "T_chuck_capto", "T_capto_bushing")
+        ]
+        T_flange_bushing = Pose.identity()
+        for part in parts:
+            if part is None:
+                return  # no tool frame known; the robot keeps its flange as the tool
+            T_flange_bushing = T_flange_bushing @ part.pose
+        mass_kg = drill.mass_kg if drill is not None else 0.0
+        context.clients.robot.set_tool("drill", T_flange_bushing, mass_kg=mass_kg)
+    else:
+        plant.tool = "none"
+        context.clients.robot.set_tool("tool0", Pose.identity(), mass_kg=0.0)
