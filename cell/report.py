@@ -130,6 +130,7 @@ def write_report(report: RunReport, runs_dir: str | Path) -> Path:
             out.write(text + "\n")
             out.flush()
             os.fsync(out.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp makes it 0600; a report is for everyone who may read runs/
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

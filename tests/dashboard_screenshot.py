@@ -19,12 +19,13 @@ import json
 import os
 import select
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -260,6 +261,7 @@ def screenshot_recording(
         ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        start_new_session=True,  # the rerun script starts the viewer binary as a child
     )
     try:
         time.sleep(3.0)  # the viewer's HTTP and gRPC servers come up
@@ -273,7 +275,8 @@ def screenshot_recording(
         finally:
             browser.close()
     finally:
-        viewer.terminate()
+        with suppress(ProcessLookupError):
+            os.killpg(viewer.pid, signal.SIGTERM)
         viewer.wait(20)
     out.write_bytes(image)
     return image

@@ -68,6 +68,16 @@ def test_the_timeline_follows_tasks_and_highlights_the_current_one() -> None:
     )
     assert timeline.current is None
     assert "**" not in timeline.status_markdown().split("\n", 1)[1]
+    assert "| ✓ | adjust | adjust | hexapod-1 | 2.5 s, 2 it., ε_p 42.0 µm" in (
+        timeline.status_markdown()
+    )
+    # with the controller's count of corrections, the page says what the report says
+    timeline.on_event(
+        p.TaskFinished(t_s=3, run_id="r", task_id="adjust", duration_s=2.5, iterations=1)
+    )
+    assert "| ✓ | adjust | adjust | hexapod-1 | 2.5 s, 1 correction, ε_p 42.0 µm" in (
+        timeline.status_markdown()
+    )
 
 
 def test_the_timeline_reports_failures_faults_and_the_estop() -> None:

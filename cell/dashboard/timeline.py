@@ -36,6 +36,7 @@ class TaskRow:
     status: Literal["pending", "running", "done", "failed"] = "pending"
     duration_s: float | None = None
     iterations: int = 0
+    corrections: int | None = None
     eps_p_m: float | None = None
     eps_r_rad: float | None = None
     failure: str = ""
@@ -84,6 +85,7 @@ class RunTimeline:
             case p.TaskFinished():
                 row = self._row(event.task_id)
                 row.status, row.duration_s = "done", event.duration_s
+                row.corrections = event.iterations  # as the report counts: moves commanded
                 if self.current == event.task_id:
                     self.current = None
                 text = f"✓ {event.task_id} finished in {event.duration_s:.1f} s"
@@ -219,7 +221,10 @@ class RunTimeline:
             result = "running"
         elif row.status == "done":
             result = f"{row.duration_s or 0.0:.1f} s"
-            if row.iterations:
+            if row.corrections is not None:
+                plural = "" if row.corrections == 1 else "s"
+                result += f", {row.corrections} correction{plural}, {self._residual(row)}"
+            elif row.iterations:
                 result += f", {row.iterations} it., {self._residual(row)}"
         elif row.status == "failed":
             result = row.failure
