@@ -64,7 +64,7 @@ class TerminalOperator:
         print(f"\noperator: {text}", file=self._out)
         print("  [Enter] done, [a Enter] abort the run: ", end="", file=self._out, flush=True)
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
-        while True:
+        while self._pollable():  # a stream in memory has no descriptor: read it at once
             if self.interrupted():
                 print(file=self._out, flush=True)
                 return Acknowledgement(False, "operator", "the run was aborted (Ctrl-C)")
@@ -78,3 +78,10 @@ class TerminalOperator:
         if answer in ("a", "abort"):
             return Acknowledgement(False, "operator", "the operator aborted")
         return Acknowledgement(True, "operator")
+
+    def _pollable(self) -> bool:
+        try:
+            self._in.fileno()
+        except OSError:  # io.UnsupportedOperation: a stream in memory
+            return False
+        return True
