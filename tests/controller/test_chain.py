@@ -75,6 +75,17 @@ def test_the_reflector_on_a_mount_is_the_calibration_for_that_mount_only(store: 
         relations.flange_reflector("hexapod-1")
 
 
+def test_the_report_lists_a_calibration_only_when_it_was_used(store: Store) -> None:
+    saved = store.save_calibration(
+        "T_flange_reflector", CELL.robot.mounts["c2"].to_pose(), detail={"mount": "c2"}
+    )
+    relations = Relations(CELL, References(), store)
+    relations.flange_reflector("c1")  # the c2 calibration does not apply on c1
+    assert relations.used == []
+    relations.flange_reflector("c2")
+    assert [s.id for s in relations.used] == [saved.id]
+
+
 def test_the_clamped_capto_is_the_docking_measurement_once_there_is_one(store: Store) -> None:
     relations = Relations(CELL, References(), store)
     chain = relations.chain("capto", "c2")
