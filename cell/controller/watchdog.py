@@ -29,7 +29,6 @@ class Watchdog:
         self.interrupt = threading.Event()
         self._lock = threading.Lock()
         self._fault: DeviceError | None = None
-        self._estop: EStopActive | None = None
         self._abort: str | None = None
         self._listeners: list[Callable[[DeviceError], None]] = []
 
@@ -41,10 +40,9 @@ class Watchdog:
         """A device vanished, stalled or the e-stop is active: stop, and remember why."""
         with self._lock:
             first = self._fault is None
-            if first or (isinstance(error, EStopActive) and self._estop is None):
+            outranks = isinstance(error, EStopActive) and not isinstance(self._fault, EStopActive)
+            if first or outranks:
                 self._fault = error  # the e-stop outranks the stall it often follows
-            if isinstance(error, EStopActive) and self._estop is None:
-                self._estop = error
         if first:
             self._stop(f"{error}")  # before the journal's commit
         for listener in self._listeners:

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import subprocess
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,6 +24,31 @@ from tests.controller.simcell import SimCellClients, SimClock, SimTruth
 
 ROOT = Path(__file__).resolve().parents[2]
 TASKS = ROOT / "tasks"
+
+
+def start_until(
+    args: list[str],
+    *,
+    cwd: Path,
+    env: Mapping[str, str],
+    marker: str,
+    stderr: int = subprocess.PIPE,
+) -> subprocess.Popen[str]:
+    """Start a command line and read its stdout up to the first line holding ``marker``."""
+    process = subprocess.Popen(
+        args,
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=stderr,
+        stdin=subprocess.DEVNULL,
+        text=True,
+    )
+    assert process.stdout is not None
+    for line in process.stdout:
+        if marker in line:
+            break
+    return process
 
 
 @dataclass

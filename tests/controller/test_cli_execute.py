@@ -22,6 +22,7 @@ import pytest
 from cell.report import read_report
 from cell.store import Store
 from cell.tasks import ENTRY_POINT_GROUP
+from tests.controller.harness import start_until
 
 ROOT = Path(__file__).resolve().parents[2]
 SIM_CLI = ROOT / "tests" / "controller" / "sim_cli.py"
@@ -205,19 +206,13 @@ def test_a_device_lost_mid_run_fails_it_stops_the_robot_and_resume_finishes(
 def test_a_kill_9_leaves_a_consistent_journal_that_resumes(tmp_path: Path) -> None:
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
-    process = subprocess.Popen(
+    process = start_until(
         [sys.executable, str(SIM_CLI), "execute", str(path), "--yes"],
         cwd=tmp_path,
         env=env(),
-        stdout=subprocess.PIPE,
+        marker="iteration 0",
         stderr=subprocess.DEVNULL,
-        stdin=subprocess.DEVNULL,
-        text=True,
     )
-    assert process.stdout is not None
-    for line in process.stdout:
-        if "iteration 0" in line:
-            break
     process.send_signal(signal.SIGKILL)
     process.wait(timeout=30)
     with sqlite3.connect(tmp_path / "runs" / "cell.sqlite") as db:
@@ -238,19 +233,12 @@ def test_a_kill_9_leaves_a_consistent_journal_that_resumes(tmp_path: Path) -> No
 def test_ctrl_c_stops_the_robot_and_aborts_the_run_cleanly(tmp_path: Path) -> None:
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
-    process = subprocess.Popen(
+    process = start_until(
         [sys.executable, str(SIM_CLI), "execute", str(path), "--yes"],
         cwd=tmp_path,
         env=env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        stdin=subprocess.DEVNULL,
-        text=True,
+        marker="to-b",
     )
-    assert process.stdout is not None
-    for line in process.stdout:
-        if "to-b" in line:
-            break
     process.send_signal(signal.SIGINT)
     out, err = process.communicate(timeout=120)
     assert process.returncode == 1, out + err

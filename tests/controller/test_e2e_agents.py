@@ -19,6 +19,7 @@ import pytest
 
 from cell.report import RunReport, read_report
 from cell.store import Store
+from tests.controller.harness import start_until
 
 ROOT = Path(__file__).resolve().parents[2]
 HEXAPOD = ROOT / "tasks" / "hexapod.xml"
@@ -148,20 +149,12 @@ def test_a_killed_tracker_fails_the_run_stops_the_robot_and_resume_finishes(
     sim = fresh
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
-    environment = dict(os.environ, PYTHONPATH=str(ROOT))
-    process = subprocess.Popen(
+    process = start_until(
         [sys.executable, "-m", "cell", "execute", str(path), "--yes", "--connect", sim.endpoint],
         cwd=tmp_path,
-        env=environment,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        stdin=subprocess.DEVNULL,
-        text=True,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        marker="iteration 0",
     )
-    assert process.stdout is not None
-    for line in process.stdout:
-        if "iteration 0" in line:
-            break
     sim.kill("tracker/t1")
     out, err = process.communicate(timeout=120)
     assert process.returncode == 1, out + err
@@ -189,20 +182,12 @@ def test_ctrl_c_stops_the_robot_on_the_agents(fresh: object, tmp_path: Path) -> 
     sim = fresh
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
-    environment = dict(os.environ, PYTHONPATH=str(ROOT))
-    process = subprocess.Popen(
+    process = start_until(
         [sys.executable, "-m", "cell", "execute", str(path), "--yes", "--connect", sim.endpoint],
         cwd=tmp_path,
-        env=environment,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        stdin=subprocess.DEVNULL,
-        text=True,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        marker="to-b",
     )
-    assert process.stdout is not None
-    for line in process.stdout:
-        if "to-b" in line:
-            break
     process.send_signal(signal.SIGINT)
     out, err = process.communicate(timeout=120)
     assert process.returncode == 1, out + err
