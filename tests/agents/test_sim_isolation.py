@@ -18,13 +18,19 @@ TRUTH = re.compile(
 )
 SIM_COMMANDS = re.compile(r"\bsim_(cmd|alive|alive_all)\b|\bSIM_COMMANDS\b")
 
+PROTOCOL = {  # where the sim keys and messages are defined and re-exported
+    "cell/protocol/__init__.py",
+    "cell/protocol/keys.py",
+    "cell/protocol/sim.py",
+    "cell/protocol/commands.py",
+}
 MAY_READ_TRUTH = {
     "cell/simtruth.py",
     "cell/launcher.py",
-    "cell/protocol.py",
+    *PROTOCOL,
     "cell/bench/dashboard.py",  # publishes synthetic truth for the dashboard to draw
 }
-MAY_COMMAND_THE_SIM = {"cell/clients/sim.py", "cell/protocol.py"}
+MAY_COMMAND_THE_SIM = {"cell/clients/sim.py", *PROTOCOL}
 
 
 def violations(path: str, text: str) -> list[str]:

@@ -1,0 +1,211 @@
+"""The cell protocol: every key expression and every message on the bus, in one place.
+
+An agent and the controller import the same definitions from here, so the bus
+has one source of truth. Units are SI and named in the fields (``_m``, ``_rad``,
+``_s``); poses are `cell.pose_model.PoseModel` (position_m, scalar-first
+quat_wxyz); frames follow docs/conventions.md.
+
+Key tree (``<cell>`` is the cell description's id, e.g. ``lab``)::
+
+    cell/<cell>/
+    ├── <kind>/<id>/state        the device's state stream (latest value wins)
+    ├── <kind>/<id>/event        the device's events, DeviceEvent (lossless queue)
+    ├── <kind>/<id>/cmd/<verb>   a queryable: request → reply, or reply_err(ErrorReply)
+    ├── alive/<kind>/<id>        liveliness token of each agent and of the controller
+    ├── estop                    EStop, the one key everyone subscribes to
+    ├── controller/event         ControllerEvent: the run, its tasks, compensation iterations,
+    │                            saved poses, drilling, faults, notes (`cell.protocol.events`)
+    └── sim/                     simulation only; the controller's control path never reads it
+        ├── body/<body>          BodyPose: true pose of a body, published by the sim agent
+        │                        that owns it, read by the sim tracker and the truth evaluator
+        ├── state/<kind>/<id>    the sim agent's own truth (SIM_STATE_MODELS): chuck, wires,
+        │                        contact wrenches, reflector mounts, drilled holes
+        ├── alive/<kind>/<id>    liveliness token of each simulated agent: the cell is simulated
+        └── cmd/<verb>           what an operator does by hand in a real cell (SIM_COMMANDS)
+
+Device kinds are tracker, robot, plc and module; ``alive/`` also holds
+``controller/<id>`` and ``dashboard/<id>`` (a dashboard or recorder: nobody
+depends on it, a controller waits for it only so that a recording misses
+nothing). Each kind's state message and command verbs are listed in
+`STATE_MODELS` and `COMMANDS`.
+
+One concept per module: `keys` (the tree above), `codec` (the wire format and
+the command deadline), `messages` (the bases, replies and errors), one module per
+device kind (`tracker`, `robot`, `plc`, `module`), `sim` (simulation truth and
+commands), `events` (controller events) and `commands` (each kind's verbs and
+stream). The protocol's versions and why it is JSON: docs/bus.md.
+"""
+
+from __future__ import annotations
+
+from cell.protocol.codec import (
+    HEADER_SIZE,
+    PROTOCOL_VERSION,
+    DecodeError,
+    ProtocolVersionError,
+    decode,
+    decode_deadline,
+    encode,
+    encode_deadline,
+)
+from cell.protocol.commands import (
+    COMMANDS,
+    SIM_COMMANDS,
+    SIM_STATE_MODELS,
+    STATE_MODELS,
+    Command,
+    command,
+)
+from cell.protocol.events import (
+    CompensationIteration,
+    ControllerEvent,
+    ControllerEventModel,
+    ControllerNote,
+    DeviationSample,
+    DeviceFault,
+    HoleDrilled,
+    PoseSaved,
+    RunFinished,
+    RunStarted,
+    RunTask,
+    TaskFailed,
+    TaskFinished,
+    TaskStarted,
+    UnknownEvent,
+    decode_controller_event,
+)
+from cell.protocol.keys import (
+    ALIVE_KINDS,
+    DEVICE_KINDS,
+    ROOT,
+    DeviceId,
+    Keys,
+    ParsedKey,
+    describe_source,
+    parse_key,
+)
+from cell.protocol.messages import (
+    Ack,
+    DeviceEvent,
+    Empty,
+    ErrorCode,
+    ErrorReply,
+    Message,
+    StreamMessage,
+)
+from cell.protocol.module import ModuleState
+from cell.protocol.plc import (
+    EStop,
+    EStopRequest,
+    EtherCatState,
+    OutputsApplied,
+    ProcessImage,
+    SetOutputs,
+)
+from cell.protocol.robot import (
+    Joints6,
+    MotionResult,
+    MoveRequest,
+    RobotState,
+    SetTool,
+    SoftServo,
+)
+from cell.protocol.sim import (
+    BodyPose,
+    DrilledHole,
+    MountReflector,
+    MountTool,
+    SimBeamBreak,
+    SimModuleTruth,
+    SimPlcTruth,
+    SimReset,
+    SimRobotTruth,
+    SimTrackerTruth,
+    SimTruth,
+)
+from cell.protocol.tracker import (
+    SelectTarget,
+    TrackerMeasure,
+    TrackerMeasurement,
+    TrackerMode,
+    TrackerSample,
+    TrackerStatus,
+)
+
+__all__ = [
+    "ALIVE_KINDS",
+    "COMMANDS",
+    "DEVICE_KINDS",
+    "HEADER_SIZE",
+    "PROTOCOL_VERSION",
+    "ROOT",
+    "SIM_COMMANDS",
+    "SIM_STATE_MODELS",
+    "STATE_MODELS",
+    "Ack",
+    "BodyPose",
+    "Command",
+    "CompensationIteration",
+    "ControllerEvent",
+    "ControllerEventModel",
+    "ControllerNote",
+    "DecodeError",
+    "DeviationSample",
+    "DeviceEvent",
+    "DeviceFault",
+    "DeviceId",
+    "DrilledHole",
+    "EStop",
+    "EStopRequest",
+    "Empty",
+    "ErrorCode",
+    "ErrorReply",
+    "EtherCatState",
+    "HoleDrilled",
+    "Joints6",
+    "Keys",
+    "Message",
+    "ModuleState",
+    "MotionResult",
+    "MountReflector",
+    "MountTool",
+    "MoveRequest",
+    "OutputsApplied",
+    "ParsedKey",
+    "PoseSaved",
+    "ProcessImage",
+    "ProtocolVersionError",
+    "RobotState",
+    "RunFinished",
+    "RunStarted",
+    "RunTask",
+    "SelectTarget",
+    "SetOutputs",
+    "SetTool",
+    "SimBeamBreak",
+    "SimModuleTruth",
+    "SimPlcTruth",
+    "SimReset",
+    "SimRobotTruth",
+    "SimTrackerTruth",
+    "SimTruth",
+    "SoftServo",
+    "StreamMessage",
+    "TaskFailed",
+    "TaskFinished",
+    "TaskStarted",
+    "TrackerMeasure",
+    "TrackerMeasurement",
+    "TrackerMode",
+    "TrackerSample",
+    "TrackerStatus",
+    "UnknownEvent",
+    "command",
+    "decode",
+    "decode_controller_event",
+    "decode_deadline",
+    "describe_source",
+    "encode",
+    "encode_deadline",
+    "parse_key",
+]

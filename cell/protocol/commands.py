@@ -1,0 +1,83 @@
+"""Each device kind's command verbs and state stream, and the simulation's."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from cell.protocol.messages import Ack, Empty, Message, StreamMessage
+from cell.protocol.module import ModuleState
+from cell.protocol.plc import EStop, EStopRequest, OutputsApplied, ProcessImage, SetOutputs
+from cell.protocol.robot import MotionResult, MoveRequest, RobotState, SetTool, SoftServo
+from cell.protocol.sim import (
+    MountReflector,
+    MountTool,
+    SimBeamBreak,
+    SimModuleTruth,
+    SimPlcTruth,
+    SimReset,
+    SimRobotTruth,
+    SimTrackerTruth,
+    SimTruth,
+)
+from cell.protocol.tracker import SelectTarget, TrackerMeasure, TrackerMeasurement, TrackerSample
+
+__all__ = ["COMMANDS", "SIM_COMMANDS", "SIM_STATE_MODELS", "STATE_MODELS", "Command", "command"]
+
+
+class Command(NamedTuple):
+    """A command verb of a device kind and its request and reply models."""
+
+    kind: str
+    verb: str
+    request: type[Message]
+    reply: type[Message]
+
+
+COMMANDS: dict[tuple[str, str], Command] = {
+    (c.kind, c.verb): c
+    for c in (
+        Command("tracker", "measure", TrackerMeasure, TrackerMeasurement),
+        Command("tracker", "select_target", SelectTarget, Ack),
+        Command("tracker", "start", Empty, Ack),
+        Command("tracker", "stop", Empty, Ack),
+        Command("robot", "move_l", MoveRequest, MotionResult),
+        Command("robot", "move_j", MoveRequest, MotionResult),
+        Command("robot", "stop", Empty, Ack),
+        Command("robot", "set_tool", SetTool, Ack),
+        Command("robot", "soft_servo", SoftServo, Ack),
+        Command("plc", "set_outputs", SetOutputs, OutputsApplied),
+        Command("plc", "estop", EStopRequest, EStop),
+    )
+}
+
+SIM_COMMANDS: dict[str, tuple[type[Message], type[Message]]] = {
+    "mount_reflector": (MountReflector, Ack),  # the tracker agent
+    "break_beam": (SimBeamBreak, Ack),  # the tracker agent
+    "mount_tool": (MountTool, Ack),  # the robot agent
+    "reset": (SimReset, Ack),  # every sim agent
+}
+"""Verb → (request, reply) of the simulation's queryables under ``sim/cmd/``."""
+
+SIM_STATE_MODELS: dict[str, type[SimTruth]] = {
+    "tracker": SimTrackerTruth,
+    "robot": SimRobotTruth,
+    "plc": SimPlcTruth,
+    "module": SimModuleTruth,
+}
+"""The truth each kind of sim agent publishes on ``sim/state/<kind>/<id>``."""
+
+STATE_MODELS: dict[str, type[StreamMessage]] = {
+    "tracker": TrackerSample,
+    "robot": RobotState,
+    "plc": ProcessImage,
+    "module": ModuleState,
+}
+
+
+def command(kind: str, verb: str) -> Command:
+    """The `Command` for ``kind``/``verb``, or `KeyError` listing the verbs of that kind."""
+    try:
+        return COMMANDS[(kind, verb)]
+    except KeyError:
+        verbs = ", ".join(v for k, v in COMMANDS if k == kind) or "none"
+        raise KeyError(f"{kind} has no command {verb!r} (its commands: {verbs})") from None
