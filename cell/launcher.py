@@ -31,7 +31,7 @@ import zenoh
 import cell as cell_package
 from cell.bus import BusConfigError, deploy_config, free_endpoint, make_config, open_session
 from cell.celldesc import CellDescription, load_cell
-from cell.protocol import DEVICE_KINDS, DeviceId, parse_key
+from cell.protocol import DEVICE_KINDS, DeviceId, Keys, parse_key
 
 __all__ = [
     "SimCell",
@@ -171,6 +171,7 @@ def _tail(log: Path | None, lines: int = 15) -> str:
 
 def agents_reachable(endpoint: str, cell_id: str, timeout_s: float) -> bool:
     """Whether any device agent of cell ``cell_id`` holds a token at the router ``endpoint``."""
+    tokens = Keys(cell_id).alive_all()
     try:
         config = make_config(
             deploy_config("controller"),
@@ -181,7 +182,7 @@ def agents_reachable(endpoint: str, cell_id: str, timeout_s: float) -> bool:
     except (BusConfigError, zenoh.ZError):
         return False
     try:
-        replies = session.liveliness().get(f"cell/{cell_id}/alive/**", timeout=timeout_s)
+        replies = session.liveliness().get(tokens, timeout=timeout_s)
         for reply in replies:
             if reply.ok is None:
                 continue

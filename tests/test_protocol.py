@@ -112,10 +112,13 @@ def test_wildcards_cover_the_concrete_keys() -> None:
         (keys.states("robot"), keys.state(R1)),
         (keys.events(), keys.event(R1)),
         (keys.sim_all(), keys.sim_body("capto")),
+        (keys.sim_bodies(), keys.sim_body("capto")),
+        (keys.alive_kind("controller"), keys.alive(p.DeviceId("controller", "main"))),
     ]
     for wildcard, concrete in pairs:
         assert zenoh.KeyExpr(wildcard).includes(concrete)
     assert not zenoh.KeyExpr(keys.states("robot")).includes(keys.state(T1))
+    assert not zenoh.KeyExpr(keys.alive_kind("controller")).includes(keys.alive(R1))
     for device_wildcard in (keys.states(), keys.events(), keys.alive_all()):
         assert not zenoh.KeyExpr(device_wildcard).includes(keys.sim_body("flange"))
 

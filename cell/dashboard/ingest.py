@@ -75,7 +75,7 @@ class Ingest:
             self._subscribe(session.declare_subscriber(key, self._fifo_callback(channel)))
         self._subscribe(session.declare_subscriber(keys.states(), self._on_state))
         if sim_truth:
-            self._subscribe(session.declare_subscriber(f"{keys.root}/sim/body/*", self._on_state))
+            self._subscribe(session.declare_subscriber(keys.sim_bodies(), self._on_state))
         self._subscribe(
             session.liveliness().declare_subscriber(keys.alive_all(), self._on_alive, history=True)
         )

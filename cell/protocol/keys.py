@@ -88,6 +88,11 @@ class Keys:
     def alive_all(self) -> str:
         return f"{self.root}/alive/**"
 
+    def alive_kind(self, kind: str) -> str:
+        """Liveliness tokens of every agent of one kind (``controller``: every controller)."""
+        _check_kind(kind, ALIVE_KINDS)
+        return f"{self.root}/alive/{kind}/*"
+
     def states(self, kind: str = "*") -> str:
         """All state streams, or those of one kind."""
         if kind != "*":

@@ -55,7 +55,7 @@ class RobotAgent(Agent):
         self.serve("set_tool", self._set_tool)
         self.serve("soft_servo", self._soft_servo)
         self._controllers = self.bus.watch_alive(
-            on_vanish=self._controller_vanished, key=f"{self.keys.root}/alive/controller/*"
+            on_vanish=self._controller_vanished, key=self.keys.alive_kind("controller")
         )
         self.driver.open(self._on_report, self.driver_event)
 
