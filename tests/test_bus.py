@@ -38,8 +38,8 @@ def _state(seq: int) -> p.RobotState:
     )
 
 
-def _move(speed_m_s: float = 0.1) -> p.MoveRequest:
-    return p.MoveRequest(T_base_flange=PoseModel(position_m=(1.0, 0.0, 1.0)), speed_m_s=speed_m_s)
+def _move(speed_mps: float = 0.1) -> p.MoveRequest:
+    return p.MoveRequest(T_base_flange=PoseModel(position_m=(1.0, 0.0, 1.0)), speed_mps=speed_mps)
 
 
 @pytest.fixture
@@ -237,9 +237,9 @@ def _serve_move(agent: cb.Bus, calls: list[str] | None = None, delay_s: float = 
     def move(request: p.MoveRequest, context: cb.CommandContext) -> p.MotionResult:
         if calls is not None:
             calls.append(context.verb)
-        if request.speed_m_s > 1.0:
+        if request.speed_mps > 1.0:
             raise cb.CommandError(p.ErrorCode.UNREACHABLE, "no faster than 1 m/s in this cell")
-        if request.speed_m_s > 0.5:
+        if request.speed_mps > 0.5:
             raise RuntimeError("servo amplifier not ready")
         time.sleep(delay_s)
         return p.MotionResult(
@@ -261,13 +261,13 @@ def test_a_refusal_carries_the_agents_reason(pair: tuple[cb.Bus, cb.Bus]) -> Non
     agent, ctl = pair
     _serve_move(agent)
     with pytest.raises(cb.CommandError) as info:
-        ctl.call(R1, "move_l", _move(speed_m_s=2.0), 5.0)
+        ctl.call(R1, "move_l", _move(speed_mps=2.0), 5.0)
     assert (info.value.device, info.value.code) == ("robot/r1", "unreachable")
     assert str(info.value) == (
         "robot/r1 refused cmd/move_l: unreachable: no faster than 1 m/s in this cell"
     )
     with pytest.raises(cb.CommandError, match="internal: RuntimeError: servo amplifier"):
-        ctl.call(R1, "move_l", _move(speed_m_s=0.8), 5.0)
+        ctl.call(R1, "move_l", _move(speed_mps=0.8), 5.0)
 
 
 def test_no_queryable_is_a_deadline_error(pair: tuple[cb.Bus, cb.Bus]) -> None:

@@ -53,7 +53,7 @@ def _examples() -> list[p.Message]:
             fault="axis 3 overheated",
         ),
         p.MoveRequest(
-            T_base_flange=pose, speed_m_s=0.05, zone_m=None, configuration=(-1, 0, -1, 0)
+            T_base_flange=pose, speed_mps=0.05, zone_m=None, configuration=(-1, 0, -1, 0)
         ),
         p.MotionResult(T_base_flange=pose, joints_rad=(0.0,) * 6, duration_s=2.5),
         p.SetTool(name="chuck", T_flange_tool=pose, mass_kg=12.0),
@@ -194,6 +194,14 @@ def test_a_newer_minor_version_with_an_added_field_still_decodes() -> None:
     body = b'{"active": true, "source": "plc/p1", "added_in_1_1": 42}'
     payload = struct.pack("<2sBB", b"cj", p.PROTOCOL_VERSION[0], 9) + body
     assert p.decode(payload, p.EStop) == p.EStop(active=True, source="plc/p1")
+
+
+def test_a_move_of_protocol_1_2_with_speed_m_s_still_decodes() -> None:
+    body = b'{"T_base_flange": {"position_m": [1.0, 0.0, 1.0]}, "speed_m_s": 0.05}'
+    move = p.decode(struct.pack("<2sBB", b"cj", 1, 2) + body, p.MoveRequest)
+    assert move.speed_mps == 0.05
+    assert b'"speed_mps":0.05' in p.encode(move)
+    assert b"speed_m_s" not in p.encode(move)
 
 
 def test_foreign_and_invalid_payloads_are_refused_with_the_key() -> None:

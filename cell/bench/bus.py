@@ -678,7 +678,7 @@ def measure_sustained_agents(duration_s: float) -> list[SustainedRow]:
             while not stop.is_set():
                 moving.set()
                 try:
-                    robot.move_l(target, speed_m_s=0.1, timeout_s=30.0)
+                    robot.move_l(target, speed_mps=0.1, timeout_s=30.0)
                 except DeviceError:
                     return
                 target = home if target is away else away

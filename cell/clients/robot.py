@@ -54,7 +54,7 @@ class Robot(DeviceClient[RobotState]):
         self,
         verb: str,
         T_base_flange: Pose,
-        speed_m_s: float,
+        speed_mps: float,
         zone_m: float | None,
         speed_rad_s: float | None,
         configuration: tuple[int, int, int, int] | None,
@@ -66,7 +66,7 @@ class Robot(DeviceClient[RobotState]):
             )
         request = MoveRequest(
             T_base_flange=PoseModel.from_pose(T_base_flange),
-            speed_m_s=speed_m_s,
+            speed_mps=speed_mps,
             speed_rad_s=speed_rad_s,
             zone_m=zone_m,
             configuration=configuration,
@@ -79,7 +79,7 @@ class Robot(DeviceClient[RobotState]):
         self,
         T_base_flange: Pose,
         *,
-        speed_m_s: float,
+        speed_mps: float,
         zone_m: float | None = None,
         speed_rad_s: float | None = None,
         configuration: tuple[int, int, int, int] | None = None,
@@ -92,21 +92,21 @@ class Robot(DeviceClient[RobotState]):
         or freezes on the way.
         """
         return self._move(
-            "move_l", T_base_flange, speed_m_s, zone_m, speed_rad_s, configuration, timeout_s
+            "move_l", T_base_flange, speed_mps, zone_m, speed_rad_s, configuration, timeout_s
         )
 
     def move_j(
         self,
         T_base_flange: Pose,
         *,
-        speed_m_s: float,
+        speed_mps: float,
         zone_m: float | None = None,
         configuration: tuple[int, int, int, int] | None = None,
         timeout_s: float = 60.0,
     ) -> MotionResult:
         """MoveJ (axes interpolated) to ``T_base_flange``; errors as `move_l`."""
         return self._move(
-            "move_j", T_base_flange, speed_m_s, zone_m, None, configuration, timeout_s
+            "move_j", T_base_flange, speed_mps, zone_m, None, configuration, timeout_s
         )
 
     def stop(self, timeout_s: float = 5.0) -> None:

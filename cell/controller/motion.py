@@ -65,7 +65,7 @@ def move_point(
     context.check()
     return context.clients.robot.move_l(
         chain.command(T_world_P),
-        speed_m_s=speed_mps,
+        speed_mps=speed_mps,
         timeout_s=context.settings.motion_timeout_s,
     )
 
@@ -79,7 +79,7 @@ def move_point_by(
     here = robot.state().T_base_flange.to_pose()
     return robot.move_l(
         chain.moved(here, T_P_motion),
-        speed_m_s=speed_mps,
+        speed_mps=speed_mps,
         timeout_s=context.settings.motion_timeout_s,
     )
 
@@ -252,7 +252,7 @@ class CompensatedMotion:
         if command is not None:
             context.check()
             robot.move_l(
-                command, speed_m_s=self.speed_mps, timeout_s=context.settings.motion_timeout_s
+                command, speed_mps=self.speed_mps, timeout_s=context.settings.motion_timeout_s
             )
         elif iteration.status is not LoopStatus.CONVERGED:
             raise LoopError(iteration.reason, code=iteration.status.value)

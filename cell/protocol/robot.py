@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from pydantic import Field
+from pydantic import AliasChoices, Field
 
 from cell.pose_model import PoseModel, Vector3
 from cell.protocol.messages import Message, StreamMessage
@@ -37,7 +37,11 @@ class MoveRequest(Message):
     """
 
     T_base_flange: PoseModel = Field(description="target flange pose (TCP0) in base")
-    speed_m_s: float = Field(gt=0.0, description="TCP speed, m/s")
+    speed_mps: float = Field(
+        gt=0.0,
+        description="TCP speed, m/s",
+        validation_alias=AliasChoices("speed_mps", "speed_m_s"),  # speed_m_s: protocol < 1.3
+    )
     speed_rad_s: float | None = Field(None, gt=0.0, description="reorientation speed, rad/s")
     zone_m: float | None = Field(None, ge=0.0, description="corner zone radius, m; None = fine")
     configuration: tuple[int, int, int, int] | None = None

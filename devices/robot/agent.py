@@ -97,7 +97,7 @@ class RobotAgent(Agent):
         done = self.driver.move(
             kind,
             matrix_of(request.T_base_flange),
-            speed_m_s=request.speed_m_s,
+            speed_mps=request.speed_mps,
             speed_rad_s=request.speed_rad_s,
             zone_m=request.zone_m,
             configuration=request.configuration,

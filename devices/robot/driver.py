@@ -56,7 +56,7 @@ class RobotDriver(Protocol):
         kind: MotionKind,
         T_base_flange: NDArray[np.float64],
         *,
-        speed_m_s: float,
+        speed_mps: float,
         speed_rad_s: float | None,
         zone_m: float | None,
         configuration: tuple[int, int, int, int] | None,

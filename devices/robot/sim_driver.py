@@ -39,10 +39,10 @@ from devices.sim.truth import SimWorldError, resolve_truth, with_seed
 from devices.sim.world import READY_T_BASE_FLANGE, robot_at
 from devices.simlink import BodyPublisher, SimLink
 
-__all__ = ["MAX_TCP_SPEED_M_S", "SimRobotDriver"]
+__all__ = ["MAX_TCP_SPEED_MPS", "SimRobotDriver"]
 
-MAX_TCP_SPEED_M_S = 2.2
-"""IRB4400 top TCP speed, m/s (an assumption from ABB's data): a MoveJ's speed_m_s maps to
+MAX_TCP_SPEED_MPS = 2.2
+"""IRB4400 top TCP speed, m/s (an assumption from ABB's data): a MoveJ's speed_mps maps to
 the fraction of the axes' top speed (RAPID speeddata for MoveJ scales the axes)."""
 
 MAX_BEHIND_S = 0.1  # when the tick thread falls further behind, simulated time slips
@@ -293,7 +293,7 @@ class SimRobotDriver:
         kind: MotionKind,
         T_base_flange: NDArray[np.float64],
         *,
-        speed_m_s: float,
+        speed_mps: float,
         speed_rad_s: float | None,
         zone_m: float | None,
         configuration: tuple[int, int, int, int] | None,
@@ -309,10 +309,10 @@ class SimRobotDriver:
             try:
                 if kind == "MoveL":
                     rot = {} if speed_rad_s is None else {"rot_speed_rad_s": speed_rad_s}
-                    robot.move_l(target, speed_m_s, zone_m or 0.0, **rot)
+                    robot.move_l(target, speed_mps, zone_m or 0.0, **rot)
                 else:
                     config = confdata_hint(configuration)[0] if configuration else None
-                    fraction = min(max(speed_m_s / MAX_TCP_SPEED_M_S, 1e-3), 1.0)
+                    fraction = min(max(speed_mps / MAX_TCP_SPEED_MPS, 1e-3), 1.0)
                     robot.move_j(target, fraction, zone_m or 0.0, config)
             except RobotBusyError as exc:
                 raise DriverError(ErrorCode.BUSY, str(exc)) from None

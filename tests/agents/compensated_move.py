@@ -29,7 +29,7 @@ from cell.geometry import Pose
 LOOP = LoopConfig(
     max_step_position_m=0.05, max_step_rotation_rad=0.05, timeout_s=90.0, max_iterations=15
 )
-SPEED_M_S = 0.05
+SPEED_MPS = 0.05
 SETTLE_S = 0.2
 WINDOW_S = 0.3
 
@@ -64,7 +64,7 @@ def compensated_move(
 
     def command(T_world_c2: Pose) -> None:
         target = T_world_base.inv() @ T_world_c2 @ T_flange_c2.inv()
-        robot.move_l(target, speed_m_s=SPEED_M_S, timeout_s=60.0)
+        robot.move_l(target, speed_mps=SPEED_MPS, timeout_s=60.0)
 
     tracker.wait_ok(15.0)
     reference = Pose.from_translation(offset_m) @ measured()

@@ -151,7 +151,7 @@ def test_the_robot_starts_at_the_ready_pose_and_reports_faster_while_moving(
     assert all(not s.moving and s.settled for s in at_rest)
     target = Pose.from_translation([0.0, 0.0, 0.1]) @ state.T_base_flange.to_pose()
     queue = bus.queue(key, p.RobotState)
-    result = robot.move_l(target, speed_m_s=0.05)
+    result = robot.move_l(target, speed_mps=0.05)
     moving = [s for s in queue.drain() if s.moving]
     queue.close()
     per_second_moving = len(moving) / result.duration_s
@@ -167,7 +167,7 @@ def test_a_target_out_of_reach_or_limits_is_refused_before_moving(
     fresh: CellClients, position: tuple[float, float, float], code: str
 ) -> None:
     with pytest.raises(DeviceRefused) as refused:
-        fresh.robot.move_j(Pose.from_quat(position, [0.0, 1.0, 0.0, 0.0]), speed_m_s=0.5)
+        fresh.robot.move_j(Pose.from_quat(position, [0.0, 1.0, 0.0, 0.0]), speed_mps=0.5)
     assert refused.value.code == code
     assert not fresh.robot.state().moving
 
@@ -182,7 +182,7 @@ def test_a_stop_command_ends_the_move_short_with_its_reason(fresh: CellClients) 
 
     def move() -> None:
         try:
-            robot.move_l(target, speed_m_s=0.05)
+            robot.move_l(target, speed_mps=0.05)
         except DeviceRefused as exc:
             errors.append(exc)
 
@@ -291,7 +291,7 @@ def test_the_robot_stops_when_the_last_controller_vanishes(
 
         def move() -> None:
             try:
-                robot.move_l(Pose.from_translation([0.0, 0.25, 0.0]) @ start, speed_m_s=0.05)
+                robot.move_l(Pose.from_translation([0.0, 0.25, 0.0]) @ start, speed_mps=0.05)
             except DeviceRefused as exc:
                 errors.append(exc)
 

@@ -92,7 +92,7 @@ def test_a_killed_tracker_is_lost_at_once_and_the_move_stops_short(
 
     def move() -> None:
         try:
-            outcome.append(robot.move_l(target, speed_m_s=0.05, timeout_s=30.0))
+            outcome.append(robot.move_l(target, speed_mps=0.05, timeout_s=30.0))
         except DeviceError as exc:
             outcome.append(exc)
 

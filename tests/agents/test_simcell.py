@@ -124,7 +124,7 @@ def test_an_unreachable_target_is_refused_before_anything_moves(clients: CellCli
     reset(clients, 6)
     far = Pose.from_quat([3.5, 0.0, 1.0], [0.0, 1.0, 0.0, 0.0])
     with pytest.raises(DeviceRefused) as refused:
-        clients.robot.move_l(far, speed_m_s=0.1)
+        clients.robot.move_l(far, speed_mps=0.1)
     assert refused.value.code == "unreachable"
     assert not clients.robot.state().moving
 
@@ -134,7 +134,7 @@ def test_a_late_reply_is_a_deadline_and_the_robot_stops_short(clients: CellClien
     start = clients.robot.state().T_base_flange.to_pose()
     target = Pose.from_translation([0.0, 0.2, 0.0]) @ start
     with pytest.raises(DeviceDeadline, match="robot/r1"):
-        clients.robot.move_l(target, speed_m_s=0.05, timeout_s=0.5)
+        clients.robot.move_l(target, speed_mps=0.05, timeout_s=0.5)
     # Nobody waits for the motion any more: the agent stops it on the path.
     deadline = time.monotonic() + 10.0
     while clients.robot.state().moving and time.monotonic() < deadline:
@@ -175,7 +175,7 @@ def test_the_e_stop_stops_motion_drops_outputs_and_is_reported(
         assert estop is not None
         assert (estop.active, estop.source) == (True, "controller")
         with pytest.raises(DeviceRefused) as refused:
-            clients.robot.move_l(Pose.from_translation([0, 0, 0.01]) @ start, speed_m_s=0.05)
+            clients.robot.move_l(Pose.from_translation([0, 0, 0.01]) @ start, speed_mps=0.05)
         assert refused.value.code == "estop"
     finally:
         plc.clear_estop()
@@ -206,7 +206,7 @@ def test_docking_drags_a_module_across_agents(
         (S = B·L⁻¹·R with the true seat as L): the Capto centres only 2 mm."""
         command = flange_for(T_world_capto, 0.0)
         for _ in range(4):
-            robot.move_l(command, speed_m_s=0.01)
+            robot.move_l(command, speed_mps=0.01)
             seat = truth.pose("chuck.capto")
             if pose_error(T_world_capto, seat).position_m < 0.1e-3:
                 return command
@@ -216,7 +216,7 @@ def test_docking_drags_a_module_across_agents(
 
     robot, plc = clients.robot, clients.plc
     plc.release_chuck()
-    robot.move_j(flange_for(capto, 0.1), speed_m_s=0.5)
+    robot.move_j(flange_for(capto, 0.1), speed_mps=0.5)
     seated = seat_on(capto)
     plc.clamp_chuck()
     plc.wait_input("docked.hexapod-1", True, 3.0)
@@ -228,7 +228,7 @@ def test_docking_drags_a_module_across_agents(
         plc.release_chuck()
     base = cell_truth.T_world_base
     drag = Pose.from_translation([0.0, 0.002, 0.0])  # 2 mm along world y
-    robot.move_l(base.inv() @ drag @ base @ seated, speed_m_s=0.002)
+    robot.move_l(base.inv() @ drag @ base @ seated, speed_mps=0.002)
     time.sleep(0.3)
     moved = truth.pose("hexapod-1.capto")
     shift = moved.position - capto.position
@@ -239,6 +239,6 @@ def test_docking_drags_a_module_across_agents(
     plc.wait_input("locked.hexapod-1", True, 3.0)
     plc.release_chuck()
     plc.wait_input("docked.hexapod-1", False, 3.0)
-    robot.move_l(flange_for(truth.pose("hexapod-1.capto"), 0.1), speed_m_s=0.05)
+    robot.move_l(flange_for(truth.pose("hexapod-1.capto"), 0.1), speed_mps=0.05)
     released = truth.pose("hexapod-1.capto")
     assert pose_error(released, moved).position_m < 0.1e-3  # spring-back of tens of µm

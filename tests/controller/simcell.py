@@ -216,18 +216,18 @@ class Robot:
         self,
         T_base_flange: Pose,
         *,
-        speed_m_s: float,
+        speed_mps: float,
         zone_m: float | None = None,
         timeout_s: float = 60.0,
     ) -> MotionResult:
         robot = self._cell.world.robot
-        return self._move(lambda: robot.move_l(T_base_flange, speed_mps=speed_m_s), timeout_s)
+        return self._move(lambda: robot.move_l(T_base_flange, speed_mps=speed_mps), timeout_s)
 
     def move_j(
-        self, T_base_flange: Pose, *, speed_m_s: float, timeout_s: float = 60.0
+        self, T_base_flange: Pose, *, speed_mps: float, timeout_s: float = 60.0
     ) -> MotionResult:
         robot = self._cell.world.robot
-        fraction = min(1.0, max(0.05, speed_m_s / 2.0))
+        fraction = min(1.0, max(0.05, speed_mps / 2.0))
         return self._move(lambda: robot.move_j(T_base_flange, speed_fraction=fraction), timeout_s)
 
     def stop(self) -> None:

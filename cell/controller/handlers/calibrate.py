@@ -79,7 +79,7 @@ class CalibrateHandler(ControllerHandler[CalibrateTask]):
         for i, pose in enumerate(poses):
             robot.move_j(
                 T_base_world @ pose @ T_mount_flange,
-                speed_m_s=SPEED_MPS,
+                speed_mps=SPEED_MPS,
                 timeout_s=ctx.settings.motion_timeout_s,
             )
             yield
