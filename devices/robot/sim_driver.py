@@ -20,7 +20,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,7 +29,7 @@ from cell.bus import Bus, CommandContext
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
 from cell.kinematics import JointLimitError, KinematicsError, confdata_hint
-from cell.protocol import Ack, DeviceId, ErrorCode, MountTool
+from cell.protocol import Ack, DeviceId, DrilledHole, ErrorCode, MountTool
 from devices.agent import DriverError, driver_thread
 from devices.robot.driver import MotionDone, MotionKind, RobotReport
 from devices.sim.end_effector import ROBOT_TICK_S, EndEffector, ModuleLoad
@@ -274,7 +274,7 @@ class SimRobotDriver:
             chuck_holds=chuck.holds,
             tool=end_effector.tool,
             sensors=end_effector.sensors(),
-            holes=tuple(end_effector.drilled_holes),
+            holes=tuple(DrilledHole(**asdict(h)) for h in end_effector.drilled_holes),
         )
 
     def _body(self, name: str) -> BodyPublisher:

@@ -39,11 +39,54 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cell.geometry import Pose
-from cell.protocol import DrilledHole  # the record is simulation truth on the bus as well
 from devices.sim.noise import ColouredNoise
 from devices.sim.seeding import rng_for
 
 __all__ = ["DrillFrame", "DrillParams", "DrilledHole", "Hole", "SimDrill"]
+
+
+@dataclass(frozen=True)
+class DrilledHole:
+    """Where a hole was truly drilled, in the drill frame's coordinates.
+
+    Positions are (x, y) on the plate's top surface, m: the tip at feed start (entry) and
+    at the end of the feed (exit). ``hole_id`` is the nearest planned hole (None if none
+    lies within its own diameter); the errors are in-plane distances from it. The robot's
+    sim agent publishes it as `cell.protocol.DrilledHole`.
+    """
+
+    hole_id: str | None
+    planned_xy_m: tuple[float, float] | None
+    entry_xy_m: tuple[float, float]
+    exit_xy_m: tuple[float, float]
+    pre_pressure: bool
+    t_start_s: float
+    t_end_s: float
+    through: bool = True  # False when the feed stopped short of the depth
+    frame: str = ""  # the drill frame's id
+
+    @property
+    def entry_error_m(self) -> float | None:
+        if self.planned_xy_m is None:
+            return None
+        return math.dist(self.entry_xy_m, self.planned_xy_m)
+
+    @property
+    def exit_error_m(self) -> float | None:
+        if self.planned_xy_m is None:
+            return None
+        return math.dist(self.exit_xy_m, self.planned_xy_m)
+
+    @property
+    def position_error_m(self) -> float | None:
+        """Error of the hole's centre: the mean of entry and exit against the plan."""
+        if self.planned_xy_m is None:
+            return None
+        centre = (
+            (self.entry_xy_m[0] + self.exit_xy_m[0]) / 2,
+            (self.entry_xy_m[1] + self.exit_xy_m[1]) / 2,
+        )
+        return math.dist(centre, self.planned_xy_m)
 
 
 @dataclass(frozen=True)
