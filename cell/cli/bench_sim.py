@@ -38,7 +38,7 @@ def fidelity(
     from rich.console import Console
     from rich.table import Table
 
-    from devices.sim.fidelity import PRODUCERS, markdown_table
+    from cell.bench.fidelity.table import PRODUCERS, markdown_table
 
     device = device or []
     unknown = sorted(set(device) - set(PRODUCERS))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from devices.sim.fidelity import FidelityRow
+from cell.bench.fidelity.table import FidelityRow
 
 
 def check(rows: list[FidelityRow]) -> None:

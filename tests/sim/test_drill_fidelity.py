@@ -1,6 +1,6 @@
 """Drilling with and without pre-pressure, monitored through the tracker (figs. 8.4, 8.5).
 
-The experiment is `devices.sim.drill_experiments.drilling`; its rows are those of
+The experiment is `cell.bench.fidelity.drill.drilling`; its rows are those of
 docs/simulation-fidelity.md (run pytest with -s to see them).
 """
 
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from fidelity_check import check
 
-from devices.sim import drill_experiments as dx
-from devices.sim import fidelity
+from cell.bench.fidelity import drill as dx
+from cell.bench.fidelity import table as fidelity
 
 SEEDS = [0, 7]
 

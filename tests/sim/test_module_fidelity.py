@@ -1,6 +1,6 @@
 """Thesis 8.2 on the simulated cell: a hexapod reconfigured to ±50 µm / ±0.0005 rad in 10 s.
 
-The procedure is `devices.sim.module_experiments.hexapod_positioning` (figs. 8.1 and 8.6,
+The procedure is `cell.bench.fidelity.module.hexapod_positioning` (figs. 8.1 and 8.6,
 with the chuck calibration of 6.4). Its rows are those of docs/simulation-fidelity.md (run
 pytest with -s to see them, and the truth beside them).
 """
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from fidelity_check import check
 
-from devices.sim import fidelity
-from devices.sim import module_experiments as mx
+from cell.bench.fidelity import module as mx
+from cell.bench.fidelity import table as fidelity
 
 SEEDS = [0, 7]
 

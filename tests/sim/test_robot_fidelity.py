@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from devices.sim import fidelity
-from devices.sim import robot_experiments as rx
+from cell.bench.fidelity import robot as rx
+from cell.bench.fidelity import table as fidelity
 
 SEEDS = [0, 7]
 

@@ -1,6 +1,6 @@
 """The simulated trackers reproduce thesis 5.2 (figs. 5.9-5.10), table 5.5 and Bath sec. 2.
 
-Each test runs the experiment of `devices.sim.tracker_experiments` and checks its rows of
+Each test runs the experiment of `cell.bench.fidelity.tracker` and checks its rows of
 docs/simulation-fidelity.md (run pytest with -s to see them). Two seeds: each is a fresh
 block of tracker sessions.
 """
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from fidelity_check import check
 
-from devices.sim import fidelity
-from devices.sim import tracker_experiments as tx
+from cell.bench.fidelity import table as fidelity
+from cell.bench.fidelity import tracker as tx
 from devices.sim.tracker import ION, LTD800
 
 SEEDS = [0, 7]

@@ -1,7 +1,7 @@
 """The thesis's tracker experiments, run on the simulated trackers (thesis 5.2, table 5.5).
 
 Each function measures a fixed reflector the way the thesis did (or the way the
-specification is stated) and returns the figures; `devices.sim.fidelity` turns them into
+specification is stated) and returns the figures; `cell.bench.fidelity.table` turns them into
 rows of docs/simulation-fidelity.md, and tests/sim/test_tracker_fidelity.py checks them.
 A ``seed`` selects a block of independent tracker sessions (power-ups), so a figure is a
 statistic over sessions, not the luck of one.

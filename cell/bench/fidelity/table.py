@@ -13,11 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cell.bench.fidelity import drill as dx
+from cell.bench.fidelity import module as mx
+from cell.bench.fidelity import robot as rx
+from cell.bench.fidelity import tracker as tx
 from cell.compensation import LoopStatus
-from devices.sim import drill_experiments as dx
-from devices.sim import module_experiments as mx
-from devices.sim import robot_experiments as rx
-from devices.sim import tracker_experiments as tx
 from devices.sim.tracker import ION, LTD800, SpeedClass
 
 __all__ = [
