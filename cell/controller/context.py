@@ -16,7 +16,7 @@ from cell.geometry import Pose, pose_error
 from cell.pose_model import PoseModel
 from cell.protocol import ControllerNote, DeviceFault, DeviceId, PoseSaved
 from cell.report import Residual
-from cell.tasks.core import SimAction
+from cell.tasks.plant import SimAction
 from cell.tasks.sequence import TaskSequence
 
 if TYPE_CHECKING:

@@ -13,12 +13,12 @@ from cell.tasks.core import (
     MessageTask,
     MoveTask,
     ProbeTask,
-    SimAction,
     UndockTask,
     UnlockTask,
 )
 from cell.tasks.handler import TaskContext, TaskHandler, TaskStatus
 from cell.tasks.model import CORE_NAMESPACE, CompensatedTask, ControlPoint, TaskModel
+from cell.tasks.plant import SimAction
 from cell.tasks.references import DrillFrame, Hole, Location, Offset, References
 from cell.tasks.registry import ENTRY_POINT_GROUP, TaskRegistry, TaskType, TaskTypeError
 from cell.tasks.sequence import TaskSequence

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 from pydantic import BaseModel
 
@@ -20,14 +20,12 @@ from cell.celldesc import CellDescription
 from cell.geometry import Pose
 from cell.pose_model import PoseModel
 from cell.reachability import InverseKinematics, unreachable_reason
-from cell.tasks.core import ROBOT_MOUNTS, SimAction
+from cell.store import Store
 from cell.tasks.fields import RefKind, ref_of, xml_name
 from cell.tasks.model import TaskModel
+from cell.tasks.plant import ROBOT_MOUNTS, SimAction
 from cell.tasks.references import KNOWN_OFFSETS
 from cell.tasks.sequence import TaskSequence
-
-if TYPE_CHECKING:
-    from cell.store import Store
 
 Severity = Literal["error", "warning"]
 

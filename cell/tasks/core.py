@@ -11,15 +11,15 @@ stand-off and ends with the capto the chuck clamps being the module's.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Annotated, ClassVar, Literal
+from typing import Annotated, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from cell.geometry import Pose
 from cell.pose_model import PoseModel
+from cell.tasks.checks import SequenceState
 from cell.tasks.fields import (
     Angle,
-    BodyName,
     Duration,
     FixtureId,
     FrameId,
@@ -30,29 +30,7 @@ from cell.tasks.fields import (
     Speed,
 )
 from cell.tasks.model import CompensatedTask, ControlPoint, TaskModel
-
-if TYPE_CHECKING:
-    from cell.tasks.checks import SequenceState
-
-ROBOT_MOUNTS = ("c1", "c2")
-
-SimActionName = Literal["mount-reflector", "mount-tool", "unmount-tool"]
-
-
-class SimAction(BaseModel):
-    """What the operator is asked to do, as the simulated cell carries it out.
-
-    ``mount-reflector`` puts the reflector on ``body`` (c1, c2, a module or the
-    drill frame); ``mount-tool`` puts ``tool`` in the chuck; ``unmount-tool``
-    empties the chuck. On a real cell the operator does it and acknowledges.
-    """
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    action: SimActionName
-    body: BodyName | None = None
-    tool: Literal["drill"] | None = None
-    sourceline: int = Field(0, ge=0)
+from cell.tasks.plant import SimAction
 
 
 class CalibrateTask(TaskModel):

@@ -7,16 +7,14 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from datetime import UTC, datetime
 from enum import StrEnum
-from typing import TYPE_CHECKING, Generic, Protocol, TypeVar
+from typing import Generic, Protocol, TypeVar
 
+from cell.operator import Operator
 from cell.report import Residual, TaskReport
+from cell.store import Store
 from cell.tasks.model import TaskModel
-
-if TYPE_CHECKING:
-    from cell.operator import Operator
-    from cell.store import Store
-    from cell.tasks.core import SimAction
-    from cell.tasks.sequence import TaskSequence
+from cell.tasks.plant import SimAction
+from cell.tasks.sequence import TaskSequence
 
 
 class TaskStatus(StrEnum):

@@ -7,9 +7,9 @@ from typing import cast
 from cell.clients import DeviceError
 from cell.controller.context import ControllerContext
 from cell.geometry import Pose
-from cell.tasks.core import SimAction
 from cell.tasks.handler import TaskStatus
 from cell.tasks.message import MessageHandler
+from cell.tasks.plant import SimAction
 
 
 class ControllerMessageHandler(MessageHandler):
