@@ -35,8 +35,8 @@ MAY_COMMAND_THE_SIM = {"cell/clients/sim.py", *PROTOCOL}
 
 def violations(path: str, text: str) -> list[str]:
     """The lines of ``text`` (file ``path``, relative to the repository) that break the rule."""
-    if path.startswith("cell/dashboard/"):
-        return []
+    if path.startswith(("cell/dashboard/", "cell/bench/fidelity/")):
+        return []  # the fidelity experiments drive the simulation itself, in-process
     found = []
     for number, line in enumerate(text.splitlines(), start=1):
         if TRUTH.search(line) and path not in MAY_READ_TRUTH:
