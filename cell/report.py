@@ -39,6 +39,29 @@ class Residual(_Report):
     rotation_rad: float = Field(ge=0.0)
 
 
+class RealtimeReport(_Report):
+    """What the real-time loop did during a path task (the robot agent's figures)."""
+
+    cycles: int = Field(ge=0)
+    late_cycles: int = Field(ge=0, description="corrections that missed the cycle's deadline")
+    stale_cycles: int = Field(ge=0, description="cycles held on a stale measurement")
+    error_rms_m: float = Field(ge=0.0, description="the loop's own error (tracker against plan)")
+    error_p95_m: float = Field(ge=0.0)
+    error_max_m: float = Field(ge=0.0)
+    latency_p50_s: float | None = Field(None, description="tracker sample to correction")
+    stopped: str | None = Field(None, description="why the loop stopped the path, if it did")
+
+
+class BallbarReport(_Report):
+    """Simulation: what the ballbar read (from truth), as Renishaw's analysis gives it."""
+
+    rms_m: float = Field(ge=0.0)
+    p95_m: float = Field(ge=0.0)
+    radius_error_m: float
+    max_m: float = Field(ge=0.0)
+    samples: int = Field(ge=0)
+
+
 class TaskReport(_Report):
     index: int = Field(ge=0, description="position in the sequence, from 0")
     id: str | None = None
@@ -59,6 +82,10 @@ class TaskReport(_Report):
     )
     truth_hole_position_error_m: float | None = Field(
         None, ge=0.0, description="simulation: drilled hole against the planned one"
+    )
+    realtime: RealtimeReport | None = Field(None, description="the real-time loop's figures")
+    truth_ballbar: BallbarReport | None = Field(
+        None, description="simulation: the ballbar's reading of a ballbar task"
     )
     saved: list[str] = Field(default_factory=list, description="calibrations/locations saved")
     error: str | None = Field(None, description="why the task failed or was aborted")

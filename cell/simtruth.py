@@ -21,7 +21,10 @@ from cell.bus import Bus, Latest
 from cell.geometry import Pose
 from cell.protocol import BodyPose, DrilledHole, SimRobotTruth, decode, parse_key
 
-__all__ = ["TruthMonitor"]
+__all__ = ["RECORD_LIMIT", "TruthMonitor"]
+
+RECORD_LIMIT = 2_000_000
+"""Samples a recording keeps at most (over two hours of a 250 Hz body stream)."""
 
 
 class TruthMonitor:
@@ -30,6 +33,7 @@ class TruthMonitor:
     def __init__(self, bus: Bus) -> None:
         self.bus = bus
         self._raw: dict[str, bytes] = {}
+        self._recording: dict[str, list[bytes]] = {}
         self._arrived = threading.Condition()
         self._subscriber = bus.session.declare_subscriber(bus.keys.sim_bodies(), self._on_body)
         self._robots: Latest[SimRobotTruth] = bus.latest(
@@ -42,8 +46,12 @@ class TruthMonitor:
         body = parse_key(str(sample.key_expr)).body
         if body is None:
             return
+        raw = sample.payload.to_bytes()
         with self._arrived:
-            self._raw[body] = sample.payload.to_bytes()
+            self._raw[body] = raw
+            recording = self._recording.get(body)
+            if recording is not None and len(recording) < RECORD_LIMIT:
+                recording.append(raw)
             self._arrived.notify_all()
 
     def bodies(self) -> list[str]:
@@ -70,6 +78,26 @@ class TruthMonitor:
             raw = self._raw[body]
         key = self.bus.keys.sim_body(body)
         return decode(raw, BodyPose, key=key, reader="truth monitor").T_world_body.to_pose()
+
+    def record(self, body: str) -> None:
+        """Keep every true pose of ``body`` that arrives from now on (a ballbar's samples)."""
+        with self._arrived:
+            self._recording[body] = []
+
+    def recorded(self, body: str) -> list[Pose]:
+        """The true poses of ``body`` since `record`, oldest first; recording ends."""
+        with self._arrived:
+            raws = self._recording.pop(body, [])
+        key = self.bus.keys.sim_body(body)
+        poses = []
+        for raw in raws:
+            try:
+                poses.append(
+                    decode(raw, BodyPose, key=key, reader="truth monitor").T_world_body.to_pose()
+                )
+            except Exception:
+                continue  # truth only labels the report: a garbled sample is dropped
+        return poses
 
     def holes(self) -> list[DrilledHole]:
         """Where each hole was truly drilled (drill-frame coordinates), with its planned id."""

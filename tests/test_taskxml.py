@@ -252,7 +252,7 @@ def test_schema_and_task_models_name_the_same_attributes_and_children() -> None:
             ref = group.get("ref", "").split(":")[-1]
             group_node = schema.find(f"{xs}attributeGroup[@name='{ref}']")
             found |= {a.get("name", "") for a in group_node.iter(f"{xs}attribute")}
-        if node.find(f"{xs}group") is not None:
+        if node.find(f"{xs}group") is not None or node.find(f"{xs}sequence/{xs}group") is not None:
             found.add("pose")
         base = node.find(f".//{xs}extension")
         if base is not None:

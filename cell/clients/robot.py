@@ -4,12 +4,18 @@ from __future__ import annotations
 
 from cell.clients.base import DeviceClient
 from cell.geometry import Pose
+from cell.path import ToolPath
 from cell.pose_model import PoseModel
 from cell.protocol import (
     Ack,
     Empty,
     MotionResult,
+    MovePath,
     MoveRequest,
+    PathModel,
+    RealtimeStart,
+    RealtimeState,
+    RealtimeSummary,
     RobotState,
     SetTool,
     SoftServo,
@@ -138,3 +144,50 @@ class Robot(DeviceClient[RobotState]):
         self._call(
             "soft_servo", SoftServo(active=active, softness_percent=softness_percent), timeout_s
         )
+
+    # -- the real-time loop and path motions (docs/realtime.md) --------------------------------
+    def move_path(
+        self,
+        path: ToolPath,
+        T_flange_tcp: Pose,
+        *,
+        speed_mps: float,
+        accel_mps2: float | None = None,
+        timeout_s: float | None = None,
+    ) -> MotionResult:
+        """The TCP along ``path`` (base frame) at ``speed_mps``; answers at the path's end.
+
+        The robot must stand with the TCP at the path's start. The default timeout is the
+        path's length at the feed, doubled (a speed override may slow it), plus 30 s.
+        """
+        request = MovePath(
+            path=PathModel.from_path(path),
+            T_flange_tcp=PoseModel.from_pose(T_flange_tcp),
+            speed_mps=speed_mps,
+            accel_mps2=accel_mps2,
+        )
+        if timeout_s is None:
+            timeout_s = 2.0 * path.length_m / speed_mps + 30.0
+        result = self._call("move_path", request, timeout_s)
+        assert isinstance(result, MotionResult)
+        return result
+
+    def realtime_start(self, request: RealtimeStart, timeout_s: float = 5.0) -> None:
+        """Arm the real-time loop in the robot agent's process, fed by the tracker's stream."""
+        reply = self._call("realtime_start", request, timeout_s)
+        assert isinstance(reply, Ack)
+
+    def realtime_stop(self, timeout_s: float = 10.0) -> RealtimeSummary:
+        """Disarm the loop; what it did while armed."""
+        reply = self._call("realtime_stop", Empty(), timeout_s)
+        assert isinstance(reply, RealtimeSummary)
+        return reply
+
+    def realtime_state(self) -> RealtimeState | None:
+        """The loop's latest published state (None before any, or if not subscribed)."""
+        latest = getattr(self, "_realtime", None)
+        if latest is None:
+            self._realtime = latest = self.bus.latest(
+                self.bus.keys.realtime(self.device), RealtimeState
+            )
+        return latest.latest()

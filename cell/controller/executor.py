@@ -395,6 +395,8 @@ def _task_report(record: TaskRecord) -> TaskReport:
         "truth_residual",
         "truth_loop_residual",
         "truth_hole_position_error_m",
+        "realtime",
+        "truth_ballbar",
     ):
         if name in result:
             fields[name] = result[name]

@@ -109,6 +109,7 @@ class Dashboard:
         self._time(time.time() if t_wall is None else t_wall)
         scene.log_cell(self.rec, self._frame, self.layout)
         series.log_styles(self.rec)
+        series.log_path_styles(self.rec)
         self._log_base()
         self._log_status()
 
@@ -165,6 +166,16 @@ class Dashboard:
                 series.log_drilling(self.rec, event.B.to_pose(), event.L.to_pose())
             case p.HoleDrilled():
                 self._on_hole(event)
+            case p.BallbarPolar():
+                if self.sim_truth:
+                    series.log_ballbar(
+                        self.rec,
+                        event.direction,
+                        event.radius_m,
+                        event.angles_rad,
+                        event.deviations_m,
+                        event.rms_m,
+                    )
             case _:
                 pass
 
@@ -287,6 +298,10 @@ class Dashboard:
                         )
                     continue
                 device = parsed.device
+                if parsed.channel == "realtime":
+                    loop = p.decode(payload, p.RealtimeState, key=key)
+                    series.log_realtime(self.rec, loop.error_m, loop.correction_m, loop.override)
+                    continue
                 if parsed.channel != "state" or device is None:
                     continue
                 message = p.decode(payload, p.STATE_MODELS[device.kind], key=key)

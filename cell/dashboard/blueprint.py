@@ -51,6 +51,10 @@ def default_blueprint(layout: CellLayout) -> rrb.Blueprint:
         rrb.TimeSeriesView(name="deviation L − B (µrad)", origin=series.DEVIATION_ROTATION),
         rrb.TimeSeriesView(name="correction S − R (µrad)", origin=series.CORRECTION_ROTATION),
         rrb.TimeSeriesView(name="drilling deviation (µrad)", origin=series.DRILLING_ROTATION),
+        rrb.TimeSeriesView(name="real-time path error (µm)", origin=series.PATH_ERROR),
+        rrb.TimeSeriesView(name="real-time correction (µm)", origin=series.PATH_CORRECTION),
+        rrb.TimeSeriesView(name="speed override (%)", origin=series.OVERRIDE),
+        rrb.Spatial2DView(name="ballbar, sim truth (mm, deviation ×500)", origin=series.BALLBAR),
         name="per axis",
     )
     side = rrb.Vertical(

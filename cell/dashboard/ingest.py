@@ -6,7 +6,8 @@ viewer costs the publishers nothing:
 
 - controller events, device events, the e-stop and liveliness changes go into
   one FIFO, in arrival order, every one of them;
-- state streams (tracker, robot, PLC, modules) and simulation truth keep only
+- state streams (tracker, robot, PLC, modules, the robot's real-time loop) and simulation
+  truth keep only
   the newest payload per key; the dashboard decodes and draws them at its frame
   rate, so a 1 kHz tracker costs one decode per frame, not a thousand.
 
@@ -74,6 +75,7 @@ class Ingest:
         ):
             self._subscribe(session.declare_subscriber(key, self._fifo_callback(channel)))
         self._subscribe(session.declare_subscriber(keys.states(), self._on_state))
+        self._subscribe(session.declare_subscriber(keys.realtimes(), self._on_state))
         if sim_truth:
             self._subscribe(session.declare_subscriber(keys.sim_bodies(), self._on_state))
         self._subscribe(

@@ -11,6 +11,10 @@ Entity paths, one entity per plot with its series as the scalars' instances
     /metrics/correction_rotation     rotation vector of S·R⁻¹, µrad
     /metrics/drilling                L − B while drilling, µm
     /metrics/drilling_rotation       µrad
+    /metrics/path_error              the real-time loop's error, norm and [x, y, z], µm
+    /metrics/path_correction         its cumulative correction, base x, y, z, µm
+    /metrics/override                its speed override, %
+    /ballbar                         the ballbar's polar plot (simulation truth), 2D
 
 Per-axis components are in world (tracker) axes, as the thesis plots them;
 a rotation's components are those of its rotation vector, which for the small
@@ -33,6 +37,12 @@ CORRECTION = "/metrics/correction"
 CORRECTION_ROTATION = "/metrics/correction_rotation"
 DRILLING = "/metrics/drilling"
 DRILLING_ROTATION = "/metrics/drilling_rotation"
+PATH_ERROR = "/metrics/path_error"
+PATH_CORRECTION = "/metrics/path_correction"
+OVERRIDE = "/metrics/override"
+BALLBAR = "/ballbar"
+BALLBAR_MAGNIFICATION = 500.0
+"""The polar plot's deviations are drawn this much larger than the circle (1 µm → 0.5 mm)."""
 
 DEFAULT_TOLERANCE_POSITION_M = 50e-6
 DEFAULT_TOLERANCE_ROTATION_RAD = 0.0005
@@ -71,6 +81,7 @@ def log_styles(rec: rr.RecordingStream) -> None:
         (CORRECTION_ROTATION, "S − R r"),
         (DRILLING, "deviation "),
         (DRILLING_ROTATION, "deviation r"),
+        (PATH_CORRECTION, "correction "),
     ):
         names = [f"{prefix}{axis}" for axis in AXES]
         rec.log(path, rr.SeriesLines(names=names, colors=list(AXIS_COLOURS)), static=True)
@@ -98,6 +109,61 @@ def log_iteration(
     cp, cr = difference(R, S)
     rec.log(CORRECTION, rr.Scalars(cp * 1e6))
     rec.log(CORRECTION_ROTATION, rr.Scalars(cr * 1e6))
+
+
+def log_path_styles(rec: rr.RecordingStream) -> None:
+    names = ["‖b‖", "x", "y", "z"]
+    colours = [TOLERANCE_COLOUR, *AXIS_COLOURS]
+    rec.log(PATH_ERROR, rr.SeriesLines(names=names, colors=colours), static=True)
+    rec.log(OVERRIDE, rr.SeriesLines(names=["override"], colors=[AXIS_COLOURS[2]]), static=True)
+
+
+def log_realtime(
+    rec: rr.RecordingStream,
+    error_m: tuple[float, float, float],
+    correction_m: tuple[float, float, float],
+    override: float,
+) -> None:
+    """The real-time loop's state: its error (the path error of Bath eqs. 8-13), its
+    cumulative correction and its speed override."""
+    e = np.asarray(error_m) * 1e6
+    rec.log(PATH_ERROR, rr.Scalars([float(np.linalg.norm(e)), *e.tolist()]))
+    rec.log(PATH_CORRECTION, rr.Scalars(np.asarray(correction_m) * 1e6))
+    rec.log(OVERRIDE, rr.Scalars([override * 100.0]))
+
+
+def log_ballbar(
+    rec: rr.RecordingStream,
+    direction: str,
+    radius_m: float,
+    angles_rad: list[float],
+    deviations_m: list[float],
+    rms_m: float,
+) -> None:
+    """The ballbar's polar plot as Renishaw draws it: the reference circle and each
+    direction's reading, deviations magnified `BALLBAR_MAGNIFICATION` times (mm on the plot)."""
+    theta = np.linspace(0.0, 2.0 * np.pi, 361)
+    r0 = radius_m * 1e3
+    rec.log(
+        f"{BALLBAR}/reference",
+        rr.LineStrips2D(
+            [np.column_stack([r0 * np.cos(theta), r0 * np.sin(theta)])], colors=[TOLERANCE_COLOUR]
+        ),
+        static=True,
+    )
+    a = np.asarray(angles_rad)
+    r = r0 + np.asarray(deviations_m) * 1e3 * BALLBAR_MAGNIFICATION
+    colour = AXIS_COLOURS[0] if direction == "ccw" else AXIS_COLOURS[2]
+    rec.log(
+        f"{BALLBAR}/{direction}",
+        rr.LineStrips2D(
+            [np.column_stack([r * np.cos(a), r * np.sin(a)])],
+            colors=[colour],
+            labels=[
+                f"{direction}: RMS {rms_m * 1e6:.1f} µm (×{BALLBAR_MAGNIFICATION:g}, sim truth)"
+            ],
+        ),
+    )
 
 
 def log_drilling(rec: rr.RecordingStream, B: Pose, L: Pose) -> None:

@@ -9,6 +9,7 @@ Key tree (``<cell>`` is the cell description's id, e.g. ``lab``)::
 
     cell/<cell>/
     ├── <kind>/<id>/state        the device's state stream (latest value wins)
+    ├── robot/<id>/realtime      RealtimeState: the robot's real-time loop (`realtime`)
     ├── <kind>/<id>/event        the device's events, DeviceEvent (lossless queue)
     ├── <kind>/<id>/cmd/<verb>   a queryable: request → reply, or reply_err(ErrorReply)
     ├── alive/<kind>/<id>        liveliness token of each agent and of the controller
@@ -31,7 +32,8 @@ nothing). Each kind's state message and command verbs are listed in
 
 One concept per module: `keys` (the tree above), `codec` (the wire format and
 the command deadline), `messages` (the bases, replies and errors), one module per
-device kind (`tracker`, `robot`, `plc`, `module`), `sim` (simulation truth and
+device kind (`tracker`, `robot`, `plc`, `module`), `realtime` (the robot's path motion and
+its real-time loop), `sim` (simulation truth and
 commands), `events` (controller events) and `commands` (each kind's verbs and
 stream). The protocol's versions and why it is JSON: docs/bus.md.
 """
@@ -57,6 +59,7 @@ from cell.protocol.commands import (
     command,
 )
 from cell.protocol.events import (
+    BallbarPolar,
     CompensationIteration,
     ControllerEvent,
     ControllerEventModel,
@@ -102,6 +105,15 @@ from cell.protocol.plc import (
     ProcessImage,
     SetOutputs,
 )
+from cell.protocol.realtime import (
+    ArcModel,
+    LineModel,
+    MovePath,
+    PathModel,
+    RealtimeStart,
+    RealtimeState,
+    RealtimeSummary,
+)
 from cell.protocol.robot import (
     Joints6,
     MotionResult,
@@ -143,6 +155,8 @@ __all__ = [
     "SIM_STATE_MODELS",
     "STATE_MODELS",
     "Ack",
+    "ArcModel",
+    "BallbarPolar",
     "BodyPose",
     "Command",
     "CompensationIteration",
@@ -164,17 +178,23 @@ __all__ = [
     "HoleDrilled",
     "Joints6",
     "Keys",
+    "LineModel",
     "Message",
     "ModuleState",
     "MotionResult",
     "MountReflector",
     "MountTool",
+    "MovePath",
     "MoveRequest",
     "OutputsApplied",
     "ParsedKey",
+    "PathModel",
     "PoseSaved",
     "ProcessImage",
     "ProtocolVersionError",
+    "RealtimeStart",
+    "RealtimeState",
+    "RealtimeSummary",
     "RobotState",
     "RunFinished",
     "RunStarted",

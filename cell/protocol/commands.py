@@ -7,6 +7,7 @@ from typing import NamedTuple
 from cell.protocol.messages import Ack, Empty, Message, StreamMessage
 from cell.protocol.module import ModuleState
 from cell.protocol.plc import EStop, EStopRequest, OutputsApplied, ProcessImage, SetOutputs
+from cell.protocol.realtime import MovePath, RealtimeStart, RealtimeSummary
 from cell.protocol.robot import MotionResult, MoveRequest, RobotState, SetTool, SoftServo
 from cell.protocol.sim import (
     MountReflector,
@@ -45,6 +46,9 @@ COMMANDS: dict[tuple[str, str], Command] = {
         Command("robot", "stop", Empty, Ack),
         Command("robot", "set_tool", SetTool, Ack),
         Command("robot", "soft_servo", SoftServo, Ack),
+        Command("robot", "move_path", MovePath, MotionResult),
+        Command("robot", "realtime_start", RealtimeStart, Ack),
+        Command("robot", "realtime_stop", Empty, RealtimeSummary),
         Command("plc", "set_outputs", SetOutputs, OutputsApplied),
         Command("plc", "estop", EStopRequest, EStop),
     )

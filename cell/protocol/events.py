@@ -36,6 +36,7 @@ from cell.protocol.keys import describe_source
 from cell.protocol.messages import Message
 
 __all__ = [
+    "BallbarPolar",
     "CompensationIteration",
     "ControllerEvent",
     "ControllerEventModel",
@@ -231,6 +232,24 @@ class HoleDrilled(Message):
         )
 
 
+class BallbarPolar(Message):
+    """Simulation truth: what the ballbar read during a ballbar task, for its polar plot.
+
+    The deviation of the balls' distance from the ballbar's length at each angle about
+    the pivot (in the circle's plane, from its start), per direction; at most 4096 points.
+    """
+
+    event: Literal["ballbar_polar"] = "ballbar_polar"
+    t_s: float
+    run_id: str
+    task_id: str
+    radius_m: float = Field(gt=0.0)
+    direction: str = Field(description="ccw or cw")
+    angles_rad: list[float] = Field(max_length=4096)
+    deviations_m: list[float] = Field(max_length=4096)
+    rms_m: float = Field(ge=0.0)
+
+
 class ControllerNote(Message):
     """A line for the run's log that is neither a task's end nor a fault (a beam wait)."""
 
@@ -252,6 +271,7 @@ ControllerEventModel = (
     | PoseSaved
     | DeviationSample
     | HoleDrilled
+    | BallbarPolar
     | DeviceFault
     | ControllerNote
 )

@@ -78,6 +78,16 @@ class Keys:
     def event(self, device: DeviceId) -> str:
         return f"{self._device(device)}/event"
 
+    def realtimes(self) -> str:
+        """Every robot's real-time loop state."""
+        return f"{self.root}/robot/*/realtime"
+
+    def realtime(self, device: DeviceId) -> str:
+        """The robot's real-time loop state (`cell.protocol.realtime.RealtimeState`)."""
+        if device.kind != "robot":
+            raise ValueError(f"only a robot runs a real-time loop, not {device}")
+        return f"{self._device(device)}/realtime"
+
     def cmd(self, device: DeviceId, verb: str) -> str:
         return f"{self._device(device)}/cmd/{_check_chunk(verb, 'command verb')}"
 
@@ -144,7 +154,7 @@ class ParsedKey(NamedTuple):
     """What a concrete key expression names; ``device`` is None outside device subtrees."""
 
     cell_id: str
-    channel: str  # state, event, cmd, alive, estop, controller_event, sim
+    channel: str  # state, realtime, event, cmd, alive, estop, controller_event, sim
     device: DeviceId | None = None
     verb: str | None = None
     body: str | None = None
@@ -161,6 +171,8 @@ def parse_key(key: str) -> ParsedKey:
             return ParsedKey(cell_id, "state", DeviceId(kind, ident))
         case [kind, ident, "event"] if kind in DEVICE_KINDS:
             return ParsedKey(cell_id, "event", DeviceId(kind, ident))
+        case ["robot", ident, "realtime"]:
+            return ParsedKey(cell_id, "realtime", DeviceId("robot", ident))
         case [kind, ident, "cmd", verb] if kind in DEVICE_KINDS:
             return ParsedKey(cell_id, "cmd", DeviceId(kind, ident), verb=verb)
         case ["alive", kind, ident] if kind in ALIVE_KINDS:

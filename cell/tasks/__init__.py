@@ -18,6 +18,7 @@ from cell.tasks.core import (
 )
 from cell.tasks.handler import TaskContext, TaskHandler, TaskStatus
 from cell.tasks.model import CORE_NAMESPACE, CompensatedTask, ControlPoint, TaskModel
+from cell.tasks.path import BallbarTask, PathSegment, PathTask, RealtimeTask
 from cell.tasks.plant import SimAction
 from cell.tasks.references import DrillFrame, Hole, Location, Offset, References
 from cell.tasks.registry import ENTRY_POINT_GROUP, TaskRegistry, TaskType, TaskTypeError
@@ -28,6 +29,7 @@ __all__ = [
     "CORE_TASKS",
     "ENTRY_POINT_GROUP",
     "AdjustTask",
+    "BallbarTask",
     "CalibrateTask",
     "CompensatedTask",
     "ControlPoint",
@@ -42,8 +44,11 @@ __all__ = [
     "ModuleCondition",
     "MoveTask",
     "Offset",
+    "PathSegment",
+    "PathTask",
     "ProbeTask",
     "Problem",
+    "RealtimeTask",
     "References",
     "SequenceState",
     "SimAction",

@@ -30,6 +30,7 @@ from cell.tasks.fields import (
     Speed,
 )
 from cell.tasks.model import CompensatedTask, ControlPoint, TaskModel
+from cell.tasks.path import BallbarTask, PathTask, RealtimeMode, RealtimeTask
 from cell.tasks.plant import SimAction
 
 
@@ -269,9 +270,11 @@ class UndockTask(TaskModel):
         return f"{self.module}, retreat {self.retreat_m * 1e3:g} mm"
 
 
-class DrillTask(CompensatedTask):
+class DrillTask(CompensatedTask, RealtimeTask):
     """Drill one hole (thesis 6.2, 8.3): bushing to the hole with the loop, pre-pressure,
     spindle and feed through the PLC with the tracker watching the feed, retract.
+    ``realtime`` (off by default) keeps the real-time loop correcting the robot every 4 ms
+    from the stand-off through the feed (Bath sec. 7: continuous compensation).
 
     The hole is in the ``<drill-frame>`` of the references; ``located_by`` names
     a probe of the frame's capto that relocates the frame (thesis eq. 6.14).
@@ -293,6 +296,7 @@ class DrillTask(CompensatedTask):
     )
     retract_m: Length = Field(0.02, gt=0.0)
     speed_mps: Speed = Field(0.05, gt=0.0)
+    realtime: RealtimeMode = Field("off", description="continuous compensation of the feed")
 
     def check(self, state: SequenceState) -> None:
         state.require_reflector_on_robot(self)
@@ -320,4 +324,6 @@ CORE_TASKS: tuple[type[TaskModel], ...] = (
     LockTask,
     UndockTask,
     DrillTask,
+    PathTask,
+    BallbarTask,
 )

@@ -10,7 +10,7 @@ from enum import StrEnum
 from typing import Generic, Protocol, TypeVar
 
 from cell.operator import Operator
-from cell.report import Residual, TaskReport
+from cell.report import BallbarReport, RealtimeReport, Residual, TaskReport
 from cell.store import Store
 from cell.tasks.model import TaskModel
 from cell.tasks.plant import SimAction
@@ -86,6 +86,8 @@ class TaskHandler(ABC, Generic[T]):
         self.truth_residual: Residual | None = None
         self.truth_loop_residual: Residual | None = None
         self.truth_hole_position_error_m: float | None = None
+        self.realtime: RealtimeReport | None = None
+        self.truth_ballbar: BallbarReport | None = None
         self.saved: list[str] = []
         self._context: TaskContext | None = None
         self._started_at: datetime | None = None
@@ -185,6 +187,8 @@ class TaskHandler(ABC, Generic[T]):
             truth_residual=self.truth_residual,
             truth_loop_residual=self.truth_loop_residual,
             truth_hole_position_error_m=self.truth_hole_position_error_m,
+            realtime=self.realtime,
+            truth_ballbar=self.truth_ballbar,
             saved=list(self.saved),
             error=self.error,
         )

@@ -15,6 +15,9 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+from numpy.typing import NDArray
+
 from cell.bus import STREAM, Bus, CommandContext
 from cell.protocol import (
     Ack,
@@ -30,6 +33,7 @@ from cell.protocol import (
 from devices.agent import Agent
 from devices.poses import matrix_of, pose_model
 from devices.robot.driver import MotionKind, RobotDriver, RobotReport
+from devices.robot.realtime import RealtimeService
 
 __all__ = ["REST_PERIOD_S", "RobotAgent"]
 
@@ -54,13 +58,19 @@ class RobotAgent(Agent):
         self.serve("stop", self._stop)
         self.serve("set_tool", self._set_tool)
         self.serve("soft_servo", self._soft_servo)
+        self._realtime = RealtimeService(self, self.driver, self._reported_joints)
         self._controllers = self.bus.watch_alive(
             on_vanish=self._controller_vanished, key=self.keys.alive_kind("controller")
         )
         self.driver.open(self._on_report, self.driver_event)
 
     def _close(self) -> None:
+        self._realtime.close()
         self.driver.close()
+
+    def _reported_joints(self) -> NDArray[np.float64] | None:
+        last = self._last
+        return None if last is None else np.array(last.joints_rad)
 
     # -- state ------------------------------------------------------------------------------
     def _on_report(self, report: RobotReport) -> None:

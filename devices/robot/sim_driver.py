@@ -28,10 +28,18 @@ from numpy.typing import NDArray
 from cell.bus import Bus, CommandContext
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
-from cell.kinematics import JointLimitError, KinematicsError, confdata_hint
+from cell.kinematics import JointLimitError, KinematicsError, SerialArm, confdata_hint
+from cell.path import ToolPath
 from cell.protocol import Ack, DeviceId, DrilledHole, ErrorCode, MountTool
 from devices.agent import DriverError, driver_thread
-from devices.robot.driver import MotionDone, MotionKind, RobotReport
+from devices.robot.driver import (
+    Correction,
+    CycleHandler,
+    MotionDone,
+    MotionKind,
+    RobotCycle,
+    RobotReport,
+)
 from devices.sim.end_effector import ROBOT_TICK_S, EndEffector, ModuleLoad
 from devices.sim.robot import MotionStatus, RobotBusyError, SimRobot
 from devices.sim.seeding import rng_for
@@ -46,6 +54,12 @@ MAX_TCP_SPEED_MPS = 2.2
 the fraction of the axes' top speed (RAPID speeddata for MoveJ scales the axes)."""
 
 MAX_BEHIND_S = 0.1  # when the tick thread falls further behind, simulated time slips
+CYCLE_DEADLINE_S = 0.002
+"""A cycle handler's correction must be back this long after the cycle's instant, or it is
+late: the robot holds the last correction (EGM and RSI expect the answer within the cycle)."""
+MAX_LATE_CYCLES = 25
+"""Consecutive late or missing corrections after which the motion stops (100 ms, as RSI
+stops a path whose sensor stopped answering)."""
 MODULE_WRENCH_MAX_AGE_S = 2.0  # a docked module's wrench older than this no longer loads
 
 
@@ -74,6 +88,13 @@ class SimRobotDriver:
         self._estop = False
         self._enabled = True
         self._tool = "tool0"
+        self.cycle_s = ROBOT_TICK_S
+        self.cycle_deadline_s = CYCLE_DEADLINE_S
+        self.late_cycles = 0
+        self.clamped_cycles = 0
+        self._handler: CycleHandler | None = None
+        self._cycle_index = 0
+        self._late_run = 0
         link = self.link
         self._modules = [m.id for m in cell.modules]
         self._plc_truth = link.watch_truth(DeviceId("plc", cell.plc.id))
@@ -162,8 +183,9 @@ class SimRobotDriver:
                 ticks += int(behind / ROBOT_TICK_S)
                 next_t += (ticks - 1) * ROBOT_TICK_S
             with self._lock:
-                for _ in range(ticks):
+                for k in range(ticks):
                     self._tick()
+                    self._cycle(next_t - (ticks - 1 - k) * ROBOT_TICK_S)
                 reports = self._reports()
                 self._publish_truth()
                 self._changed.notify_all()
@@ -190,6 +212,72 @@ class SimRobotDriver:
             applied.get("spindle_on", False),
             applied.get("drill_feed", False),
         )
+
+    # -- the real-time correction cycle (docs/realtime.md) ------------------------------------
+    @property
+    def arm(self) -> SerialArm:
+        """The nominal kinematics the controller believes (for the loop's feed-forward)."""
+        return self.robot.nominal
+
+    def set_cycle_handler(self, handler: CycleHandler | None) -> None:
+        """The handler called every 4 ms tick; None ends the sensor interface (the
+        correction is kept until the robot stands still, then folded into its set-point)."""
+        with self._lock:
+            self._handler = handler
+            self._late_run = 0
+            if handler is None:
+                self.robot.set_override(1.0)
+
+    def _cycle(self, t_s: float) -> None:
+        """Report this tick to the handler and apply its correction for the next tick."""
+        robot = self.robot
+        self._cycle_index += 1
+        handler = self._handler
+        if handler is None:
+            if not robot.moving:
+                robot.fold_realtime_correction()
+            return
+        cycle = RobotCycle(
+            index=self._cycle_index,
+            t_s=t_s,
+            T_base_flange=robot.reported_flange_pose().matrix,
+            T_base_flange_planned=robot.planned_flange_matrix(),
+            joints_rad=tuple(float(q) for q in robot.joints_rad),  # type: ignore[arg-type]
+            joints_planned_rad=tuple(float(q) for q in robot.setpoint_rad),  # type: ignore[arg-type]
+            moving=robot.moving,
+        )
+        try:
+            correction = handler(cycle)
+        except Exception as exc:  # a failing handler is a late one: hold, count, go on
+            correction = None
+            self._on_event("warning", f"real-time handler failed: {type(exc).__name__}: {exc}")
+        late = time.monotonic() - t_s > self.cycle_deadline_s
+        if correction is None or late:
+            self.late_cycles += 1
+            self._late_run += 1
+            if self._late_run == MAX_LATE_CYCLES and robot.moving:
+                self._halt(
+                    ErrorCode.FAULT,
+                    f"the real-time correction missed {MAX_LATE_CYCLES} cycles in a row",
+                )
+            return
+        self._late_run = 0
+        self._apply(correction)
+
+    def _apply(self, correction: Correction) -> None:
+        robot = self.robot
+        pending = self._pending
+        if correction.stop and robot.moving and pending is not None and pending.stop_code is None:
+            self._halt(
+                ErrorCode.FAULT, "the real-time loop stopped the path: its measurements went stale"
+            )
+        try:
+            robot.set_override(min(max(correction.override, 1e-3), 1.0))
+            robot.set_realtime_correction(correction.translation_m, correction.rotation_rad)
+        except ValueError as exc:
+            self.clamped_cycles += 1  # a step beyond the controller's limit: refused, held
+            if self.clamped_cycles == 1:
+                self._on_event("warning", f"real-time correction refused: {exc}")
 
     def _follow_enable(self, enabled: bool) -> None:
         """The PLC bridge's enable bit, wired to the controller: dropping it stops the robot."""
@@ -335,6 +423,47 @@ class SimRobotDriver:
             else:
                 raise self._stopped(pending, status)
         self._wait(self.robot.latency.read_variable_s())  # "Talk": the end signalled back
+        return MotionDone(report, joints, duration)  # type: ignore[arg-type]
+
+    def move_path(
+        self,
+        path: ToolPath,
+        T_flange_tcp: NDArray[np.float64],
+        *,
+        speed_mps: float,
+        accel_mps2: float | None,
+        deadline: float | None,
+    ) -> MotionDone:
+        self._wait(self.robot.latency.write_variable_s())
+        with self._lock:
+            if self._estop or not self._enabled:
+                why = "the cell's e-stop is active" if self._estop else "the PLC holds no enable"
+                raise DriverError(ErrorCode.ESTOP, f"path refused: {why}")
+            robot = self.robot
+            accel = {} if accel_mps2 is None else {"accel_mps2": accel_mps2}
+            try:
+                robot.move_path(path, speed_mps, T_flange_tcp, **accel)
+            except RobotBusyError as exc:
+                raise DriverError(ErrorCode.BUSY, str(exc)) from None
+            except JointLimitError as exc:
+                raise DriverError(ErrorCode.JOINT_LIMIT, str(exc)) from None
+            except KinematicsError as exc:
+                raise DriverError(ErrorCode.UNREACHABLE, str(exc)) from None
+            except ValueError as exc:
+                raise DriverError(ErrorCode.BAD_REQUEST, str(exc)) from None
+            status = robot.motion
+            assert status is not None
+            pending = self._pending = _Pending(status.started_s)
+            self._stop_text = None
+            status = self._wait_motion(pending, deadline)
+            self._pending = None
+            if pending.stop_code is None and status is not None and status.phase == "done":
+                report = robot.reported_flange_pose().matrix
+                joints = tuple(float(q) for q in robot.joints_rad)
+                duration = (status.finished_s or robot.time_s) - status.started_s
+            else:
+                raise self._stopped(pending, status)
+        self._wait(self.robot.latency.read_variable_s())
         return MotionDone(report, joints, duration)  # type: ignore[arg-type]
 
     def _wait_motion(self, pending: _Pending, deadline: float | None) -> MotionStatus | None:

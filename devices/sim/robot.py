@@ -48,15 +48,19 @@ from cell.kinematics import (
     UnreachableError,
     irb4400,
 )
+from cell.path import ToolPath
 from devices.sim.drive import Servo, Transmission
 from devices.sim.latency import ControllerLatency
 from devices.sim.motion import JointMotion, LinearMotion, Motion, plan_move_j, plan_move_l
+from devices.sim.path_motion import PathMotion, plan_path
 from devices.sim.robot_errors import (
     GravityModel,
     RobotErrorParams,
     payload_wrench,
     perturbed_arm,
 )
+from devices.sim.rotations import exp_rotation as exp_so3
+from devices.sim.stiction import Stiction
 
 __all__ = ["HOME_JOINTS_RAD", "MotionStatus", "RobotBusyError", "SimRobot"]
 
@@ -96,7 +100,7 @@ class MotionStatus:
     A zone motion is "done" as soon as the set-point is within its zone.
     """
 
-    kind: Literal["MoveL", "MoveJ"]
+    kind: Literal["MoveL", "MoveJ", "MovePath"]
     phase: Phase
     progress: float
     target: Pose
@@ -139,6 +143,9 @@ class SimRobot:
             p.servo_bandwidth_hz, p.servo_damping, p.feedforward_residual, TICK_S, q0
         )
         self._transmission = Transmission(p.backlash_rad, p.resolution_rad, q0)
+        self._stiction = Stiction(
+            p.stiction_rad, p.stiction_integral_s, p.stiction_release_s, TICK_S, q0
+        )
         self._setpoint = q0.copy()
         self._hold = q0.copy()  # set-point at rest, before corrections
         self._motor = q0.copy()  # encoder angles
@@ -157,6 +164,11 @@ class SimRobot:
         self._correction_p = _ZERO3
         self._correction_R = _IDENTITY3
         self._correction_changed = False
+        self._realtime_p = _ZERO3  # the sensor interface's offset (RSI, EGM): never folded
+        self._realtime_R = _IDENTITY3
+        self._realtime_changed = False
+        self._override = 1.0
+        self._T_planned: NDArray[np.float64] | None = None  # set-point without the offset
         self._motion: Motion | None = None
         self._queued: Motion | None = None
         self._motion_start_s = 0.0
@@ -206,6 +218,7 @@ class SimRobot:
             not self.moving
             and not self._correction_changed
             and self._servo.quiet(FINE_BAND_RAD, FINE_RATE_RAD_S)
+            and not self._stiction.holding(FINE_BAND_RAD)
         )
 
     @property
@@ -310,6 +323,101 @@ class SimRobot:
 
         self._accept(plan)
 
+    def move_path(
+        self,
+        path: ToolPath,
+        speed_mps: float,
+        T_flange_tcp: ArrayLike | None = None,
+        accel_mps2: float = DEFAULT_ACCEL_MPS2,
+        rot_speed_rad_s: float = DEFAULT_ROT_SPEED_RAD_S,
+    ) -> None:
+        """Follow a tool path (base frame) at ``speed_mps``, the tool at ``T_flange_tcp``.
+
+        The TCP must stand at the path's start. The motion ends at rest at the path's end
+        (a fine point); the speed override (`set_override`) scales its feed. Errors as
+        `move_l`.
+        """
+        if not isinstance(path, ToolPath):
+            raise TypeError(f"move_path needs a cell.path.ToolPath, got {path!r}")
+        tool = np.eye(4) if T_flange_tcp is None else np.asarray(T_flange_tcp, dtype=float)
+
+        def plan(start: NDArray[np.float64]) -> Motion:
+            return plan_path(
+                self.nominal,
+                start,
+                path,
+                tool,
+                speed_mps,
+                accel_mps2,
+                rot_speed_rad_s,
+                self._max_speed,
+            )
+
+        self._accept(plan)
+
+    def set_override(self, fraction: float) -> None:
+        """The speed override of path motions, 0 < fraction ≤ 1 (KRL $OV_PRO, RAPID VelSet)."""
+        if not (math.isfinite(fraction) and 0.0 < fraction <= 1.0):
+            raise ValueError(f"speed override must be in (0, 1], got {fraction}")
+        self._override = float(fraction)
+
+    @property
+    def override(self) -> float:
+        return self._override
+
+    def set_realtime_correction(
+        self, translation_m: ArrayLike, rotation_rad: ArrayLike = (0.0, 0.0, 0.0)
+    ) -> None:
+        """The sensor interface's cumulative offset of the set-point (Bath 5.1; RSI, EGM).
+
+        Base frame: ``translation_m`` is added to the flange position, the rotation vector
+        ``rotation_rad`` turns the flange about its own point. Unlike `add_correction` it is
+        never folded into a motion: it offsets whatever the interpolator plans, moving or at
+        rest, until it is set again (zero to end it). Raises `ValueError` when it changes by
+        more than 1 mm / 2 mrad in one call.
+        """
+        p = np.array(translation_m, dtype=float)
+        w = np.array(rotation_rad, dtype=float)
+        if (
+            p.shape != (3,)
+            or w.shape != (3,)
+            or not (np.all(np.isfinite(p)) and np.all(np.isfinite(w)))
+        ):
+            raise ValueError(f"realtime correction needs two finite 3-vectors, got {p}, {w}")
+        R = exp_so3(w)
+        step = float(np.linalg.norm(p - self._realtime_p))
+        turn = _angle(R @ self._realtime_R.T)
+        if step > MAX_CORRECTION_M or turn > MAX_CORRECTION_RAD:
+            raise ValueError(
+                f"realtime correction changes by {step * 1e3:.3f} mm / {turn * 1e3:.3f} mrad in "
+                f"one cycle; at most {MAX_CORRECTION_M * 1e3:g} mm / "
+                f"{MAX_CORRECTION_RAD * 1e3:g} mrad"
+            )
+        zero = not p.any() and not w.any()
+        self._realtime_p = _ZERO3 if zero else p
+        self._realtime_R = _IDENTITY3 if zero else R
+        self._realtime_changed = True
+        self._quiescent = False
+
+    def fold_realtime_correction(self) -> None:
+        """At rest, make the realtime offset part of the held set-point: the robot stays
+        where it is and later motions start from there (the sensor interface is closed)."""
+        if self._motion is not None or (
+            self._realtime_R is _IDENTITY3 and self._realtime_p is _ZERO3
+        ):
+            return
+        self._hold = self._setpoint.copy()
+        self._hold_config = self.nominal.configuration(self._hold)
+        self._correction_p, self._correction_R = _ZERO3, _IDENTITY3
+        self._realtime_p, self._realtime_R = _ZERO3, _IDENTITY3
+        self._T_planned = None
+
+    def planned_flange_matrix(self) -> NDArray[np.float64]:
+        """T_base_flange of the interpolator's set-point without the realtime offset."""
+        if self._T_planned is None:
+            self._T_planned = self.nominal.forward_matrix(self._setpoint)
+        return self._T_planned
+
     def stop(self) -> None:
         """Controlled stop on the path at the motion's own deceleration; drops a queued motion.
 
@@ -319,7 +427,10 @@ class SimRobot:
         motion = self._motion
         if motion is None or self._phase in ("stopping", "stopped"):
             return
-        motion.profile = motion.profile.stopped_at(self._now() - self._motion_start_s)
+        if isinstance(motion, PathMotion):
+            motion.stop()
+        else:
+            motion.profile = motion.profile.stopped_at(self._now() - self._motion_start_s)
         self._set_phase("stopping")
 
     def add_correction(self, delta: Pose) -> None:
@@ -431,30 +542,38 @@ class SimRobot:
             return
         self._setpoint = u
         self._reported = None
-        motor = self._servo.update(u) + self._soft_deflection
+        motor = self._stiction.update(u, self._servo.update(u)) + self._soft_deflection
         self._motor = motor
         self._transmission.update(motor)
         ramping = self._ramp_softness()
         at_rest = self._motion is None
         change = self._statics(measure_change=at_rest)
-        if self._phase == "settling" and self._servo.quiet(FINE_BAND_RAD, FINE_RATE_RAD_S):
+        if (
+            self._phase == "settling"
+            and self._servo.quiet(FINE_BAND_RAD, FINE_RATE_RAD_S)
+            and not self._stiction.holding(FINE_BAND_RAD)
+        ):
             self._set_phase("done")
         self._quiescent = (
             at_rest
             and not ramping
             and change < _QUIET_RAD
             and self._servo.quiet(_QUIET_RAD, _QUIET_RAD)
+            and not self._stiction.holding(FINE_BAND_RAD)
         )
 
     def _next_setpoint(self) -> NDArray[np.float64]:
         """The interpolator: this tick's set-point (the same object when unchanged)."""
         motion = self._motion
         if motion is None:
-            if not self._correction_changed:
+            if not (self._correction_changed or self._realtime_changed):
                 return self._setpoint
-            self._correction_changed = False
+            self._correction_changed = self._realtime_changed = False
             u = self._corrected_setpoint(None, self._hold, self._hold_config)
             return u if u is not None else self._fault_stop()
+        self._realtime_changed = False
+        if isinstance(motion, PathMotion):
+            return self._next_path_setpoint(motion)
         t = self._now() - self._motion_start_s
         s, _ = motion.profile.at(t)
         if isinstance(motion, LinearMotion):
@@ -478,20 +597,36 @@ class SimRobot:
             self._arrive(u)
         return u
 
+    def _next_path_setpoint(self, motion: PathMotion) -> NDArray[np.float64]:
+        s = motion.advance(TICK_S, self._override)
+        u = self._corrected_setpoint(motion.flange_at(s), None, motion.config)  # type: ignore[arg-type]
+        if u is None:
+            return self._fault_stop()
+        self._progress = s / motion.length_m
+        if motion.finished:
+            self._arrive(u)
+        return u
+
     def _corrected_setpoint(
         self,
         T_path: NDArray[np.float64] | None,
         q_path: NDArray[np.float64] | None,
         config: Configuration,
     ) -> NDArray[np.float64] | None:
-        """Path point plus the summed correction, as axis angles; None if it cannot be reached."""
+        """Path point plus the summed correction and the realtime offset, as axis angles;
+        None if it cannot be reached."""
         corrected = self._correction_R is not _IDENTITY3 or self._correction_p is not _ZERO3
-        if q_path is not None and not corrected:
+        realtime = self._realtime_R is not _IDENTITY3 or self._realtime_p is not _ZERO3
+        self._T_planned = T_path
+        if q_path is not None and not corrected and not realtime:
             return q_path
         if T_path is None:
             T_path = self.nominal.forward_matrix(q_path)
         if corrected:
             T_path = _corrected(T_path, self._correction_p, self._correction_R)
+        self._T_planned = T_path
+        if realtime:
+            T_path = _corrected(T_path, self._realtime_p, self._realtime_R)
         try:
             return self._solve(T_path, config)
         except KinematicsError as exc:
@@ -514,8 +649,8 @@ class SimRobot:
         motion = self._motion
         assert motion is not None
         self._motion = None
-        self._hold = u
-        self._hold_config = self.nominal.configuration(u)
+        self._hold = self._planned_joints(u)
+        self._hold_config = self.nominal.configuration(self._hold)
         self._correction_p, self._correction_R = _ZERO3, _IDENTITY3
         if self._phase == "stopping":
             self._set_phase("stopped")
@@ -535,8 +670,8 @@ class SimRobot:
         """The controller's error stop: hold the last set-point, drop the motion."""
         self._motion = None
         self._queued = None
-        self._hold = self._setpoint
-        self._hold_config = self.nominal.configuration(self._setpoint)
+        self._hold = self._planned_joints(self._setpoint)
+        self._hold_config = self.nominal.configuration(self._hold)
         self._correction_p, self._correction_R = _ZERO3, _IDENTITY3
         self._set_phase("stopped")
         return self._setpoint
@@ -557,9 +692,18 @@ class SimRobot:
             queued.replan = plan
             self._queued = queued
             return
-        new = plan(self._setpoint.copy())
+        new = plan(self._planned_joints(self._setpoint).copy())
         new.replan = plan
         self._start(new)
+
+    def _planned_joints(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The axis set-point ``u`` without the realtime offset (u itself when there is none)."""
+        if self._realtime_R is _IDENTITY3 and self._realtime_p is _ZERO3:
+            return u
+        q = self.nominal.inverse_near(
+            self.planned_flange_matrix(), self.nominal.configuration(u), u
+        )
+        return u if q is None else q
 
     def _start(self, motion: Motion) -> None:
         # The new motion starts from the corrected set-point: the correction is folded in.

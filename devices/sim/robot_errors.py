@@ -13,7 +13,8 @@ robot differs by (thesis 5.1.1 and Bath sec. 9):
   specified ... will not move more" (≈ 0.0075° on axis 1, fig. 5.5, and the
   ≈ 0.1 mm x step of fig. 5.3 when axis 2 reverses);
 - relative resolution: small same-direction moves happen in ≈ 5 µm steps;
-- the servo's tracking error and the soft servo of RAPID's SoftAct (app. A).
+- the servo's tracking error and the soft servo of RAPID's SoftAct (app. A);
+- stiction at joint reversals in continuous motion (Bath sec. 9), off by default.
 
 The figures each parameter was set from are in docs/simulation-fidelity.md;
 the tests in tests/sim/test_robot_fidelity.py reproduce them.
@@ -120,6 +121,13 @@ class RobotErrorParams:
         330 * _DEG,
     )
     max_accel_rad_s2: Vector6 = (4.0, 4.0, 4.0, 10.0, 10.0, 15.0)
+    # Stiction at reversals (devices.sim.stiction): the servo error at which the
+    # proportional part alone breaks away, the integral's time to double it, and the
+    # catch-up after a release. Zero (off) for the thesis's IRB4400, which showed no
+    # reversal spikes (fig. 5.3); the Bath cell sets it (Bath sec. 9, fig. 31).
+    stiction_rad: Vector6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    stiction_integral_s: float = 0.3
+    stiction_release_s: float = 0.015
 
     def __post_init__(self) -> None:
         for name in ("length_sigma_m", "twist_sigma_rad", "offset_sigma_rad"):
@@ -131,6 +139,7 @@ class RobotErrorParams:
             "resolution_rad",
             "max_speed_rad_s",
             "max_accel_rad_s2",
+            "stiction_rad",
         ):
             values = getattr(self, name)
             if len(values) != 6 or not all(math.isfinite(v) and v >= 0.0 for v in values):
@@ -142,6 +151,8 @@ class RobotErrorParams:
             raise ValueError(f"RobotErrorParams.links needs 6 links, got {len(self.links)}")
         if not self.mounting_stiffness_Nm_per_rad > 0.0:
             raise ValueError("RobotErrorParams.mounting_stiffness_Nm_per_rad must be > 0")
+        if not (self.stiction_integral_s > 0.0 and self.stiction_release_s > 0.0):
+            raise ValueError("RobotErrorParams.stiction_integral_s and _release_s must be > 0")
         if not 0.0 < self.soft_servo_min_ratio <= 1.0:
             raise ValueError("RobotErrorParams.soft_servo_min_ratio must be in (0, 1]")
 

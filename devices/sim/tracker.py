@@ -105,6 +105,8 @@ class TrackerSpec:
     max_lateral_speed_mps: float = 4.0  # table 5.5: > 4.0 m/s across the beam
     reacquire_s: float = 2.5
     acquire_max_speed_mps: float = 0.010  # the ADM needs a steady target to re-lock
+    latency_s: float = 0.0  # from a sample's instant to its delivery to the controller
+    stamp_jitter_s: float = 0.0  # 1σ of a sample's time stamp on the controller's clock
 
     def __post_init__(self) -> None:
         if self.dof not in (3, 6):
@@ -147,6 +149,8 @@ LTD800 = TrackerSpec(
     orientation_sigma_rad=math.radians(0.0095),  # ±0.02° 2σ, 95 % of it used
     orientation_range_m=(1.5, 15.0),
     reacquire_s=2.5,  # assumption: search, ADM distance and T-cam lock
+    latency_s=0.005,  # assumption: emScon's event for a 100 Hz 6DOF sample
+    stamp_jitter_s=0.0002,  # assumption: independent clocks (Bath 5.2)
 )
 """Leica LTD800 with T-cam and the 6DOF reflector, table 5.5."""
 
@@ -163,6 +167,8 @@ ION = TrackerSpec(
     adm_bias_cap_m=math.inf,
     position_split=(0.5, 0.3, 0.2),  # an ADM read at 512 Hz is noisier than an interferometer
     reacquire_s=1.0,  # assumption: ADM re-acquisition of a steady SMR
+    latency_s=0.002,  # assumption: the SDK delivers a 512 Hz sample within about a period
+    stamp_jitter_s=0.0002,  # assumption: independent clocks (Bath 5.2)
 )
 """FARO ION, ADM only, with a spherically mounted reflector (position only)."""
 

@@ -12,16 +12,19 @@ from cell.controller.handlers.drill import DrillHandler
 from cell.controller.handlers.lock import LockHandler, UnlockHandler
 from cell.controller.handlers.message import ControllerMessageHandler
 from cell.controller.handlers.move import MoveHandler
+from cell.controller.handlers.path import BallbarHandler, PathHandler
 from cell.controller.handlers.probe import ProbeHandler
 from cell.controller.handlers.undock import UndockHandler
 from cell.tasks import (
     AdjustTask,
+    BallbarTask,
     CalibrateTask,
     DockTask,
     DrillTask,
     LockTask,
     MessageTask,
     MoveTask,
+    PathTask,
     ProbeTask,
     TaskHandler,
     TaskModel,
@@ -41,6 +44,8 @@ CORE_HANDLERS: dict[type[TaskModel], type[TaskHandler[Any]]] = {
     LockTask: LockHandler,
     UndockTask: UndockHandler,
     DrillTask: DrillHandler,
+    PathTask: PathHandler,
+    BallbarTask: BallbarHandler,
 }
 
 

@@ -1,0 +1,173 @@
+"""The robot's path motion and its real-time loop: commands and the loop's state stream.
+
+The controller commands a tool path (``move_path``) and arms the loop that corrects it every
+cycle in the robot agent's process (``realtime_start`` / ``realtime_stop``); the loop
+publishes its state on ``robot/<id>/realtime`` (`Keys.realtime`) for the controller and the
+dashboard. The law is `cell.realtime`, the feed-forward `cell.reversal`; the agent's side is
+`devices.robot.realtime` (docs/realtime.md).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from cell.path import Arc, Line, ToolPath
+from cell.pose_model import PoseModel, QuatWXYZ, Vector3
+from cell.protocol.messages import Message, StreamMessage
+from cell.realtime import RealtimeConfig
+from cell.reversal import ReversalModel
+
+__all__ = [
+    "ArcModel",
+    "LineModel",
+    "MovePath",
+    "PathModel",
+    "RealtimeStart",
+    "RealtimeState",
+    "RealtimeSummary",
+]
+
+
+class LineModel(Message):
+    kind: Literal["line"] = "line"
+    start_m: Vector3
+    end_m: Vector3
+
+
+class ArcModel(Message):
+    """An arc about ``centre_m`` from ``start_m``, turning ``sweep_rad`` about ``normal``."""
+
+    kind: Literal["arc"] = "arc"
+    centre_m: Vector3
+    start_m: Vector3
+    normal: Vector3
+    sweep_rad: float
+
+
+Segment = Annotated[LineModel | ArcModel, Field(discriminator="kind")]
+
+
+class PathModel(Message):
+    """A `cell.path.ToolPath` on the wire: segments and the tool's orientation at their ends."""
+
+    segments: list[Segment] = Field(min_length=1, max_length=10_000)
+    quat_wxyz: list[QuatWXYZ] = Field(description="one more than the segments")
+
+    @model_validator(mode="after")
+    def _one_rotation_per_joint(self) -> PathModel:
+        if len(self.quat_wxyz) != len(self.segments) + 1:
+            raise ValueError(
+                f"a path of {len(self.segments)} segments needs {len(self.segments) + 1} "
+                f"orientations, got {len(self.quat_wxyz)}"
+            )
+        return self
+
+    def to_path(self) -> ToolPath:
+        from scipy.spatial.transform import Rotation
+
+        segments: list[Line | Arc] = []
+        for seg in self.segments:
+            if isinstance(seg, LineModel):
+                segments.append(Line(np.array(seg.start_m), np.array(seg.end_m)))
+            else:
+                segments.append(
+                    Arc(
+                        np.array(seg.centre_m),
+                        np.array(seg.start_m),
+                        np.array(seg.normal),
+                        seg.sweep_rad,
+                    )
+                )
+        rotations = Rotation.from_quat(np.array(self.quat_wxyz), scalar_first=True).as_matrix()
+        return ToolPath(segments, rotations)
+
+    @classmethod
+    def from_path(cls, path: ToolPath) -> PathModel:
+        segments: list[LineModel | ArcModel] = []
+        for seg in path.segments:
+            if isinstance(seg, Line):
+                segments.append(LineModel(start_m=_v(seg.start), end_m=_v(seg.end)))
+            else:
+                segments.append(
+                    ArcModel(
+                        centre_m=_v(seg.centre),
+                        start_m=_v(seg.start),
+                        normal=_v(seg.normal),
+                        sweep_rad=seg.sweep_rad,
+                    )
+                )
+        quats = path.rotations.as_quat(scalar_first=True)
+        return cls(segments=segments, quat_wxyz=[tuple(float(x) for x in q) for q in quats])
+
+
+def _v(a: np.ndarray) -> tuple[float, float, float]:
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+class MovePath(Message):
+    """Command ``move_path``: the TCP along a path in base at a feed; the reply (a
+    `MotionResult`) comes at the path's end, or ``reply_err`` as for a move."""
+
+    path: PathModel
+    T_flange_tcp: PoseModel = Field(description="the tool point the path is for")
+    speed_mps: float = Field(gt=0.0, description="feed along the path, m/s")
+    accel_mps2: float | None = Field(None, gt=0.0, description="path acceleration")
+
+
+class RealtimeStart(Message):
+    """Command ``realtime_start``: arm the real-time loop on the tracker's stream.
+
+    ``T_world_base`` and ``T_flange_target`` are the controller's calibrations (the base in
+    the tracker frame; the SMR or reflector on the flange). The loop runs until
+    ``realtime_stop`` (or a stale stream stops it), at rest as in motion.
+    """
+
+    config: RealtimeConfig = RealtimeConfig()
+    T_world_base: PoseModel
+    T_flange_target: PoseModel
+    tracker: str = Field("t1", description="the tracker whose stream feeds the loop")
+    target: str = Field(
+        "reflector", description="its target on the robot (samples of others are dropped)"
+    )
+    feed_forward: ReversalModel | None = None
+    record: bool = Field(False, description="keep the cycles for the summary (identification)")
+
+
+class RealtimeState(StreamMessage):
+    """The loop's state, published at 50 Hz while it is armed (``robot/<id>/realtime``)."""
+
+    state: Literal["off", "waiting", "active", "hold", "stop"]
+    error_m: Vector3 = (0.0, 0.0, 0.0)
+    error_norm_m: float = 0.0
+    path_mode: bool = False
+    correction_m: Vector3 = (0.0, 0.0, 0.0)
+    correction_rad: Vector3 = (0.0, 0.0, 0.0)
+    feed_forward_m: Vector3 = (0.0, 0.0, 0.0)
+    override: float = 1.0
+    age_s: float | None = Field(None, description="age of the newest measurement")
+    cycles: int = 0
+    late_cycles: int = Field(0, description="cycles whose correction missed the deadline")
+    stale_cycles: int = 0
+    dropped_samples: int = 0
+    compute_p99_s: float | None = None
+    latency_p50_s: float | None = Field(None, description="tracker sample to correction")
+
+
+class RealtimeSummary(Message):
+    """The answer to ``realtime_stop``: what the loop did while it was armed."""
+
+    cycles: int
+    late_cycles: int
+    stale_cycles: int
+    dropped_samples: int
+    error_rms_m: float
+    error_p95_m: float
+    error_max_m: float
+    period_s: dict[str, float] = Field(default_factory=dict, description="p50, p99, p99.9, max")
+    compute_s: dict[str, float] = Field(default_factory=dict)
+    latency_s: dict[str, float] = Field(default_factory=dict, description="sample to correction")
+    stopped: str | None = Field(None, description="why the loop stopped the path, if it did")
+    identified: ReversalModel | None = None
