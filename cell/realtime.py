@@ -83,8 +83,8 @@ class RealtimeConfig(BaseModel):
         description="once above the dead band, correct until the error is below this "
         "(hysteresis); None: the dead band itself, as the seed",
     )
-    kp: float = Field(0.25, ge=0.0, lt=2.0, description="share of each error added per update")
-    kd: float = Field(0.1, ge=0.0, lt=2.0, description="derivative gain on the error change")
+    kp: float = Field(0.15, ge=0.0, lt=2.0, description="share of each error added per update")
+    kd: float = Field(0.05, ge=0.0, lt=2.0, description="derivative gain on the error change")
     max_step_m: float = Field(50e-6, gt=0.0, description="saturation of one update's increment")
     max_correction_m: float = Field(3e-3, gt=0.0, description="bound of the total offset")
     cut_in_speed_mps: float = Field(

@@ -16,7 +16,9 @@ path says where each axis turns back. So:
   state and the feed-forward only the changes;
 - `identify` estimates b_j from the loop's own record of a feedback run without
   feed-forward: across each isolated reversal of axis j the loop's cumulative correction
-  steps by about −J_j·b_j·d_j, and a least-squares fit over the reversals gives b_j.
+  steps by about J_j·b_j·d_j (before it, the loop had paid back the arm's lag behind the
+  old direction, after it the lag behind the new one), and a least-squares fit over the
+  reversals gives b_j.
 
 Pure: numpy on arrays, no clocks, no I/O.
 """
@@ -29,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field
+from scipy.optimize import nnls
 
 from cell.kinematics import SerialArm
 
@@ -36,6 +39,7 @@ __all__ = [
     "FeedForward",
     "Reversal",
     "ReversalModel",
+    "flange_jacobians",
     "identify",
     "point_jacobians",
     "reversals",
@@ -103,23 +107,41 @@ def reversals(
     return sorted(found, key=lambda r: r.s_m)
 
 
+def flange_jacobians(arm: SerialArm, joints: ArrayLike) -> NDArray[np.float64]:
+    """(n, 6, 6): the geometric Jacobian of the flange (linear; angular) in base, per sample."""
+    q = np.asarray(joints, dtype=float)
+    return np.stack([arm.jacobian_from_frames(arm.frames(qk)) for qk in q])
+
+
 def point_jacobians(
-    arm: SerialArm, joints: ArrayLike, p_flange_point: ArrayLike
+    flange: ArrayLike, joints: ArrayLike, arm: SerialArm, p_flange_point: ArrayLike
 ) -> NDArray[np.float64]:
-    """(n, 3, 6): how the point at ``p_flange_point`` (flange frame) moves per axis, in base."""
+    """(n, 3, 6): how a point at ``p_flange_point`` (flange frame) moves per axis, in base."""
+    J = np.asarray(flange, dtype=float)
     q = np.asarray(joints, dtype=float)
     p = np.asarray(p_flange_point, dtype=float)
-    out = np.empty((len(q), 3, 6))
-    for k, qk in enumerate(q):
-        frames = arm.frames(qk)
-        J = arm.jacobian_from_frames(frames)
-        r = frames[6, :3, :3] @ p
-        out[k] = J[:3] + np.cross(J[3:].T, r[None, :]).T  # v_point = v_flange + ω × r
+    out = np.empty((len(J), 3, 6))
+    for k in range(len(J)):
+        r = arm.forward_matrix(q[k])[:3, :3] @ p
+        out[k] = J[k][:3] + np.cross(J[k][3:].T, r[None, :]).T  # v_point = v_flange + ω × r
     return out
 
 
 class FeedForward:
-    """The feed-forward offset of the tool point along one planned path (base frame)."""
+    """The feed-forward offset of the flange along one planned path, as the joints see it.
+
+    Each axis's direction d_j starts as the plan's before its first reversal and flips at a
+    reversal: once the *commanded* axis (the plan with the loop's corrections, without this
+    feed-forward) has turned back by ``hysteresis_rad`` from its extreme, within
+    ``window_m`` of a reversal the plan predicts. The commanded axis, not the plan alone,
+    because the loop's correction moves where the axis truly turns (near a reversal the
+    plan barely moves it); the plan's prediction, because only there may a turn count, so
+    the loop's dither elsewhere never flips it. The offset is δq_j = b_j/2·(d_j − d_j(0)):
+    at the flip the set-point jumps b_j ahead through the dead band instead of the arm
+    losing it. It goes out as the flange twist J·δq (translation, rotation vector; base),
+    which the interpolator's inverse kinematics turns back into δq: a translation alone
+    would be spread over all six axes.
+    """
 
     def __init__(
         self,
@@ -127,34 +149,57 @@ class FeedForward:
         joints: ArrayLike,
         s_m: ArrayLike,
         jacobians: ArrayLike,
+        window_m: float = 0.06,
+        hysteresis_rad: float = 2e-5,
     ) -> None:
         q = np.asarray(joints, dtype=float)
         s = np.asarray(s_m, dtype=float)
         J = np.asarray(jacobians, dtype=float)
-        if J.shape != (len(q), 3, 6):
-            raise ValueError(f"jacobians must be (n, 3, 6) for n samples, got {J.shape}")
+        if J.shape != (len(q), 6, 6):
+            raise ValueError(f"jacobians must be the flange's (n, 6, 6), got {J.shape}")
         self.model = model
         self.s_m = s
+        self.jacobians = J
         self.events = reversals(q, s)
-        b = np.asarray(model.lost_motion_rad, dtype=float)
-        direction = np.zeros((len(s), 6))
-        start = np.zeros(6)
+        self.window_m = window_m
+        self.hysteresis_rad = hysteresis_rad
+        self._b = np.asarray(model.lost_motion_rad, dtype=float)
+        self._start = np.zeros(6)
         for axis in range(6):
             first = next((r for r in self.events if r.axis == axis), None)
-            initial = -first.direction if first is not None else 0.0
-            start[axis] = initial
-            direction[:, axis] = initial
-        for r in self.events:
-            # the direction ahead of the set-point: it flips lookahead before the turn
-            flip = r.s_m - model.lookahead_m
-            direction[s >= flip, r.axis] = r.direction
-        half = 0.5 * b * (direction - start[None, :])
-        self.offsets = np.einsum("nij,nj->ni", J, half)
+            self._start[axis] = -first.direction if first is not None else 0.0
+        self.direction = self._start.copy()
+        self._extreme: NDArray[np.float64] | None = None
+        self.offset_rad = np.zeros(6)
+        """δq of the last `update`, rad per axis."""
 
-    def at(self, s_m: float) -> NDArray[np.float64]:
-        """The offset at arc length ``s_m`` (step changes at the samples, no blending)."""
-        i = int(np.searchsorted(self.s_m, s_m, side="right")) - 1
-        return self.offsets[min(max(i, 0), len(self.offsets) - 1)]
+    def _near_reversal(self, s_m: float, axis: int, direction: float) -> bool:
+        return any(
+            r.axis == axis and r.direction == direction and abs(r.s_m - s_m) <= self.window_m
+            for r in self.events
+        )
+
+    def update(
+        self, s_m: float, commanded_rad: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """This cycle's flange translation (m) and rotation vector (rad) at arc length
+        ``s_m``; ``commanded_rad`` is the axis set-point as commanded (with the correction
+        and the last feed-forward)."""
+        q = np.asarray(commanded_rad, dtype=float) - self.offset_rad
+        if self._extreme is None:
+            self._extreme = q.copy()
+        d = self.direction
+        ahead = (q - self._extreme) * d
+        self._extreme = np.where(ahead > 0.0, q, self._extreme)  # further the same way
+        back = (self._extreme - q) * d
+        for axis in np.nonzero((back >= self.hysteresis_rad) & (self._b > 0.0))[0]:
+            if self._near_reversal(s_m, int(axis), -d[axis]):
+                d[axis] = -d[axis]
+                self._extreme[axis] = q[axis]
+        self.offset_rad = 0.5 * self._b * (d - self._start)
+        i = min(max(int(np.searchsorted(self.s_m, s_m, side="right")) - 1, 0), len(self.s_m) - 1)
+        twist = self.jacobians[i] @ self.offset_rad
+        return twist[:3], twist[3:]
 
 
 def identify(
@@ -172,12 +217,13 @@ def identify(
     """Each axis's lost motion from the loop's record of a feedback run without feed-forward.
 
     ``s_m`` (ascending) and ``corrections_m`` (n, 3) are the path's arc length and the loop's
-    cumulative offset at each recorded cycle; ``joints``, ``joints_s_m`` and ``jacobians``
-    the planned path as `FeedForward` takes it. Around each reversal isolated by
-    ``isolation_m`` from any other, lines fitted to the correction ``before_m`` (from, to)
-    before and ``after_m`` (from, to) after it are compared at the reversal; the step is
-    about −J_j·b_j·d_j (the loop pays back what the arm lost). b_j is the least-squares fit
-    over that axis's reversals, zero for an axis with none.
+    cumulative offset at each recorded cycle (feed-forward excluded); ``joints`` and
+    ``joints_s_m`` the planned path, ``jacobians`` (n, 3, 6) how the loop's target (the SMR)
+    moves per axis along it (`point_jacobians`). Reversals closer than ``isolation_m`` are
+    one event; lines fitted to the correction ``before_m`` (from, to) before an event and
+    ``after_m`` (from, to) after it are compared, and the step is about Σ J_j·b_j·d_j over
+    the axes reversing there. The b_j ≥ 0 are the non-negative least-squares fit over all
+    events, zero for an axis that never reverses.
     """
     s = np.asarray(s_m, dtype=float)
     C = np.asarray(corrections_m, dtype=float)
@@ -185,27 +231,36 @@ def identify(
     qs = np.asarray(joints_s_m, dtype=float)
     J = np.asarray(jacobians, dtype=float)
     events = reversals(q, qs)
-    numerator, denominator = np.zeros(6), np.zeros(6)
-    used = 0
+    groups: list[list[Reversal]] = []  # reversals too close to tell apart: one step
     for r in events:
-        if any(o is not r and abs(o.s_m - r.s_m) < isolation_m for o in events):
-            continue
-        before = (s >= r.s_m - before_m[0]) & (s <= r.s_m - before_m[1])
-        after = (s >= r.s_m + after_m[0]) & (s <= r.s_m + after_m[1])
+        if groups and r.s_m - groups[-1][-1].s_m < isolation_m:
+            groups[-1].append(r)
+        else:
+            groups.append([r])
+    rows, steps = [], []
+    for group in groups:
+        first, last = group[0].s_m, group[-1].s_m
+        before = (s >= first - before_m[0]) & (s <= first - before_m[1])
+        after = (s >= last + after_m[0]) & (s <= last + after_m[1])
         if before.sum() < 5 or after.sum() < 5:
             continue
-        step = _line_at(s[after], C[after], r.s_m) - _line_at(s[before], C[before], r.s_m)
-        k = min(int(np.searchsorted(qs, r.s_m)), len(qs) - 1)
-        column = -J[k][:, r.axis] * r.direction
-        numerator[r.axis] += float(column @ step)
-        denominator[r.axis] += float(column @ column)
-        used += 1
-    b = np.where(denominator > 0.0, numerator / np.maximum(denominator, 1e-30), 0.0)
-    b = np.maximum(b, 0.0)  # a dead band is not negative
+        step = _line_at(s[after], C[after], last) - _line_at(s[before], C[before], first)
+        row = np.zeros((3, 6))
+        for r in group:
+            k = min(int(np.searchsorted(qs, r.s_m)), len(qs) - 1)
+            row[:, r.axis] += J[k][:, r.axis] * r.direction
+        rows.append(row)
+        steps.append(step)
+    if not rows:
+        return ReversalModel(lost_motion_rad=(0.0,) * 6, lookahead_m=lookahead_m, events=0)
+    A = np.concatenate(rows)
+    seen = np.abs(A).sum(axis=0) > 0.0
+    b = np.zeros(6)
+    b[seen], _ = nnls(A[:, seen], np.concatenate(steps))  # a dead band is not negative
     return ReversalModel(
         lost_motion_rad=tuple(float(v) for v in b),  # type: ignore[arg-type]
         lookahead_m=lookahead_m,
-        events=used,
+        events=len(rows),
     )
 
 

@@ -203,6 +203,7 @@ def run_ballbar(
             T_flange_ball,
             robot.setpoint_rad,
             model if mode == "path+ff" else None,
+            calibration.p_flange_smr,
         )
         for r in reversals(plan.joints, plan.s_m):
             reversal_angles.append(direction * r.s_m / setup.radius_m)
@@ -216,7 +217,7 @@ def run_ballbar(
             angles.append(_plane_angle(setup, rig.T_world_base, pivot_w, ball))
         outputs += run.outputs
         if mode == "path" and run.outputs:
-            corrections = np.array([o.translation_m for o in run.outputs])
+            corrections = np.array([o.translation_m - o.feed_forward_m for o in run.outputs])
             identified.append(
                 identify(np.array(run.s_m), corrections, plan.joints, plan.s_m, plan.jacobians)
             )

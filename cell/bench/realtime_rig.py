@@ -55,6 +55,8 @@ class Calibration:
     p_flange_smr: NDArray[np.float64]
     p_flange_ball: NDArray[np.float64]
     fit_rms_m: float
+    R_flange_smr: NDArray[np.float64] | None = None
+    """A 6DOF reflector's orientation on the flange (None for an SMR)."""
 
     @property
     def T_base_world(self) -> NDArray[np.float64]:
@@ -62,6 +64,8 @@ class Calibration:
 
     def T_flange_smr(self) -> NDArray[np.float64]:
         T = np.eye(4)
+        if self.R_flange_smr is not None:
+            T[:3, :3] = self.R_flange_smr
         T[:3, 3] = self.p_flange_smr
         return T
 
@@ -180,8 +184,16 @@ class RealtimeRig:
             due.append(self._queue.popleft()[1])
         return due
 
-    def settle(self, law: PathCompensation | None = None) -> None:
-        while self.robot.moving or not self.robot.settled:
+    def settle(self, law: PathCompensation | None = None, limit_s: float = 30.0) -> None:
+        """Until the motion has ended and the robot has settled; with the loop running, its
+        corrections keep the servo busy, so the motion's end and 0.3 s more."""
+        end = self.robot.time_s + limit_s
+        while self.robot.moving and self.robot.time_s < end:
+            self.tick(law)
+        if law is not None:
+            self.wait(0.3, law)
+            return
+        while not self.robot.settled and self.robot.time_s < end:
             self.tick(law)
 
     def wait(self, seconds: float, law: PathCompensation | None = None) -> None:
@@ -190,18 +202,32 @@ class RealtimeRig:
 
     def measure(self, seconds: float) -> NDArray[np.float64]:
         """The mean of the tracker's positions over ``seconds`` (world)."""
-        points = []
+        return self.measure_pose(seconds)[0]
+
+    def measure_pose(
+        self, seconds: float
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+        """The mean position over ``seconds`` (world) and, from a 6DOF tracker, the mean
+        rotation (chordal L2 mean, thesis 3.2.5)."""
+        points, rotations = [], []
         for _ in range(round(seconds / TICK_S)):
-            points += [m.position_m for m in self.step()]
+            for m in self.step():
+                points.append(m.position_m)
+                if m.rotation is not None:
+                    rotations.append(m.rotation)
         if not points:
             raise RuntimeError(f"the tracker measured nothing of {self.target} for {seconds} s")
-        return np.mean(points, axis=0)
+        rotation = None
+        if rotations:
+            u, _, vt = np.linalg.svd(np.sum(rotations, axis=0))
+            rotation = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+        return np.mean(points, axis=0), rotation
 
     # -- the loop -----------------------------------------------------------------------------
     def tick(
         self,
         law: PathCompensation | None,
-        feed_forward: NDArray[np.float64] | None = None,
+        feed_forward: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
     ) -> CycleOutput | None:
         """One tick with the loop closed (or open with ``law`` None)."""
         measurements = self.step()
@@ -210,8 +236,14 @@ class RealtimeRig:
         for m in measurements:
             law.observe(m)
         robot = self.robot
+        ff_m, ff_rad = feed_forward if feed_forward is not None else (None, None)
         out = law.step(
-            Cycle(robot.time_s, robot.planned_flange_matrix(), feed_forward_m=feed_forward)
+            Cycle(
+                robot.time_s,
+                robot.planned_flange_matrix(),
+                feed_forward_m=ff_m,
+                feed_forward_rad=ff_rad,
+            )
         )
         robot.set_realtime_correction(out.translation_m, out.rotation_rad)
         robot.set_override(max(out.override, 1e-3))
@@ -237,7 +269,7 @@ class RealtimeRig:
         ff: FeedForward | None = plan.feed_forward if plan is not None else None
         while robot.moving:
             s = plan.locate(robot.planned_flange_matrix()) if plan is not None else math.nan
-            out = self.tick(law, ff.at(s) if ff is not None else None)
+            out = self.tick(law, ff.update(s, robot.setpoint_rad) if ff is not None else None)
             run.t_s.append(robot.time_s - start)
             run.s_m.append(s)
             run.ball_m.append(self.true_ball())
@@ -309,16 +341,21 @@ class RealtimeRig:
         robot.move_j(Pose.from_matrix(work), 0.2)
         self.settle()
         ball, smr = [], []
+        R_smr = None
         for _ in range(2):
             self.select("ball")
             self.wait(1.2)
             ball.append(self.measure(2.0))
             self.select("smr")
             self.wait(1.2)
-            smr.append(self.measure(2.0))
+            position, R_smr = self.measure_pose(2.0)
+            smr.append(position)
         R_plan = robot.planned_flange_matrix()[:3, :3]
         relative = R_plan.T @ T_base_world[:3, :3] @ (np.mean(ball, axis=0) - np.mean(smr, axis=0))
-        return Calibration(fit.transform.matrix, p_smr, p_smr + relative, fit.rms_m)
+        R_flange_smr = None
+        if R_smr is not None:  # a 6DOF reflector: its orientation, in the same belief frame
+            R_flange_smr = R_plan.T @ T_base_world[:3, :3] @ R_smr
+        return Calibration(fit.transform.matrix, p_smr, p_smr + relative, fit.rms_m, R_flange_smr)
 
     def measure_fixed(
         self, point_m: NDArray[np.float64], seconds: float = 1.0

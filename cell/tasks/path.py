@@ -39,8 +39,8 @@ class RealtimeTask(TaskModel):
     release_m: Length | None = Field(
         5e-6, ge=0.0, description="correct on until the error is below this once past the band"
     )
-    kp: float = Field(0.25, ge=0.0, lt=2.0, description="share of each error corrected")
-    kd: float = Field(0.1, ge=0.0, lt=2.0)
+    kp: float = Field(0.15, ge=0.0, lt=2.0, description="share of each error corrected")
+    kd: float = Field(0.05, ge=0.0, lt=2.0)
     max_step_m: Length = Field(50e-6, gt=0.0, description="saturation of one correction")
     max_correction_m: Length = Field(3e-3, gt=0.0, description="bound of the total offset")
     asc: bool = Field(False, description="automatic speed control (seed 9)")

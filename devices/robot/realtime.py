@@ -43,7 +43,7 @@ from cell.protocol import (
     TrackerSample,
 )
 from cell.realtime import Cycle, LoopState, Measurement, PathCompensation
-from cell.reversal import FeedForward, ReversalModel, identify, point_jacobians
+from cell.reversal import FeedForward, ReversalModel, flange_jacobians, identify, point_jacobians
 from devices.agent import Agent, DriverError
 from devices.poses import matrix_of, pose_model
 from devices.robot.driver import Correction, RobotCycle
@@ -75,7 +75,7 @@ class PathPlan:
     tcp_m: NDArray[np.float64]  # (n, 3) planned TCP positions in base
     s_m: NDArray[np.float64]
     joints: NDArray[np.float64]
-    jacobians: NDArray[np.float64]
+    jacobians: NDArray[np.float64]  # (n, 3, 6) of the loop's target, for the identification
     T_flange_tcp: NDArray[np.float64]
     feed_forward: FeedForward | None = None
     index: int = 0
@@ -88,8 +88,10 @@ class PathPlan:
         T_flange_tcp: NDArray[np.float64],
         q_start: NDArray[np.float64],
         model: ReversalModel | None,
+        p_flange_target: NDArray[np.float64] | None = None,
     ) -> PathPlan:
-        """The path through the nominal inverse kinematics, every 2 mm, from ``q_start``."""
+        """The path through the nominal inverse kinematics, every 2 mm, from ``q_start``;
+        ``p_flange_target`` is the loop's target on the flange (the TCP if None)."""
         n = max(2, math.ceil(path.length_m / PATH_SAMPLE_M))
         s = np.linspace(0.0, path.length_m, n + 1)
         T_tcp_flange = np.linalg.inv(T_flange_tcp)
@@ -100,10 +102,11 @@ class PathPlan:
             q_next = arm.inverse_near(path.pose(float(sk)) @ T_tcp_flange, config, q)
             joints[k] = q = q if q_next is None else q_next
         tcp = np.array([path.position(float(sk)) for sk in s])
-        jacobians = point_jacobians(arm, joints, T_flange_tcp[:3, 3])
-        plan = cls(tcp, s, joints, jacobians, T_flange_tcp)
+        flange = flange_jacobians(arm, joints)
+        target = T_flange_tcp[:3, 3] if p_flange_target is None else p_flange_target
+        plan = cls(tcp, s, joints, point_jacobians(flange, joints, arm, target), T_flange_tcp)
         if model is not None:
-            plan.feed_forward = FeedForward(model, joints, s, jacobians)
+            plan.feed_forward = FeedForward(model, joints, s, flange)
         return plan
 
     def locate(self, T_base_flange: NDArray[np.float64]) -> float:
@@ -181,7 +184,10 @@ class RealtimeRunner:
         self, path: ToolPath, T_flange_tcp: NDArray[np.float64], q_start: NDArray[np.float64]
     ) -> None:
         """A path motion starts: sample it for the feed-forward and for the record."""
-        plan = PathPlan.sample(self.arm, path, T_flange_tcp, q_start, self.request.feed_forward)
+        target = matrix_of(self.request.T_flange_target)[:3, 3]
+        plan = PathPlan.sample(
+            self.arm, path, T_flange_tcp, q_start, self.request.feed_forward, target
+        )
         with self._lock:
             self._plan = self._last_plan = plan
 
@@ -239,13 +245,13 @@ class RealtimeRunner:
         planned = cycle.T_base_flange_planned
         if planned is None:
             planned = cycle.T_base_flange
-        ff = None
+        ff_m = ff_rad = None
         s = None
         if plan is not None:
             s = plan.locate(planned)
-            if plan.feed_forward is not None:
-                ff = plan.feed_forward.at(s)
-        out = law.step(Cycle(cycle.t_s, planned, feed_forward_m=ff))
+            if plan.feed_forward is not None and cycle.joints_planned_rad is not None:
+                ff_m, ff_rad = plan.feed_forward.update(s, cycle.joints_planned_rad)
+        out = law.step(Cycle(cycle.t_s, planned, feed_forward_m=ff_m, feed_forward_rad=ff_rad))
         done = time.monotonic()
         record = self._record
         self.cycles += 1

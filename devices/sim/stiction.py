@@ -18,7 +18,10 @@ integral decides and towards ε_b once the proportional part does; the stuck tim
 but not as fast as the feed grows, so the spike also lasts longer along the path.
 
 Only a reversal sticks: a motion that goes on in the same direction after a stop keeps its
-friction torque, so the thesis's same-direction 5 µm steps (5.1.1) are untouched. The motor
+friction torque, so the thesis's same-direction 5 µm steps (5.1.1) are untouched. And only
+a reversal after sliding: the friction's pre-sliding regime (Dahl; LuGre) is elastic, so a
+turn back before the axis has slid ε_b since its last reversal (a dithering correction at
+the reversal itself) does not break away again. The motor
 is what sticks, so the encoders see it (the robot's reported pose shows the lag); the
 arm-side dead band of `devices.sim.drive.Transmission` comes on top of it. ε_b of zero (the
 default) turns an axis's stiction off.
@@ -62,6 +65,7 @@ class Stiction:
         self._hold = np.zeros(6)
         self._since = np.zeros(6)
         self._offset = np.zeros(6)  # motor minus its servo's free response after a release
+        self._slid = np.zeros(6)  # travel since the axis last reversed
         self._motor = np.array(setpoint, dtype=float)
 
     @property
@@ -86,7 +90,9 @@ class Stiction:
         self._u = setpoint.copy()
         moving = np.abs(step) > _STILL_RAD
         direction = np.where(moving, np.sign(step), self._direction)
-        reversed_now = moving & (direction * self._direction < 0.0) & (self._breakaway > 0.0)
+        turned = moving & (direction * self._direction < 0.0)
+        reversed_now = turned & (self._slid >= self._breakaway) & (self._breakaway > 0.0)
+        self._slid = np.where(turned, 0.0, self._slid + np.abs(step) * ~self._stuck)
         self._direction = direction
         if reversed_now.any():
             self._stuck |= reversed_now

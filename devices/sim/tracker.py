@@ -166,6 +166,12 @@ ION = TrackerSpec(
     lateral_sigma=(7.5e-6, 3e-6),  # assumption: MPE 15 µm + 6 µm/m, typical of ADM trackers
     adm_bias_cap_m=math.inf,
     position_split=(0.5, 0.3, 0.2),  # an ADM read at 512 Hz is noisier than an interferometer
+    # Moving targets (assumption): table 5.5's ×2 and ×4 are the LTD800's and include its
+    # timing, which the simulation models apart (latency_s, stamp_jitter_s); at ×4 a sample
+    # at 16.7 mm/s would carry 60 µm of noise at 2.5 m, and the seed's loop could not have
+    # held its ballbar within 20 µm RMS at that feed (Bath sec. 6.3).
+    slow_sigma_factor=1.25,
+    fast_sigma_factor=1.5,
     reacquire_s=1.0,  # assumption: ADM re-acquisition of a steady SMR
     latency_s=0.002,  # assumption: the SDK delivers a 512 Hz sample within about a period
     stamp_jitter_s=0.0002,  # assumption: independent clocks (Bath 5.2)

@@ -11,8 +11,10 @@ on the tracker's own clock at its sample rate.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 
 import numpy as np
@@ -78,6 +80,8 @@ class SimTrackerDriver:
         self._selected = REFLECTOR
         self._t0 = time.monotonic()
         self._index = 0
+        self._stamps = rng_for(seed, "tracker", "stamps")
+        self._in_flight: deque[tuple[float, Reading]] = deque()  # (due, reading)
 
     def reset(self, seed: int) -> None:
         with self._lock:
@@ -125,7 +129,19 @@ class SimTrackerDriver:
                 reading = self._sample(t_sample)
                 self._publish_truth()
             if reading is not None:
-                self._on_reading(reading)
+                self._in_flight.append((t_sample + self.spec.latency_s, self._stamped(reading)))
+            while self._in_flight and self._in_flight[0][0] <= time.monotonic():
+                self._on_reading(self._in_flight.popleft()[1])
+
+    def _stamped(self, reading: Reading) -> Reading:
+        """The sample as the controller gets it: after the tracker's latency, stamped with
+        its clock's jitter against the controller's (``TrackerSpec.latency_s``)."""
+        jitter = self.spec.stamp_jitter_s
+        if jitter <= 0.0:
+            return reading
+        return dataclasses.replace(
+            reading, t_s=reading.t_s + jitter * float(self._stamps.standard_normal())
+        )
 
     # -- sampling ------------------------------------------------------------------------------
     def _sample(self, t_s: float) -> Reading | None:

@@ -1,0 +1,59 @@
+"""``cell bench ballbar``, ``drill-grid`` and ``realtime``: the real-time loop, measured."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cell.cli import bench_app
+
+
+@bench_app.command("ballbar")
+def ballbar(
+    feed: Annotated[
+        list[float] | None, typer.Option(help="feed, mm/min (repeatable; default 250, 500, 1000)")
+    ] = None,
+    mode: Annotated[
+        list[str] | None,
+        typer.Option(help="none, position, path, path+asc, path+ff (repeatable; default all)"),
+    ] = None,
+    circles: Annotated[
+        int, typer.Option(min=1, max=4, help="circles each way (the seed ran 2)")
+    ] = 1,
+    seed: Annotated[int | None, typer.Option(help="seed of the simulated cell")] = None,
+    cell_file: Annotated[
+        Path | None, typer.Option("--cell", help="cell description (default: the Bath cell)")
+    ] = None,
+) -> None:
+    """The Bath seed's ballbar test on the simulated Bath cell, in simulated time: RMS, p95,
+    radius error, the largest reversal spike and the cycle time per feed and loop mode."""
+    from cell.bench.ballbar import FEEDS_MM_MIN, MODES, main
+
+    modes = mode or list(MODES)
+    unknown = sorted(set(modes) - set(MODES))
+    if unknown:
+        raise typer.BadParameter(f"unknown mode {', '.join(unknown)} (modes: {', '.join(MODES)})")
+    main(
+        cell_file=cell_file,
+        feeds=feed or list(FEEDS_MM_MIN),
+        modes=modes,
+        circles=circles,
+        seed=seed,
+    )
+
+
+@bench_app.command("realtime")
+def realtime(
+    duration: Annotated[float, typer.Option(min=5.0, help="seconds of path under the loop")] = 60.0,
+    feed: Annotated[float, typer.Option(min=1.0, help="feed, mm/min")] = 1000.0,
+    cell_file: Annotated[
+        Path | None, typer.Option("--cell", help="cell description (default: the Bath cell)")
+    ] = None,
+) -> None:
+    """The loop's timing in the robot agent's process, wall clock: cycle period, compute time,
+    late cycles and the latency from a tracker sample to its correction."""
+    from cell.bench.realtime_timing import main
+
+    main(duration_s=duration, feed_mm_min=feed, cell_file=cell_file)

@@ -1,0 +1,69 @@
+"""A short ``ballbar`` task through the real agents: ``cell execute`` starts the Bath cell's
+simulated agents (router, PLC, robot, FARO ION tracker) and runs the circles with the
+real-time loop in the robot agent's process, fed by the tracker's stream over Zenoh."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from cell.report import read_report
+from cell.store import Store
+
+ROOT = Path(__file__).resolve().parents[2]
+BATH = ROOT / "cell" / "data" / "bath_cell.toml"
+
+SHORT_BALLBAR = """<?xml version="1.0" encoding="UTF-8"?>
+<tasks xmlns="urn:cell:tasks:1" version="1" name="short ballbar" length-unit="mm"
+       angle-unit="deg">
+  <sequence>
+    <ballbar id="bb" radius="100" circles="0.3" speed="20" pause="0.5" realtime="path">
+      <position x="2500" y="0" z="-100"/>
+    </ballbar>
+  </sequence>
+</tasks>
+"""
+
+
+@pytest.mark.slow
+def test_a_short_ballbar_runs_under_the_real_time_loop_of_the_robot_agent(tmp_path: Path) -> None:
+    tasks = tmp_path / "ballbar.xml"
+    tasks.write_text(SHORT_BALLBAR, encoding="utf-8")
+    result = subprocess.run(
+        [sys.executable, "-m", "cell", "execute", str(tasks), "--cell", str(BATH), "--yes"],
+        cwd=tmp_path,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        capture_output=True,
+        text=True,
+        timeout=600,
+        stdin=subprocess.DEVNULL,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    (report_file,) = (tmp_path / "runs").glob("*/report.json")
+    report = read_report(report_file)
+    (task,) = report.tasks
+    assert task.status == "completed"
+    loop = task.realtime
+    assert loop is not None
+    assert loop.cycles > 500  # the loop ran every 4 ms over the circles
+    assert loop.stopped is None
+    assert loop.error_max_m < 2e-3
+    ballbar = task.truth_ballbar  # the simulated QC20-W, read from truth for the report
+    assert ballbar is not None
+    assert ballbar.samples > 100
+    assert ballbar.rms_m < 2e-3
+    with Store.open(tmp_path / "runs") as store:
+        assert store.faults(report.run_id) == []
+        assert store.latest_calibration("reversal_model") is not None  # from the loop's record
+    from dashboard_rrd import read_rrd
+
+    from cell.dashboard import series
+
+    rrd = read_rrd(tmp_path / "runs" / report.run_id / "recording.rrd")
+    assert f"{series.BALLBAR}/ccw" in rrd.paths
+    assert f"{series.BALLBAR}/cw" in rrd.paths
+    assert rrd.series(series.PATH_ERROR), "the live path error is in the recording"
