@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field
-from scipy.optimize import nnls
+from scipy.optimize import lsq_linear
 
 from cell.kinematics import SerialArm
 
@@ -39,12 +39,16 @@ __all__ = [
     "FeedForward",
     "Reversal",
     "ReversalModel",
+    "combine",
     "flange_jacobians",
     "identify",
     "point_jacobians",
     "reversals",
 ]
 
+MAX_LOST_MOTION_RAD = 1e-3
+"""An identified dead band above this (0.06°, ten times a robot gearbox's) is taken as the
+fit's failure to tell apart axes that reverse together, and bounded."""
 MIN_TRAVEL_RAD = 2e-4
 """An axis must travel this far one way before and after a turn for it to count as a
 reversal (a wiggle smaller than the dead band reverses nothing)."""
@@ -223,7 +227,7 @@ def identify(
     one event; lines fitted to the correction ``before_m`` (from, to) before an event and
     ``after_m`` (from, to) after it are compared, and the step is about Σ J_j·b_j·d_j over
     the axes reversing there. The b_j ≥ 0 are the non-negative least-squares fit over all
-    events, zero for an axis that never reverses.
+    events, zero for an axis that never reverses, bounded by `MAX_LOST_MOTION_RAD`.
     """
     s = np.asarray(s_m, dtype=float)
     C = np.asarray(corrections_m, dtype=float)
@@ -254,13 +258,29 @@ def identify(
     if not rows:
         return ReversalModel(lost_motion_rad=(0.0,) * 6, lookahead_m=lookahead_m, events=0)
     A = np.concatenate(rows)
+    y = np.concatenate(steps)
     seen = np.abs(A).sum(axis=0) > 0.0
     b = np.zeros(6)
-    b[seen], _ = nnls(A[:, seen], np.concatenate(steps))  # a dead band is not negative
+    # Bounded least squares, 0 ≤ b ≤ MAX_LOST_MOTION_RAD: axes that only ever reverse
+    # together are not told apart by the data, and would otherwise trade huge values.
+    fit = lsq_linear(A[:, seen], y, bounds=(0.0, MAX_LOST_MOTION_RAD))
+    b[seen] = fit.x
     return ReversalModel(
         lost_motion_rad=tuple(float(v) for v in b),  # type: ignore[arg-type]
         lookahead_m=lookahead_m,
         events=len(rows),
+    )
+
+
+def combine(models: list[ReversalModel]) -> ReversalModel:
+    """Models identified on several paths, weighted by their reversals."""
+    weights = np.array([max(m.events, 0) for m in models], dtype=float)
+    b = np.array([m.lost_motion_rad for m in models])
+    mean = (weights[:, None] * b).sum(axis=0) / max(weights.sum(), 1.0)
+    return ReversalModel(
+        lost_motion_rad=tuple(float(v) for v in mean),  # type: ignore[arg-type]
+        lookahead_m=models[0].lookahead_m,
+        events=int(weights.sum()),
     )
 
 

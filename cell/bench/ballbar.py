@@ -14,8 +14,9 @@ in-process rig (`cell.bench.realtime_rig`). Each feed runs five modes:
 
 The ballbar (`devices.sim.ballbar`, QC20-W) reads the truth. Per run: RMS and 95th
 percentile of its deviation, the best-fit circle's radius error, the largest reversal
-spike (the deviation from the circle's low harmonics, up to the 4th, within ±5° of each
-joint reversal the plan predicts) and the cycle time (both directions and the pause).
+spike (the deviation from the circle's low harmonics, up to the 4th, averaged over 1° of the
+circle, within ±5° of each joint reversal the plan predicts) and the cycle time (both
+directions and the pause).
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from cell.celldesc import CellDescription, load_cell
 from cell.geometry import Pose
 from cell.path import ToolPath, circle_in_plane
 from cell.realtime import RealtimeConfig
-from cell.reversal import ReversalModel, identify, reversals
+from cell.reversal import ReversalModel, combine, identify, reversals
 from devices.robot.realtime import PathPlan
 from devices.sim.ballbar import SimBallbar
 
@@ -53,6 +54,10 @@ BATH_CELL = Path(__file__).resolve().parents[1] / "data" / "bath_cell.toml"
 FEEDS_MM_MIN = (250.0, 500.0, 1000.0)
 MODES = ("none", "position", "path", "path+asc", "path+ff")
 SPIKE_WINDOW_RAD = math.radians(5.0)
+SPIKE_FILTER_RAD = math.radians(1.0)
+"""The spike is read from the deviation averaged over 1° of the circle (10 mm of a 600 mm
+ballbar), as ballbar software filters its data: the loop's noise, faster than that, would
+otherwise set the maximum everywhere."""
 HARMONICS = 4
 
 CONFIGS: dict[str, RealtimeConfig] = {
@@ -150,9 +155,20 @@ def analyse(
     H = np.column_stack(columns)
     keep = ~windows if (~windows).sum() > 4 * HARMONICS else np.ones(len(a), dtype=bool)
     coef = np.linalg.lstsq(H[keep], e[keep], rcond=None)[0]
-    residual = e - H @ coef
+    residual = _smoothed(e - H @ coef, a)
     spike = float(np.abs(residual[windows]).max()) if windows.any() else 0.0
     return rms, p95, radius_error, spike
+
+
+def _smoothed(values: NDArray[np.float64], angles: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A moving average over `SPIKE_FILTER_RAD` of the circle (the samples are evenly spaced
+    in angle at a constant feed)."""
+    if len(values) < 3:
+        return values
+    step = float(np.median(np.abs(np.diff(np.unwrap(angles)))))
+    width = max(1, round(SPIKE_FILTER_RAD / max(step, 1e-12)))
+    kernel = np.ones(width) / width
+    return np.convolve(values, kernel, mode="same")
 
 
 def _plane_angle(
@@ -244,18 +260,6 @@ def run_ballbar(
         float(np.sqrt(np.mean(loop**2))) if loop is not None and len(loop) else None,
         min(o.override for o in outputs) if outputs else None,
         combine(identified) if identified else None,
-    )
-
-
-def combine(models: Sequence[ReversalModel]) -> ReversalModel:
-    """Models identified on several paths, weighted by their reversals."""
-    weights = np.array([max(m.events, 0) for m in models], dtype=float)
-    b = np.array([m.lost_motion_rad for m in models])
-    mean = (weights[:, None] * b).sum(axis=0) / max(weights.sum(), 1.0)
-    return ReversalModel(
-        lost_motion_rad=tuple(float(v) for v in mean),  # type: ignore[arg-type]
-        lookahead_m=models[0].lookahead_m,
-        events=int(weights.sum()),
     )
 
 

@@ -113,6 +113,8 @@ class RealtimeRig:
             @ ball
         )
         self.target = "smr"
+        self.refused = 0
+        """Corrections the simulated controller refused (a step beyond 1 mm / 2 mrad)."""
         self._fixed: NDArray[np.float64] | None = None  # an SMR in a fixed cup (world)
         self._next_sample = 0
         self._queue: deque[tuple[float, Measurement]] = deque()
@@ -245,7 +247,10 @@ class RealtimeRig:
                 feed_forward_rad=ff_rad,
             )
         )
-        robot.set_realtime_correction(out.translation_m, out.rotation_rad)
+        try:
+            robot.set_realtime_correction(out.translation_m, out.rotation_rad)
+        except ValueError:
+            self.refused += 1  # beyond the controller's per-cycle limit: held, as a driver does
         robot.set_override(max(out.override, 1e-3))
         return out
 

@@ -57,3 +57,24 @@ def realtime(
     from cell.bench.realtime_timing import main
 
     main(duration_s=duration, feed_mm_min=feed, cell_file=cell_file)
+
+
+@bench_app.command("drill-grid")
+def drill_grid(
+    mode: Annotated[
+        list[str] | None, typer.Option(help="none, 3dof, 6dof (repeatable; default all)")
+    ] = None,
+    blocks: Annotated[int, typer.Option(min=1, max=4, help="block positions (the seed's 4)")] = 4,
+    cell_file: Annotated[
+        Path | None, typer.Option("--cell", help="cell description (default: the Bath cell)")
+    ] = None,
+) -> None:
+    """The Bath seed's block drilling, 5×5 holes per block, with and without the loop, in
+    simulated time: hole position error p50 / p95 / max and normality."""
+    from cell.bench.drill_grid import MODES, main
+
+    modes = mode or list(MODES)
+    unknown = sorted(set(modes) - set(MODES))
+    if unknown:
+        raise typer.BadParameter(f"unknown mode {', '.join(unknown)} (modes: {', '.join(MODES)})")
+    main(cell_file=cell_file, modes=modes, blocks=blocks)

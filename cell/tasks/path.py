@@ -48,6 +48,9 @@ class RealtimeTask(TaskModel):
         False, description="the reversal feed-forward from the stored backlash model"
     )
     orientation: bool = Field(False, description="correct orientation too (6DOF tracker)")
+    stale_stop_s: Duration = Field(
+        0.1, gt=0.0, description="no new measurement this long stops the path (as RSI)"
+    )
 
     def realtime_config(self) -> RealtimeConfig:
         if self.realtime == "off":
@@ -62,6 +65,8 @@ class RealtimeTask(TaskModel):
             max_correction_m=self.max_correction_m,
             asc=self.asc,
             rotation=self.orientation,
+            hold_after_s=min(0.02, self.stale_stop_s / 2.0),
+            stop_after_s=self.stale_stop_s,
         )
 
     def check_realtime(self, state: SequenceState) -> None:

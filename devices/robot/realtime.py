@@ -43,7 +43,14 @@ from cell.protocol import (
     TrackerSample,
 )
 from cell.realtime import Cycle, LoopState, Measurement, PathCompensation
-from cell.reversal import FeedForward, ReversalModel, flange_jacobians, identify, point_jacobians
+from cell.reversal import (
+    FeedForward,
+    ReversalModel,
+    combine,
+    flange_jacobians,
+    identify,
+    point_jacobians,
+)
 from devices.agent import Agent, DriverError
 from devices.poses import matrix_of, pose_model
 from devices.robot.driver import Correction, RobotCycle
@@ -159,7 +166,7 @@ class RealtimeRunner:
         self._lock = threading.Lock()
         self._stopping = threading.Event()
         self._plan: PathPlan | None = None
-        self._last_plan: PathPlan | None = None
+        self._identified: list[ReversalModel] = []
         self._record = _Record()
         self._last_t: float | None = None
         self.cycles = 0
@@ -189,11 +196,23 @@ class RealtimeRunner:
             self.arm, path, T_flange_tcp, q_start, self.request.feed_forward, target
         )
         with self._lock:
-            self._plan = self._last_plan = plan
+            self._plan = plan
 
     def path_done(self) -> None:
+        """The path ended: identify the backlash model from its record (without
+        feed-forward), for the summary."""
         with self._lock:
-            self._plan = None
+            plan, self._plan = self._plan, None
+            record = self._record
+            path_s, corrections = record.path_s, record.corrections
+            record.path_s, record.corrections = [], []
+        if not (self.request.record and plan is not None and len(path_s) > 100):
+            return
+        model = identify(
+            np.asarray(path_s), np.asarray(corrections), plan.joints, plan.s_m, plan.jacobians
+        )
+        if model.events:
+            self._identified.append(model)
 
     # -- threads ------------------------------------------------------------------------------
     def _read(self) -> None:
@@ -303,16 +322,7 @@ class RealtimeRunner:
         self._samples.close()
         record = self._record
         errors = np.asarray(record.errors, dtype=float)
-        identified = None
-        plan = self._last_plan
-        if self.request.record and plan is not None and len(record.path_s) > 100:
-            identified = identify(
-                np.asarray(record.path_s),
-                np.asarray(record.corrections),
-                plan.joints,
-                plan.s_m,
-                plan.jacobians,
-            )
+        identified = combine(self._identified) if self._identified else None
         return RealtimeSummary(
             cycles=self.cycles,
             late_cycles=late_cycles,

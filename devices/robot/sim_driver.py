@@ -91,9 +91,11 @@ class SimRobotDriver:
         self.cycle_s = ROBOT_TICK_S
         self.cycle_deadline_s = CYCLE_DEADLINE_S
         self.late_cycles = 0
+        self.late_ticks = 0
         self.clamped_cycles = 0
         self._handler: CycleHandler | None = None
         self._cycle_index = 0
+        self._last_cycle_t = 0.0
         self._late_run = 0
         link = self.link
         self._modules = [m.id for m in cell.modules]
@@ -228,8 +230,15 @@ class SimRobotDriver:
             if handler is None:
                 self.robot.set_override(1.0)
 
-    def _cycle(self, t_s: float) -> None:
-        """Report this tick to the handler and apply its correction for the next tick."""
+    def _cycle(self, due_s: float) -> None:
+        """Report this tick to the handler and apply its correction for the next tick.
+
+        ``due_s`` is the tick's nominal instant. The cycle's ``t_s`` is when the tick was
+        computed, which is when its state became what the tracker can see (the tracker
+        samples the truth the ticks publish), and the answer counts as late when it comes
+        back more than the deadline after that. A tick thread that wakes late is the
+        simulated controller's own lateness, counted apart (``late_ticks``).
+        """
         robot = self.robot
         self._cycle_index += 1
         handler = self._handler
@@ -237,6 +246,10 @@ class SimRobotDriver:
             if not robot.moving:
                 robot.fold_realtime_correction()
             return
+        t_s = max(time.monotonic(), self._last_cycle_t + 1e-6)
+        self._last_cycle_t = t_s
+        if t_s - due_s > self.cycle_deadline_s:
+            self.late_ticks += 1
         cycle = RobotCycle(
             index=self._cycle_index,
             t_s=t_s,

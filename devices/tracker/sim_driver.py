@@ -78,6 +78,9 @@ class SimTrackerDriver:
         if cell.sim.reflector_on is not None:
             self._reflectors[REFLECTOR].mount(cell.sim.reflector_on, self._repeatability())
         self._selected = REFLECTOR
+        self._carrier_motion: (
+            tuple[float | None, NDArray[np.float64], str | None, NDArray[np.float64]] | None
+        ) = None
         self._t0 = time.monotonic()
         self._index = 0
         self._stamps = rng_for(seed, "tracker", "stamps")
@@ -163,12 +166,29 @@ class SimTrackerDriver:
         reading = self.tracker.sample(
             self._index / self.rate_hz,  # the tracker's own clock since the session began
             None if T is None else Pose.from_matrix_unchecked(T),
+            None if T is None else self._velocity(T, mount.on),
             target=target,
             line_of_sight=line_of_sight,
         )
         if T is not None:
             self._reflector_body.publish(T)
         return self._reading(t_s, target, reading)
+
+    def _velocity(self, T: NDArray[np.float64], on: str | None) -> NDArray[np.float64]:
+        """The reflector's velocity from its carrier's truth on that truth's own clock: a
+        truth that reaches this agent late and in a burst (a loaded host) is not a target
+        moving fast, which would break the beam."""
+        latest = self.link.watch_body(carrier_body(on, self.cell)).latest() if on else None
+        stamp = latest.t_s if latest is not None else None
+        previous = self._carrier_motion
+        if stamp is None or previous is None or on != previous[2]:
+            self._carrier_motion = (stamp, T[:3, 3].copy(), on, np.zeros(3))
+            return np.zeros(3)
+        t0, p0, _, velocity = previous
+        if t0 is not None and stamp > t0:
+            velocity = (T[:3, 3] - p0) / (stamp - t0)
+            self._carrier_motion = (stamp, T[:3, 3].copy(), on, velocity)
+        return velocity
 
     def _reflector_matrix(self, target: str) -> NDArray[np.float64] | None:
         mount = self._reflectors[target]

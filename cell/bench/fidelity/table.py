@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cell.bench.fidelity import ballbar as bx
 from cell.bench.fidelity import drill as dx
 from cell.bench.fidelity import module as mx
 from cell.bench.fidelity import robot as rx
@@ -43,6 +44,7 @@ ROBOT_TESTS = "tests/sim/test_robot_fidelity.py"
 TRACKER_TESTS = "tests/sim/test_tracker_fidelity.py"
 DRILL_TESTS = "tests/sim/test_drill_fidelity.py"
 MODULE_TESTS = "tests/sim/test_module_fidelity.py"
+BALLBAR_TESTS = "tests/sim/test_ballbar_fidelity.py"
 MODULE_RUNS = 5
 
 
@@ -479,11 +481,72 @@ def module_rows(seed: int = 0) -> list[FidelityRow]:
     return positioning_rows([mx.hexapod_positioning(run) for run in runs])
 
 
+def ballbar_fidelity_rows(result: bx.BallbarFidelity) -> list[FidelityRow]:
+    """Bath table 2, figs. 18 and 31: the 600 mm ballbar without feedback."""
+    test = f"{BALLBAR_TESTS}::test_ballbar_without_feedback"
+    slow, fast = min(result.spike_m), max(result.spike_m)
+    return [
+        _within(
+            "Bath cell, 600 mm ballbar at 1000 mm/min, no feedback: RMS of the deviation",
+            "Bath 6.3, fig. 18: about 140 µm",
+            140.0,
+            result.rms_m * 1e6,
+            "µm",
+            test,
+        ),
+        _within(
+            "Bath cell, 600 mm ballbar at 1000 mm/min, no feedback: 95th percentile",
+            "Bath 6.3: 240 µm",
+            240.0,
+            result.p95_m * 1e6,
+            "µm",
+            test,
+        ),
+        _within(
+            "Bath cell, 600 mm ballbar at 1000 mm/min, no feedback: best-fit radius error",
+            "Bath table 2: 0.116-0.138 mm, mean 0.127",
+            127.0,
+            result.radius_error_m * 1e6,
+            "µm",
+            test,
+        ),
+        FidelityRow(
+            f"Bath cell, no feedback, {fast:g} mm/min: the spike at the reversals of axes 2, 3 "
+            "and 5 (against the arc's trend)",
+            "Bath 9: several hundred µm",
+            300.0,
+            200.0,
+            800.0,
+            result.spike_m[fast] * 1e6,
+            "µm",
+            test,
+            "200-800 µm",
+        ),
+        FidelityRow(
+            f"Bath cell, no feedback: that spike at {fast:g} over {slow:g} mm/min",
+            "Bath fig. 31: it grows with the feed",
+            1.0,
+            1.0,
+            math.inf,
+            result.spike_m[fast] / max(result.spike_m[slow], 1e-9),
+            "",
+            test,
+            "> 1",
+        ),
+    ]
+
+
+def ballbar_rows(seed: int = 0) -> list[FidelityRow]:
+    """Run the Bath ballbar experiments without feedback for ``seed``."""
+    return ballbar_fidelity_rows(bx.ballbar_no_feedback(seed))
+
+
 PRODUCERS: dict[str, Callable[[int], list[FidelityRow]]] = {
     "robot": robot_rows,
     "tracker": tracker_rows,
     "drill": drill_rows,
     "module": module_rows,
+    "ballbar": ballbar_rows,
 }
 """Row producers by simulated device; add one entry per device."""
 

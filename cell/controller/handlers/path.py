@@ -73,9 +73,8 @@ class _RealtimeHandler(ControllerHandler[RealtimeTask]):
     def _arm(self, chain: PointChain) -> None:
         task, ctx = self.task, self.ctx
         T_flange_reflector = chain.T_flange_P @ chain.T_reflector_P.inv()
-        target = "reflector"
-        with contextlib.suppress(DeviceError):
-            target = ctx.clients.tracker.state().target or target
+        latest = ctx.clients.tracker.latest()
+        target = latest.target if latest is not None and latest.target else "reflector"
         request = RealtimeStart(
             config=task.realtime_config(),
             T_world_base=PoseModel.from_pose(chain.T_world_base),
