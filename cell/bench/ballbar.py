@@ -263,21 +263,19 @@ def run_ballbar(
     )
 
 
-def main(
-    cell_file: Path | None = None,
-    feeds: Sequence[float] = FEEDS_MM_MIN,
-    modes: Sequence[str] = MODES,
-    circles: int = 1,
-    seed: int | None = None,
-) -> list[BallbarResult]:
-    from rich.console import Console
-    from rich.table import Table
-
+def run_feed(
+    cell_file: Path | None,
+    seed: int | None,
+    feed_mm_min: float,
+    modes: Sequence[str],
+    circles: int,
+) -> tuple[list[BallbarResult], str]:
+    """Every mode at one feed on a freshly calibrated Bath cell; its results and the
+    calibration's summary. ``path+ff`` uses the model identified by the ``path`` run (which
+    runs first if it is not asked for)."""
     cell: CellDescription = load_cell(cell_file or BATH_CELL)
     if seed is not None:
         cell = cell.model_copy(update={"sim": cell.sim.model_copy(update={"seed": seed})})
-    console = Console()
-    started = time.perf_counter()
     setup = BallbarSetup.bath(circles=circles)
     rig = RealtimeRig(cell)
     work = np.eye(4)
@@ -285,41 +283,58 @@ def main(
     work[:3, 3] = setup.centre_m
     ball = np.eye(4)
     ball[:3, 3] = rig.nominal_ball[:3, 3]  # the tool point, the flange's orientation
-    work = work @ np.linalg.inv(ball)
-    calibration = rig.calibrate(work)
+    calibration = rig.calibrate(work @ np.linalg.inv(ball))
     pivot_w = rig.T_world_base[:3, :3] @ setup.centre_m + rig.T_world_base[:3, 3]
     measured = rig.measure_fixed(pivot_w)
     centre_base = calibration.T_base_world[:3, :3] @ measured + calibration.T_base_world[:3, 3]
-    console.print(
+    summary = (
         f"calibrated: T_world_base fit RMS {calibration.fit_rms_m * 1e6:.1f} µm over the work; "
         f"pivot measured {np.linalg.norm(measured - pivot_w) * 1e6:.1f} µm from its truth"
     )
     results: list[BallbarResult] = []
-    for feed in feeds:
-        model = None
-        for mode in modes:
-            if mode == "path+ff" and model is None:
-                console.print(
-                    f"{feed:g} mm/min: path+ff needs the path run's model; running path first"
-                )
-                base = run_ballbar(
-                    rig, calibration, setup, pivot_w, centre_base, feed, "path", seed=cell.sim.seed
-                )
-                model = base.identified
-            t0 = time.perf_counter()
-            result = run_ballbar(
-                rig, calibration, setup, pivot_w, centre_base, feed, mode, model, cell.sim.seed
-            )
-            if mode == "path":
-                model = result.identified
+    model = None
+    order = list(modes)
+    if "path+ff" in order and "path" not in order:
+        order.insert(order.index("path+ff"), "path")
+    for mode in order:
+        result = run_ballbar(
+            rig, calibration, setup, pivot_w, centre_base, feed_mm_min, mode, model, cell.sim.seed
+        )
+        if mode == "path":
+            model = result.identified
+        if mode in modes:
             results.append(result)
-            console.print(
-                f"{feed:g} mm/min {mode}: RMS {result.rms_m * 1e6:.1f} µm, "
-                f"p95 {result.p95_m * 1e6:.1f} µm, radius {result.radius_error_m * 1e6:+.1f} µm, "
-                f"spike {result.spike_m * 1e6:.1f} µm, cycle {result.cycle_s:.1f} s "
-                f"({time.perf_counter() - t0:.0f} s)"
-            )
-    table = Table(title=f"Ballbar, Bath cell seed {cell.sim.seed}, {circles} circle(s) each way")
+    return results, summary
+
+
+def main(
+    cell_file: Path | None = None,
+    feeds: Sequence[float] = FEEDS_MM_MIN,
+    modes: Sequence[str] = MODES,
+    circles: int = 1,
+    seed: int | None = None,
+    jobs: int = 1,
+) -> list[BallbarResult]:
+    """Run every feed (``jobs`` at a time, each in its own process) and print the table."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    started = time.perf_counter()
+    results: list[BallbarResult] = []
+    if jobs > 1:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futures = [pool.submit(run_feed, cell_file, seed, f, modes, circles) for f in feeds]
+            outcomes = [future.result() for future in futures]
+    else:
+        outcomes = [run_feed(cell_file, seed, f, modes, circles) for f in feeds]
+    for feed_results, summary in outcomes:
+        console.print(summary)
+        results += feed_results
+    cell_seed = seed if seed is not None else load_cell(cell_file or BATH_CELL).sim.seed
+    table = Table(title=f"Ballbar, Bath cell seed {cell_seed}, {circles} circle(s) each way")
     for column in (
         "feed mm/min",
         "mode",

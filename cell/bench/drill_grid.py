@@ -177,43 +177,46 @@ def run_grid(
     return result
 
 
+def run_mode(cell_file: Path | None, mode: str, blocks: int) -> DrillResult:
+    """One mode on a freshly calibrated Bath cell (with the LTD800 for ``6dof``)."""
+    cell: CellDescription = load_cell(cell_file or BATH_CELL)
+    if mode == "6dof":
+        cell = cell.model_copy(
+            update={"tracker": cell.tracker.model_copy(update={"model": "LTD800"})}
+        )
+    rig = RealtimeRig(cell, ball_offset_m=DRILL_LENGTH_M)
+    work = np.eye(4)
+    work[:3, :3] = _tool_down()
+    centre = np.mean(np.array(BLOCKS_BASE_M[:blocks]), axis=0)
+    work[:3, 3] = centre + np.array([0.03, 0.03, 0.01])
+    tip = np.eye(4)
+    tip[:3, 3] = rig.nominal_ball[:3, 3]
+    calibration = rig.calibrate(work @ np.linalg.inv(tip), spread_m=0.35)
+    placed = []
+    for k, corner in enumerate(BLOCKS_BASE_M[:blocks]):
+        T_true = _block_truth(rig, corner, k)
+        placed.append((T_true, _measured_block(rig, T_true)))
+    config = None if mode == "none" else LOOP.model_copy(update={"rotation": mode == "6dof"})
+    return run_grid(rig, calibration, mode, placed, config)
+
+
 def main(
-    cell_file: Path | None = None, modes: Sequence[str] = MODES, blocks: int = 4
+    cell_file: Path | None = None, modes: Sequence[str] = MODES, blocks: int = 4, jobs: int = 1
 ) -> list[DrillResult]:
+    from concurrent.futures import ProcessPoolExecutor
+
     from rich.console import Console
     from rich.table import Table
 
     console = Console()
     started = time.perf_counter()
     cell: CellDescription = load_cell(cell_file or BATH_CELL)
-    results = []
-    for mode in modes:
-        rig_cell = cell
-        if mode == "6dof":
-            tracker = cell.tracker.model_copy(update={"model": "LTD800"})
-            rig_cell = cell.model_copy(update={"tracker": tracker})
-        rig = RealtimeRig(rig_cell, ball_offset_m=DRILL_LENGTH_M)
-        work = np.eye(4)
-        work[:3, :3] = _tool_down()
-        centre = np.mean(np.array(BLOCKS_BASE_M[:blocks]), axis=0)
-        work[:3, 3] = centre + np.array([0.03, 0.03, 0.01])
-        tip = np.eye(4)
-        tip[:3, 3] = rig.nominal_ball[:3, 3]
-        calibration = rig.calibrate(work @ np.linalg.inv(tip), spread_m=0.35)
-        placed = []
-        for k, corner in enumerate(BLOCKS_BASE_M[:blocks]):
-            T_true = _block_truth(rig, corner, k)
-            placed.append((T_true, _measured_block(rig, T_true)))
-        config = None if mode == "none" else LOOP.model_copy(update={"rotation": mode == "6dof"})
-        t0 = time.perf_counter()
-        result = run_grid(rig, calibration, mode, placed, config)
-        results.append(result)
-        s = result.stats()
-        console.print(
-            f"{mode}: {int(s['holes'])} holes, position p50 {s['p50'] * 1e3:.3f} p95 "
-            f"{s['p95'] * 1e3:.3f} max {s['max'] * 1e3:.3f} mm, normality p95 "
-            f"{math.degrees(s['normality_p95']):.4f}° ({time.perf_counter() - t0:.0f} s)"
-        )
+    if jobs > 1:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futures = [pool.submit(run_mode, cell_file, m, blocks) for m in modes]
+            results = [future.result() for future in futures]
+    else:
+        results = [run_mode(cell_file, m, blocks) for m in modes]
     table = Table(title=f"Drill grid: {blocks} blocks of 5×5 holes, Bath cell seed {cell.sim.seed}")
     for column in ("mode", "holes", "position p50 mm", "p95 mm", "max mm", "normality p95 °"):
         table.add_column(column, justify="right")

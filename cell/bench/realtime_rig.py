@@ -42,7 +42,7 @@ __all__ = ["SPINDLE_MASS_KG", "Calibration", "PathRun", "RealtimeRig"]
 TICK_S = 0.004
 SPINDLE_MASS_KG = 12.0
 """The seed's spindle end effector (1 kW, ER20): mass assumed; centre 0.1 m out."""
-SWEEP_DEG = 25.0
+SWEEP_DEG = 20.0
 """A5/A6 sweep half-range: the SMR must stay within the ION's ±30° acceptance."""
 
 
@@ -287,7 +287,7 @@ class RealtimeRig:
 
     # -- the seed's calibrations (sec. 3-5) ------------------------------------------------------
     def calibrate(self, work: NDArray[np.float64], spread_m: float = 0.5) -> Calibration:
-        """The SMR offset from A5/A6 sweeps (±25°) at the flange pose ``work`` (base, 4×4),
+        """The SMR offset from A5/A6 sweeps (±20°) at the flange pose ``work`` (base, 4×4),
         T_world_base from 16 poses within ``spread_m`` of it (its orientation kept), and the
         tool ball relative to the SMR at ``work``."""
         robot = self.robot
@@ -306,7 +306,12 @@ class RealtimeRig:
                 robot.move_j(q, 0.2)
                 self.settle()
                 self.wait(0.3)
-                points.append(self.measure(0.5))
+                try:
+                    points.append(self.measure(0.5))
+                except RuntimeError:
+                    continue  # the SMR turned out of the tracker's view: one point fewer
+            if len(points) < 3:
+                raise RuntimeError(f"the A{axis + 1} sweep kept fewer than 3 points in view")
             return np.array(points)
 
         a6, a5 = sweep(5), sweep(4)

@@ -26,6 +26,9 @@ def ballbar(
     cell_file: Annotated[
         Path | None, typer.Option("--cell", help="cell description (default: the Bath cell)")
     ] = None,
+    jobs: Annotated[
+        int, typer.Option(min=1, max=8, help="feeds run at once, one process each")
+    ] = 1,
 ) -> None:
     """The Bath seed's ballbar test on the simulated Bath cell, in simulated time: RMS, p95,
     radius error, the largest reversal spike and the cycle time per feed and loop mode."""
@@ -65,6 +68,9 @@ def drill_grid(
         list[str] | None, typer.Option(help="none, 3dof, 6dof (repeatable; default all)")
     ] = None,
     blocks: Annotated[int, typer.Option(min=1, max=4, help="block positions (the seed's 4)")] = 4,
+    jobs: Annotated[
+        int, typer.Option(min=1, max=3, help="modes run at once, one process each")
+    ] = 1,
     cell_file: Annotated[
         Path | None, typer.Option("--cell", help="cell description (default: the Bath cell)")
     ] = None,
@@ -77,4 +83,4 @@ def drill_grid(
     unknown = sorted(set(modes) - set(MODES))
     if unknown:
         raise typer.BadParameter(f"unknown mode {', '.join(unknown)} (modes: {', '.join(MODES)})")
-    main(cell_file=cell_file, modes=modes, blocks=blocks)
+    main(cell_file=cell_file, modes=modes, blocks=blocks, jobs=jobs)
