@@ -19,11 +19,9 @@ from cell.bus import Bus, deploy_config, open_session
 from cell.celldesc import CellDescription, CellDescriptionError, load_cell
 from cell.protocol import DEVICE_KINDS, DeviceId
 from devices.agent import Agent
+from devices.drivers import DriverContext, DriverRegistry, DriverType
 
-__all__ = ["DRIVERS", "build_agent", "check_agent", "default_id", "load_cell_file", "run_agent"]
-
-DRIVERS = ("sim",)
-"""The drivers an agent can run; real protocol drivers join this list."""
+__all__ = ["build_agent", "check_agent", "default_id", "load_cell_file", "run_agent"]
 
 
 def default_id(kind: str, cell: CellDescription) -> str:
@@ -42,8 +40,7 @@ def check_agent(kind: str, device_id: str, cell: CellDescription, driver: str) -
     """The device an agent would serve; raises `ValueError` / `KeyError` saying what is wrong."""
     if kind not in DEVICE_KINDS:
         raise ValueError(f"unknown agent kind {kind!r}: expected one of {', '.join(DEVICE_KINDS)}")
-    if driver not in DRIVERS:
-        raise ValueError(f"unknown driver {driver!r}: available drivers: {', '.join(DRIVERS)}")
+    driver_type(kind, driver)  # raises naming the installed drivers
     if kind == "module":
         cell.module(device_id)  # raises KeyError naming the cell's modules
     elif device_id != default_id(kind, cell):
@@ -54,28 +51,38 @@ def check_agent(kind: str, device_id: str, cell: CellDescription, driver: str) -
     return DeviceId(kind, device_id)
 
 
-def build_agent(bus: Bus, kind: str, device_id: str, cell: CellDescription, driver: str) -> Agent:
-    """The agent of ``kind`` with its ``driver`` (only ``sim`` so far)."""
+def driver_type(kind: str, driver: str) -> DriverType:
+    """The registered ``driver`` of ``kind`` (`devices.drivers`); a `ValueError` lists them."""
+    return DriverRegistry.default().get(kind, driver)
+
+
+def build_agent(
+    bus: Bus,
+    kind: str,
+    device_id: str,
+    cell: CellDescription,
+    driver: str,
+    driver_config: str | Path | None = None,
+) -> Agent:
+    """The agent of ``kind`` with its ``driver``, built from ``driver_config`` if it needs one."""
     device = check_agent(kind, device_id, cell, driver)
+    config = Path(driver_config) if driver_config is not None else None
+    instance = driver_type(kind, driver).build(DriverContext(bus, device, cell, config))
     if kind == "tracker":
         from devices.tracker.agent import TrackerAgent
-        from devices.tracker.sim_driver import SimTrackerDriver
 
-        return TrackerAgent(bus, device, SimTrackerDriver(bus, device, cell))
+        return TrackerAgent(bus, device, instance)
     if kind == "robot":
         from devices.robot.agent import RobotAgent
-        from devices.robot.sim_driver import SimRobotDriver
 
-        return RobotAgent(bus, device, SimRobotDriver(bus, device, cell))
+        return RobotAgent(bus, device, instance)
     if kind == "plc":
         from devices.plc.agent import PlcAgent
-        from devices.plc.sim_driver import SimPlcDriver
 
-        return PlcAgent(bus, device, SimPlcDriver(bus, device, cell))
+        return PlcAgent(bus, device, instance)
     from devices.module.agent import ModuleAgent
-    from devices.module.sim_driver import SimModuleDriver
 
-    return ModuleAgent(bus, device, SimModuleDriver(bus, device, cell))
+    return ModuleAgent(bus, device, instance)
 
 
 def load_cell_file(path: str | Path | None) -> CellDescription:
@@ -99,6 +106,7 @@ def run_agent(
     listen: Sequence[str] | None = None,
     seed: int | None = None,
     driver: str = "sim",
+    driver_config: str | Path | None = None,
     stop: threading.Event | None = None,
     say: Callable[[str], None] = print,
 ) -> int:
@@ -108,7 +116,8 @@ def run_agent(
     liveliness token vanishes and the controller sees the device lost), else 0.
 
     Raises `cell.bus.BusConfigError` when the session cannot open (no router reachable,
-    a bad config), `ValueError` or `KeyError` for a kind, id or driver that does not exist.
+    a bad config), `ValueError` or `KeyError` for a kind, id or driver that does not exist
+    (or a driver config it cannot use).
     """
     from devices.sim.truth import with_seed
 
@@ -128,7 +137,7 @@ def run_agent(
         listen=list(listen) if listen else None,
     )
     with bus:
-        agent = build_agent(bus, kind, device_id, cell, driver)
+        agent = build_agent(bus, kind, device_id, cell, driver, driver_config)
         try:
             agent.start()
             where = ", ".join(connect or listen or ["the endpoints of " + str(file)])

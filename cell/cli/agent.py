@@ -12,7 +12,9 @@ from cell.cli import app
 
 @app.command("agent")
 def agent(
-    kind: Annotated[str, typer.Argument(help="tracker, robot, plc or module")],
+    kind: Annotated[
+        str | None, typer.Argument(help="tracker, robot, plc or module", show_default=False)
+    ] = None,
     id: Annotated[
         str | None, typer.Option("--id", help="device id (default: the cell description's)")
     ] = None,
@@ -30,13 +32,27 @@ def agent(
         Path | None, typer.Option(help="cell description, TOML (default: the shipped cell)")
     ] = None,
     seed: Annotated[int | None, typer.Option(min=0, help="seed of the simulated cell")] = None,
-    driver: Annotated[str, typer.Option(help="device driver: sim")] = "sim",
+    driver: Annotated[
+        str, typer.Option(help="device driver, e.g. sim, rsi, egm (see --list-drivers)")
+    ] = "sim",
+    driver_config: Annotated[
+        Path | None, typer.Option(help="the driver's configuration file (rsi, egm: TOML)")
+    ] = None,
+    list_drivers: Annotated[
+        bool, typer.Option("--list-drivers", help="list the installed drivers and exit")
+    ] = False,
 ) -> None:
     """Run one device agent until Ctrl-C or SIGTERM."""
     from cell.bus import BusConfigError
     from cell.celldesc import CellDescriptionError
     from devices.process import load_cell_file, run_agent
 
+    if list_drivers:
+        _list_drivers(kind)
+        return
+    if kind is None:
+        typer.echo("cell agent: name the agent's kind: tracker, robot, plc or module", err=True)
+        raise typer.Exit(2)
     try:
         description = load_cell_file(cell)
         status = run_agent(
@@ -48,6 +64,7 @@ def agent(
             listen=listen,
             seed=seed,
             driver=driver,
+            driver_config=driver_config,
             say=typer.echo,
         )
     except (CellDescriptionError, ValueError, KeyError) as exc:
@@ -58,3 +75,18 @@ def agent(
         typer.echo(f"cell agent {kind}: {exc}", err=True)
         raise typer.Exit(1) from None
     raise typer.Exit(status)
+
+
+def _list_drivers(kind: str | None) -> None:
+    """One line per installed driver: kind, name, what it is, what --driver-config it needs."""
+    from devices.drivers import DriverRegistry
+
+    registry = DriverRegistry.default()
+    for driver in sorted(registry, key=lambda d: (d.kind, d.name)):
+        if kind is not None and driver.kind != kind:
+            continue
+        config = f" (--driver-config: {driver.config})" if driver.config else ""
+        origin = "" if driver.origin == "core" else f" [{driver.origin}]"
+        typer.echo(f"{driver.kind:8} {driver.name:6} {driver.summary}{config}{origin}")
+    for problem in registry.broken:
+        typer.echo(f"broken: {problem}", err=True)

@@ -14,7 +14,18 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["MotionDone", "MotionKind", "RobotDriver", "RobotReport"]
+from devices.agent import EventSink
+
+__all__ = [
+    "Correction",
+    "CycleHandler",
+    "MotionDone",
+    "MotionKind",
+    "RealtimeRobotDriver",
+    "RobotCycle",
+    "RobotDriver",
+    "RobotReport",
+]
 
 MotionKind = Literal["MoveL", "MoveJ"]
 
@@ -42,6 +53,43 @@ class MotionDone:
     duration_s: float
 
 
+@dataclass(frozen=True)
+class RobotCycle:
+    """One interpolation cycle of a robot controller, as the driver that owns the cycle sees it.
+
+    ``index`` is the driver's cycle counter (RSI IPOC, EGM seqno, the simulation's tick);
+    ``t_s`` the ``time.monotonic()`` of the robot instant reported. Poses are T_base_flange
+    (4×4, m): the reported one and the interpolator's set-point (RSI RSol, EGM planned).
+    """
+
+    index: int
+    t_s: float
+    T_base_flange: NDArray[np.float64]
+    T_base_flange_planned: NDArray[np.float64] | None
+    joints_rad: tuple[float, float, float, float, float, float]
+    joints_planned_rad: tuple[float, float, float, float, float, float] | None
+    moving: bool
+
+
+@dataclass(frozen=True)
+class Correction:
+    """The cumulative set-point offset of the flange in the robot base frame (Bath 5.1).
+
+    ``translation_m`` (3,) is added to the set-point's position; ``rotation_rad`` (3,), a
+    rotation vector in base axes, turns the set-point about its own origin. ``override`` in
+    (0, 1] scales the programmed speed (automatic speed control, Bath 9); 1.0 is none.
+    """
+
+    translation_m: NDArray[np.float64]
+    rotation_rad: NDArray[np.float64]
+    override: float = 1.0
+
+
+CycleHandler = Callable[[RobotCycle], "Correction | None"]
+"""Called once per interpolation cycle from the driver's own thread; returns the cumulative
+correction, or None to hold the last one. It must return well within the cycle."""
+
+
 class RobotDriver(Protocol):
     """A robot controller as the agent drives it. Errors are `devices.agent.DriverError`.
 
@@ -49,7 +97,9 @@ class RobotDriver(Protocol):
     the controller's rate (250 Hz for an IRB4400 on EGM/RSI); it must return quickly.
     """
 
-    def open(self, on_report: Callable[[RobotReport], None]) -> None: ...
+    def open(
+        self, on_report: Callable[[RobotReport], None], on_event: EventSink | None = None
+    ) -> None: ...
 
     def move(
         self,
@@ -94,3 +144,21 @@ class RobotDriver(Protocol):
         ...
 
     def close(self) -> None: ...
+
+
+class RealtimeRobotDriver(RobotDriver, Protocol):
+    """A robot driver that owns a real-time cycle and takes a correction every cycle.
+
+    Contract shared with the path-compensation loop (docs/drivers.md): without a handler,
+    or when it raises or is late, the driver holds the last correction and counts the
+    cycle as late; it enforces its own per-cycle and total limits and reports clamping.
+    """
+
+    @property
+    def cycle_s(self) -> float:
+        """The interpolation cycle, s (0.004 for RSI, EGM and the simulated robot)."""
+        ...
+
+    def set_cycle_handler(self, handler: CycleHandler | None) -> None:
+        """Register the per-cycle handler (None removes it: the correction is held)."""
+        ...
