@@ -34,9 +34,57 @@ class TrackerSpec(_Strict):
     )
 
 
+class DHLinkSpec(_Strict):
+    """One standard-DH link (cell.kinematics.DHLink): m and rad, limits of the axis angle."""
+
+    alpha_rad: float
+    a_m: float
+    d_m: float
+    offset_rad: float = 0.0
+    q_min_rad: float
+    q_max_rad: float
+
+
+class RobotKinematics(_Strict):
+    """The robot's kinematic model when it is not a shipped one: a DH table or a URDF."""
+
+    dh: list[DHLinkSpec] | None = Field(None, description="six standard-DH links")
+    urdf: str | None = Field(
+        None, description="a URDF file, relative to the cell description (needs cell[urdf])"
+    )
+    base_link: str | None = Field(None, description="the URDF's base link (default: its root)")
+    tip_link: str | None = Field(
+        None, description="the URDF's flange link, z out of the flange (default: flange, tool0)"
+    )
+    coupling: list[list[float]] | None = Field(
+        None, description="6×6 C in θ = C·q + offset (default: identity; the IRB4400's q3 − q2)"
+    )
+    q_limits_rad: list[tuple[float, float]] | None = Field(
+        None, description="axis limits (min, max) for a URDF whose joints are coupled"
+    )
+
+    @model_validator(mode="after")
+    def _one_source(self) -> RobotKinematics:
+        if (self.dh is None) == (self.urdf is None):
+            raise ValueError("robot.kinematics needs exactly one of dh (a table) or urdf (a file)")
+        if self.dh is not None and len(self.dh) != 6:
+            raise ValueError(f"robot.kinematics.dh needs 6 links, got {len(self.dh)}")
+        if self.coupling is not None and (
+            len(self.coupling) != 6 or any(len(row) != 6 for row in self.coupling)
+        ):
+            raise ValueError("robot.kinematics.coupling must be 6 rows of 6 numbers")
+        return self
+
+
 class RobotSpec(_Strict):
     id: str = "r1"
-    model: Literal["IRB4400"] = "IRB4400"
+    model: str = Field(
+        "IRB4400",
+        description="a shipped model (IRB4400, KR120R2500PRO), or a name for [robot.kinematics]",
+    )
+    kinematics: RobotKinematics | None = Field(
+        None, description="the kinematic model, when it is not a shipped one"
+    )
     base: PoseModel | None = Field(
         None, description="nominal T_world_base from the cell layout; calibration measures it"
     )
@@ -46,6 +94,17 @@ class RobotSpec(_Strict):
     chuck_capto: PoseModel | None = Field(
         None, description="nominal T_chuck_capto of a male Capto clamped in the chuck"
     )
+
+    @model_validator(mode="after")
+    def _known_model(self) -> RobotSpec:
+        from cell.robots.catalog import MODELS
+
+        if self.kinematics is None and self.model not in MODELS:
+            raise ValueError(
+                f"robot.model {self.model!r} is not a shipped model ({', '.join(MODELS)}); "
+                "give its [robot.kinematics] (a DH table or a URDF)"
+            )
+        return self
 
 
 class PlcSpec(_Strict):
@@ -244,9 +303,19 @@ def load_cell(path: str | Path | None = None) -> CellDescription:
     except tomllib.TOMLDecodeError as exc:
         raise CellDescriptionError(f"{file}: not valid TOML: {exc}") from exc
     try:
-        return CellDescription.model_validate(data)
+        cell = CellDescription.model_validate(data)
     except ValidationError as exc:
         problems = "; ".join(
             f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors()
         )
         raise CellDescriptionError(f"{file}: {problems}") from exc
+    kinematics = cell.robot.kinematics
+    if kinematics is not None and kinematics.urdf is not None:
+        urdf = Path(kinematics.urdf)
+        if not urdf.is_absolute():
+            urdf = (file.parent / urdf).resolve()
+            robot = cell.robot.model_copy(
+                update={"kinematics": kinematics.model_copy(update={"urdf": str(urdf)})}
+            )
+            cell = cell.model_copy(update={"robot": robot})
+    return cell

@@ -230,9 +230,10 @@ class SerialArm:
 
     def _is_irb4400_family(self) -> bool:
         alpha, length = self._shape_deviation()
-        coupled = np.allclose(self.coupling, _irb4400_coupling()) or np.allclose(
-            self.coupling, np.eye(6)
-        )
+        # Each axis may turn either way (KUKA's A1, A4, A6): C = S·C0, S diagonal ±1.
+        S = np.diag(np.where(np.diag(self.coupling) < 0.0, -1.0, 1.0))
+        C0 = S @ self.coupling
+        coupled = np.allclose(C0, _irb4400_coupling()) or np.allclose(C0, np.eye(6))
         return alpha < _FAMILY_TOLERANCE and length < _FAMILY_TOLERANCE and bool(coupled)
 
     # -- forward ------------------------------------------------------------------------

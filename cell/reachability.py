@@ -9,8 +9,12 @@ T_base_flange = T_world_base⁻¹ · T_world_point · T_flange_point⁻¹.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from cell.geometry import Pose
+
+if TYPE_CHECKING:
+    from cell.celldesc import CellDescription
 
 InverseKinematics = Callable[[Pose], object]
 """Takes T_base_flange and returns joint angles, or raises `ValueError` saying why not.
@@ -36,9 +40,11 @@ def unreachable_reason(
     return None
 
 
-def default_inverse_kinematics() -> InverseKinematics | None:
-    """The IRB4400's inverse kinematics (`cell.kinematics`), for checks before a run."""
-    from cell.kinematics import irb4400
+def default_inverse_kinematics(cell: CellDescription | None = None) -> InverseKinematics | None:
+    """The inverse kinematics of the cell's robot model (`cell.robots`), for checks before
+    a run; the default cell's robot when ``cell`` is None."""
+    from cell.celldesc import RobotSpec
+    from cell.robots import robot_model
 
-    arm = irb4400()
+    arm = robot_model(cell.robot if cell is not None else RobotSpec())
     return lambda T_base_flange: arm.inverse(T_base_flange)

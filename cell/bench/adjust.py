@@ -83,7 +83,7 @@ def _sequence(task_file: Path, cell: CellDescription, store: Store, registry: Ta
     from cell.reachability import default_inverse_kinematics
     from cell.tasks import Environment
 
-    environment = Environment.for_cell(cell, store, default_inverse_kinematics())
+    environment = Environment.for_cell(cell, store, default_inverse_kinematics(cell))
     return taskxml.load(task_file, environment=environment, registry=registry)
 
 

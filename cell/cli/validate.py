@@ -42,7 +42,7 @@ def validate_command(
         print(f"cell validate: {exc}", file=sys.stderr)
         raise typer.Exit(1) from exc
     try:
-        environment = Environment.for_cell(cell, store, default_inverse_kinematics())
+        environment = Environment.for_cell(cell, store, default_inverse_kinematics(cell))
     finally:
         if store is not None:
             store.close()

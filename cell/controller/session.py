@@ -197,7 +197,7 @@ def _sequence(
     from cell.store import StoreError
     from cell.tasks import Environment
 
-    environment = Environment.for_cell(cell, store, default_inverse_kinematics())
+    environment = Environment.for_cell(cell, store, default_inverse_kinematics(cell))
     result = taskxml.validate(options.file, environment=environment, registry=registry)
     for problem in result.warnings:
         _error(str(problem))

@@ -24,7 +24,8 @@ from cell.dashboard.ingest import Arrival, Ingest
 from cell.dashboard.layout import CellLayout
 from cell.dashboard.timeline import LogLine, RunTimeline
 from cell.geometry import Pose
-from cell.kinematics import SerialArm, irb4400
+from cell.kinematics import SerialArm
+from cell.robots import robot_model
 
 __all__ = ["Dashboard", "DashboardStats", "run_dashboard"]
 
@@ -85,7 +86,7 @@ class Dashboard:
     ) -> None:
         self.rec = rec
         self.layout = layout
-        self.arm = arm or irb4400()
+        self.arm = arm or robot_model(layout.robot_spec)
         self.sim_truth = sim_truth
         self.timeline = RunTimeline()
         self.stats = DashboardStats()

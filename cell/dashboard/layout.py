@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from cell.celldesc import CellDescription
+from cell.celldesc import CellDescription, RobotSpec
 from cell.geometry import Pose
 
 __all__ = ["CellLayout", "HoleLayout", "ModuleLayout"]
@@ -60,6 +60,8 @@ class CellLayout:
     plate_size_m: tuple[float, float] = (0.20, 0.12)
     plate_thickness_m: float = 3e-3
     holes: tuple[HoleLayout, ...] = ()
+    robot_spec: RobotSpec = field(default_factory=RobotSpec)
+    """The robot's model as the description gives it (`cell.robots.robot_model`)."""
 
     @classmethod
     def from_description(cls, cell: CellDescription) -> CellLayout:
@@ -95,6 +97,7 @@ class CellLayout:
             modules=modules,
             drill_frame=frame.id if frame is not None else None,
             holes=holes,
+            robot_spec=robot,
             **plate,
         )
 

@@ -90,7 +90,8 @@ def validate(
     checked only if the kinematics and a base placement are known.
     """
     if environment is None:
-        environment = Environment(load_cell(), inverse_kinematics=default_inverse_kinematics())
+        cell = load_cell()
+        environment = Environment(cell, inverse_kinematics=default_inverse_kinematics(cell))
     registry = registry if registry is not None else TaskRegistry.default()
     return _Reader(Path(path), environment, registry).run()
 

@@ -95,6 +95,7 @@ def robot_at(cell: CellDescription, start: Pose = READY_T_BASE_FLANGE) -> SimRob
     ``[sim.robot]`` overrides fields of `RobotErrorParams` (lists for the per-axis ones).
     ``start`` is T_base_flange as the robot reports it, solved with its nominal model.
     """
+    from cell.robots import robot_model
     from devices.sim.robot import SimRobot
     from devices.sim.robot_errors import RobotErrorParams
 
@@ -109,9 +110,10 @@ def robot_at(cell: CellDescription, start: Pose = READY_T_BASE_FLANGE) -> SimRob
         ) from exc
     except ValueError as exc:
         raise SimWorldError(f"cell {cell.id!r}: [sim.robot]: {exc}") from exc
-    probe = SimRobot(params, seed=cell.sim.seed)
+    nominal = robot_model(cell.robot)
+    probe = SimRobot(params, seed=cell.sim.seed, nominal=nominal)
     joints = probe.nominal.inverse(start, near=probe.joints_rad)
-    return SimRobot(params, seed=cell.sim.seed, joints_rad=joints)
+    return SimRobot(params, seed=cell.sim.seed, joints_rad=joints, nominal=nominal)
 
 
 class SimWorld:

@@ -19,7 +19,7 @@ from cell.controller.errors import ControllerError
 from cell.controller.handlers.base import ControllerHandler, residual_of
 from cell.controller.measure import measure_reflector
 from cell.geometry import Pose, pose_error
-from cell.kinematics import irb4400
+from cell.robots import robot_model
 from cell.tasks.core import CalibrateTask
 
 SPEED_MPS = 0.25
@@ -55,7 +55,7 @@ class CalibrateHandler(ControllerHandler[CalibrateTask]):
         world_base = relations.world_base()
         flange_reflector = relations.flange_reflector(task.mount)
         flange_mount = relations.get(f"T_flange_{task.mount}")
-        arm = irb4400()
+        arm = robot_model(relations.cell.robot)
         try:
             poses = calibration_poses(
                 centre,
