@@ -28,7 +28,6 @@ import math
 import select
 import socket
 import time
-import tomllib
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +39,7 @@ from numpy.typing import NDArray
 
 from cell.kinematics import SerialArm, UnreachableError
 from devices.robot.driver import RobotCycle
+from devices.robot.driver_config import DriverTable, raise_priority
 from devices.robot.rsi_config import (
     CORRECTION_AXES,
     JOINT_AXES,
@@ -106,60 +106,31 @@ class RsiSettings:
     silence_s: float
     T_rist_flange: NDArray[np.float64]
     user: dict[str, float] = field(default_factory=dict)
+    priority: int = 0  # SCHED_FIFO priority of the socket thread, 0: none
     source: Path | None = None
 
 
 def load_rsi_settings(path: str | Path) -> RsiSettings:
     """Read the driver's TOML (its ``[rsi]`` table); files in it are relative to it."""
-    file = Path(path)
-    try:
-        data = tomllib.loads(file.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise RsiConfigError(f"{file}: no such RSI driver configuration") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise RsiConfigError(f"{file}: not valid TOML: {exc}") from None
-    table = data.get("rsi")
-    if not isinstance(table, dict):
-        raise RsiConfigError(f"{file}: needs an [rsi] table (docs/drivers.md)")
-    known = {
+    known = (
         "ethernet", "context", "program", "mode", "listen", "cycle_ms", "late_after_ms",
         "max_step_mm", "max_step_deg", "max_correction_mm", "max_correction_deg",
         "accel_mps2", "settle_mm", "settle_deg", "settle_cycles", "settle_timeout_s",
-        "silence_ms", "flange_frame", "user",
-    }  # fmt: skip
-    unknown = sorted(set(table) - known)
-    if unknown:
-        raise RsiConfigError(
-            f"{file}: [rsi] has unknown keys {', '.join(unknown)}; "
-            f"known: {', '.join(sorted(known))}"
-        )
-
-    def here(key: str, required: bool = True) -> Path | None:
-        value = table.get(key)
-        if value is None:
-            if required:
-                raise RsiConfigError(f"{file}: [rsi] needs {key} = the file's path")
-            return None
-        where = Path(str(value))
-        return where if where.is_absolute() else (file.parent / where).resolve()
-
-    def number(key: str, default: float, low: float = 0.0) -> float:
-        value = table.get(key, default)
-        if not isinstance(value, int | float) or not math.isfinite(value) or value <= low:
-            raise RsiConfigError(f"{file}: [rsi] {key} must be a number > {low:g}, got {value!r}")
-        return float(value)
-
-    ethernet = here("ethernet")
+        "silence_ms", "flange_frame", "user", "priority",
+    )  # fmt: skip
+    table = DriverTable(path, "rsi", known)
+    file, number = table.file, table.number
+    ethernet = table.path("ethernet")
     assert ethernet is not None
     config = load_rsi_config(
-        ethernet, here("context", False), here("program", False), table.get("mode")
+        ethernet, table.path("context", False), table.path("program", False), table.get("mode")
     )
     cycle_ms = number("cycle_ms", 4.0)
     if cycle_ms not in (4.0, 12.0):
-        raise RsiConfigError(f"{file}: [rsi] cycle_ms must be 4 or 12 (RSI's IPO cycles)")
+        raise RsiConfigError(f"{table.where('cycle_ms')} must be 4 or 12 (RSI's IPO cycles)")
     frame = table.get("flange_frame", [0.0] * 6)
     if not (isinstance(frame, list) and len(frame) == 6):
-        raise RsiConfigError(f"{file}: [rsi] flange_frame must be [X, Y, Z, A, B, C] (mm, °)")
+        raise RsiConfigError(f"{table.where('flange_frame')} must be [X, Y, Z, A, B, C] (mm, °)")
     user = table.get("user", {})
     if not isinstance(user, dict):
         raise RsiConfigError(f"{file}: [rsi.user] must be a table of element = value")
@@ -171,8 +142,7 @@ def load_rsi_settings(path: str | Path) -> RsiSettings:
         if key not in names:
             raise RsiConfigError(
                 f"{file}: [rsi.user] {key!r} is not a user element of "
-                f"{config.ethernet_file.name}'s "
-                f"<RECEIVE> ({', '.join(sorted(names)) or 'none'})"
+                f"{config.ethernet_file.name}'s <RECEIVE> ({', '.join(sorted(names)) or 'none'})"
             )
     step_mm = number("max_step_mm", 0.8)
     step_deg = number("max_step_deg", 0.1)
@@ -201,6 +171,7 @@ def load_rsi_settings(path: str | Path) -> RsiSettings:
         silence_s=number("silence_ms", 200.0) * 1e-3,
         T_rist_flange=_frame(tuple(float(v) for v in frame)),
         user={str(k): float(v) for k, v in user.items()},
+        priority=int(number("priority", 0, low=-1)),
         source=file,
     )
 
@@ -391,6 +362,9 @@ class RsiDriver(StreamingDriver):
     def run_socket(self) -> None:
         sock = self._socket
         assert sock is not None
+        why = raise_priority(self.settings.priority)
+        if why is not None:
+            self._on_event("warning", f"RSI: {why}")
         connected = False
         while not self._stopping.is_set():
             ready, _, _ = select.select([sock], [], [], 0.05)

@@ -26,6 +26,8 @@ from typing import Literal
 
 from lxml import etree
 
+from devices.robot.driver_config import DriverConfigError
+
 __all__ = ["Element", "RsiConfig", "RsiConfigError", "load_rsi_config"]
 
 CORRECTION_AXES = ("X", "Y", "Z", "A", "B", "C")
@@ -33,7 +35,7 @@ JOINT_AXES = ("A1", "A2", "A3", "A4", "A5", "A6")
 _MODE = re.compile(r"RSI_ON\s*\(\s*#(RELATIVE|ABSOLUTE)\s*\)", re.IGNORECASE)
 
 
-class RsiConfigError(ValueError):
+class RsiConfigError(DriverConfigError):
     """An RSI configuration the driver cannot use; the message names the file and line."""
 
 

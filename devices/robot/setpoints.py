@@ -222,6 +222,7 @@ class SetpointStream:
         self.sent = T_start.copy()  # the last set-point given out, correction included
         self.clamped_steps = 0
         self.clamped_corrections = 0
+        self.max_joint_speed_rad_s = math.inf  # EGM's MaxSpeedDeviation, if the robot has one
 
     # -- commands ----------------------------------------------------------------------------------
     def plan(
@@ -260,6 +261,7 @@ class SetpointStream:
             # the joint speed that moves a point at the arm's reach at about speed_mps
             reach = max(float(np.linalg.norm(arm.forward_matrix(np.zeros(6))[:3, 3])), 0.5)
             w = speed_rad_s if speed_rad_s is not None else speed_mps / reach
+            w = min(w, self.max_joint_speed_rad_s)
             dq = float(np.abs(q1 - q0).max())
             samples = [arm.forward_matrix(q0 + f * (q1 - q0)) for f in np.linspace(0, 1, 33)]
             step_m = max(
@@ -277,12 +279,16 @@ class SetpointStream:
             T1 = T_target.copy()
             dp, rv = offset_between(T0, T1)
             length, angle = float(np.linalg.norm(dp)), float(np.linalg.norm(rv))
+            q_path = [q_now]
             for f in np.linspace(0.0, 1.0, 9)[1:]:  # reach along the line
-                arm.inverse(Pose.from_matrix_unchecked(compose(T0, f * dp, f * rv)), near=q_now)
+                pose = Pose.from_matrix_unchecked(compose(T0, f * dp, f * rv))
+                q_path.append(arm.inverse(pose, near=q_path[-1]))
+            dq_ds = max(float(np.abs(b - a).max()) for a, b in itertools.pairwise(q_path)) * 8
             rot_speed = speed_rad_s if speed_rad_s is not None else math.radians(90.0)
             rates = [
                 min(speed_mps, cap_m) / length if length > 0 else math.inf,
                 min(rot_speed, cap_rad) / angle if angle > 0 else math.inf,
+                self.max_joint_speed_rad_s / dq_ds if dq_ds > 0 else math.inf,
             ]
             accel = min(
                 self.accel_mps2 / length if length > 0 else math.inf,

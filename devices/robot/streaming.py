@@ -190,6 +190,13 @@ class StreamingDriver:
         """The driver thread: receive, `answer_cycle`, send, `after_cycle`, until stopped."""
         raise NotImplementedError
 
+    def _new_stream(self, stream: SetpointStream) -> None:
+        """Configure a stream as the robot (re)starts its guided motion (default: nothing)."""
+
+    def _refuse_motion(self) -> str | None:
+        """Why the driver takes no motion commands at all, or None (default)."""
+        return None
+
     # -- the cycle (protocol thread) ---------------------------------------------------------------
     def connection_lost(self, why: str) -> None:
         """The robot fell silent or restarted its guided motion: motions fail, totals reset."""
@@ -230,6 +237,7 @@ class StreamingDriver:
                 stream = self._stream = SetpointStream(
                     self.arm, self._cycle_s, self.limits, T_start
                 )
+                self._new_stream(stream)
                 self._fault = None
                 self._arrived_at = cycle.index
             if correction is not None:
@@ -302,6 +310,9 @@ class StreamingDriver:
         from cell.geometry import Pose
 
         Pose.from_matrix(np.asarray(T_base_flange, dtype=float), "the target T_base_flange")
+        refused = self._refuse_motion()
+        if refused is not None:
+            raise DriverError(ErrorCode.INVALID, f"motion refused: {refused}")
         with self._lock:
             if self._estop:
                 raise DriverError(ErrorCode.ESTOP, "motion refused: the cell's e-stop is active")
