@@ -373,8 +373,10 @@ class EgmDriver(StreamingDriver):
                 if stats.garbage in (1, 10, 100, 1000) or stats.garbage % 10000 == 0:
                     self._on_event("warning", f"EGM: dropped a datagram from {peer}: {exc}")
                 continue
-            if newest is not None:
+            if newest is not None:  # overtaken: unanswered
                 self.stats.missing += 1
+                if self._last_seqno is not None:
+                    self._last_seqno = newest[0].seqno  # not a message the robot skipped
             newest = robot, peer, arrived
 
     # -- one cycle -----------------------------------------------------------------------------

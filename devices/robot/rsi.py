@@ -412,8 +412,11 @@ class RsiDriver(StreamingDriver):
                         "warning", f"RSI: dropped an undecodable datagram from {peer}: {exc}"
                     )
                 continue
-            if newest is not None:
+            if newest is not None:  # overtaken: unanswered, so late by the robot's count too
                 self.stats.missing += 1
+                self._recent.append((newest[0].ipoc, np.zeros(6)))
+                if self._last_ipoc is not None:
+                    self._last_ipoc = newest[0].ipoc  # not a cycle the robot skipped
             newest = rob, peer, arrived
 
     def _reset(self, why: str) -> None:
@@ -483,8 +486,10 @@ class RsiDriver(StreamingDriver):
         return cycle, values
 
     def _dropped(self, count: int) -> None:
-        """The robot counted ``count`` more late answers: in relative mode it dropped their
-        increments, so take them back from what it was sent (they go out again)."""
+        """The robot counted ``count`` more late cycles: in relative mode it dropped their
+        increments, so take them back from what it was sent (they go out again). The late
+        ones are the latest: a cycle is judged when the next begins, and one the driver
+        skipped (recorded with a zero increment) is always late."""
         if self.config.mode != "relative":
             return
         for _ in range(min(count, len(self._recent))):

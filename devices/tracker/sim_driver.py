@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from cell.bus import Bus, CommandContext
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
-from cell.protocol import Ack, DeviceId, ErrorCode, MountReflector, SimBeamBreak
+from cell.protocol import Ack, DeviceId, ErrorCode, MountReflector, SimBeamBreak, TrackerMode
 from devices.agent import DriverError, driver_thread
 from devices.sim.reflector import LineOfSight, ReflectorMount, carrier_body, mount_refusal
 from devices.sim.seeding import rng_for
@@ -46,7 +46,7 @@ class SimTrackerDriver:
         self.cell = cell
         self.device = device
         self.spec = tracker_spec(cell.tracker.model)
-        self.mode = "6dof" if self.spec.dof == 6 else "3dof"
+        self.mode: TrackerMode = "6dof" if self.spec.dof == 6 else "3dof"
         self.rate_hz = self.spec.sample_rate_hz
         self.link = link = SimLink(bus, device, cell.sim.seed)
         self._lock = threading.Lock()

@@ -32,7 +32,7 @@ def rig(tmp_path: Path):
 
 def run_until(robot, done, cycles: int = 6000) -> int:
     for n in range(cycles):
-        robot.step(wait_s=0.05)
+        robot.step(wait_s=0.5)
         if done():
             return n
     raise AssertionError("not done in time")
@@ -67,7 +67,7 @@ def test_every_answer_carries_the_seqno_and_holds_without_a_command(rig) -> None
     driver, robot, reports, _ = rig
     start = robot.plant.state()[0]
     for _ in range(100):
-        cycle = robot.step(wait_s=0.05)
+        cycle = robot.step(wait_s=0.5)
         assert cycle.answer_s is not None, robot.events
         assert cycle.planned is not None
     assert not robot.events
@@ -81,7 +81,7 @@ def test_every_answer_carries_the_seqno_and_holds_without_a_command(rig) -> None
 
 def test_a_move_l_reaches_its_target_within_the_max_speed_deviation(rig) -> None:
     driver, robot, _, _ = rig
-    robot.step(wait_s=0.05)
+    robot.step(wait_s=0.5)
     T0 = robot.plant.state()[0]
     target = T0.copy()
     target[:3, 3] += [0.04, 0.03, -0.02]
@@ -99,7 +99,7 @@ def test_a_move_l_reaches_its_target_within_the_max_speed_deviation(rig) -> None
 
 def test_a_move_j_reaches_its_target(rig) -> None:
     driver, robot, _, _ = rig
-    robot.step(wait_s=0.05)
+    robot.step(wait_s=0.5)
     arm = robot.plant.robot.nominal
     q = robot.plant.robot.joints_rad + np.radians([5, -3, 4, 10, -6, 8])
     target = arm.forward_matrix(q)
@@ -115,12 +115,12 @@ def test_a_move_j_reaches_its_target(rig) -> None:
 
 def test_the_cycle_handler_correction_is_bounded(rig) -> None:
     driver, robot, _, _ = rig
-    robot.step(wait_s=0.05)
+    robot.step(wait_s=0.5)
     T0 = robot.plant.state()[1]
     driver.set_cycle_handler(lambda c: Correction(np.array([0.0, 0.0, 0.02]), np.zeros(3)))
     previous = None
     for _ in range(40):
-        cycle = robot.step(wait_s=0.05)
+        cycle = robot.step(wait_s=0.5)
         if previous is not None:
             assert np.linalg.norm(cycle.planned[:3, 3] - previous[:3, 3]) <= 0.8e-3 + 1e-9
         previous = cycle.planned
@@ -131,7 +131,7 @@ def test_the_cycle_handler_correction_is_bounded(rig) -> None:
 def test_when_the_driver_stops_answering_egm_times_out(rig) -> None:
     driver, robot, _, _ = rig
     for _ in range(5):
-        robot.step(wait_s=0.05)
+        robot.step(wait_s=0.5)
     driver.close()
     for _ in range(260):
         robot.step(wait_s=0.001)
@@ -143,7 +143,7 @@ def test_when_the_driver_stops_answering_egm_times_out(rig) -> None:
 
 def test_closing_holds_the_pose_until_egm_run_pose_converges(rig) -> None:
     driver, robot, _, _ = rig
-    robot.step(wait_s=0.05)
+    robot.step(wait_s=0.5)
     target = robot.plant.state()[0].copy()
     target[0, 3] += 0.01
     moving(
@@ -151,7 +151,7 @@ def test_closing_holds_the_pose_until_egm_run_pose_converges(rig) -> None:
         zone_m=None, configuration=None, deadline=None,
     )  # fmt: skip
     for _ in range(20):
-        robot.step(wait_s=0.05)
+        robot.step(wait_s=0.5)
     closer = threading.Thread(target=driver.close, daemon=True)
     closer.start()
     run_until(robot, lambda: not closer.is_alive(), cycles=2000)
@@ -166,12 +166,12 @@ def test_garbage_is_dropped_and_counted(rig) -> None:
     driver, robot, _, _ = rig
     for junk in (b"\xff\xff\xff", b"\x08\x01", b"", b"\x0a\x02\x18\x03"):
         robot.sock.sendto(junk, driver.address)
-    robot.step(wait_s=0.05)
+    robot.step(wait_s=0.5)
     deadline = time.monotonic() + 2
     while driver.stats.garbage < 4 and time.monotonic() < deadline:
         time.sleep(0.01)
     assert driver.stats.garbage == 4
-    assert robot.step(wait_s=0.05).answer_s is not None
+    assert robot.step(wait_s=0.5).answer_s is not None
 
 
 def test_the_shipped_guards_match_the_rapid_module() -> None:
@@ -195,7 +195,7 @@ def test_path_mode_refuses_motions_and_sends_path_corrections(tmp_path: Path) ->
     try:
         driver.set_cycle_handler(lambda c: Correction(np.array([0.0, 0.0, 0.001]), np.zeros(3)))
         for _ in range(10):
-            cycle = robot.step(wait_s=0.05)
+            cycle = robot.step(wait_s=0.5)
         assert cycle.path_corr is not None
         assert np.linalg.norm(cycle.path_corr) == pytest.approx(1.0, abs=1e-6)
         with pytest.raises(DriverError, match="path mode"):

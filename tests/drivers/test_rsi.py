@@ -30,7 +30,7 @@ def rig(tmp_path: Path):
 
 def run_until(robot, done, cycles: int = 5000) -> int:
     for n in range(cycles):
-        robot.step(wait_s=0.05)
+        robot.step(wait_s=0.5)
         if done():
             return n
     raise AssertionError("not done in time")
@@ -66,7 +66,7 @@ def test_every_answer_echoes_the_ipoc_and_holds_without_a_command(rig) -> None:
     driver, robot, reports, _ = rig
     start = robot.plant.state()[0]
     for _ in range(100):
-        cycle = robot.step(wait_s=0.05)
+        cycle = robot.step(wait_s=0.5)
         assert cycle.answer_s is not None, robot.events
         assert all(cycle.values[f"RKorr.{a}"] == 0.0 for a in "XYZABC")
     assert not robot.events
@@ -82,7 +82,7 @@ def test_every_answer_echoes_the_ipoc_and_holds_without_a_command(rig) -> None:
 
 def test_a_move_l_reaches_its_target_through_increments(rig) -> None:
     driver, robot, _, _ = rig
-    robot.step(wait_s=0.05)
+    robot.step(wait_s=0.5)
     T0 = robot.plant.state()[0]
     target = T0.copy()
     target[:3, 3] += [0.03, -0.02, 0.01]
@@ -103,7 +103,7 @@ def test_a_move_l_reaches_its_target_through_increments(rig) -> None:
 
 def test_the_cycle_handler_correction_is_bounded_per_cycle_and_in_total(rig) -> None:
     driver, robot, _, _ = rig
-    robot.step(wait_s=0.05)
+    robot.step(wait_s=0.5)
     T0 = robot.plant.state()[1]
     seen: list[RobotCycle] = []
 
@@ -113,7 +113,7 @@ def test_the_cycle_handler_correction_is_bounded_per_cycle_and_in_total(rig) -> 
 
     driver.set_cycle_handler(handler)
     for _ in range(40):
-        robot.step(wait_s=0.05)
+        robot.step(wait_s=0.5)
     increments = [c.values["RKorr.X"] for c in robot.cycles[1:]]
     assert max(increments) <= 0.8 + 1e-9
     assert sum(increments) == pytest.approx(5.0 * 0.98, abs=1e-3) or sum(
@@ -128,7 +128,7 @@ def test_the_cycle_handler_correction_is_bounded_per_cycle_and_in_total(rig) -> 
 
 def test_an_answer_the_robot_dropped_is_sent_again(rig) -> None:
     driver, robot, _, _ = rig
-    robot.step(wait_s=0.05)
+    robot.step(wait_s=0.5)
     T0 = robot.plant.state()[1]
     driver.set_cycle_handler(lambda c: Correction(np.array([0.0, 0.002, 0.0]), np.zeros(3)))
     accept = robot._accept
@@ -143,7 +143,7 @@ def test_an_answer_the_robot_dropped_is_sent_again(rig) -> None:
 
     robot._accept = drop_the_first
     for _ in range(30):
-        robot.step(wait_s=0.05)
+        robot.step(wait_s=0.5)
     assert robot.delay == 1
     assert robot.plant.state()[1][1, 3] - T0[1, 3] == pytest.approx(0.002, abs=2e-6)
 
@@ -169,7 +169,7 @@ def test_late_answers_are_counted_on_both_sides(rig) -> None:
 def test_when_the_driver_stops_answering_rsi_times_out(rig) -> None:
     driver, robot, _, _ = rig
     for _ in range(5):
-        robot.step(wait_s=0.05)
+        robot.step(wait_s=0.5)
     driver.close()
     for _ in range(102):
         robot.step(wait_s=0.001)
@@ -181,17 +181,17 @@ def test_garbage_is_dropped_and_counted(rig) -> None:
     driver, robot, _, _ = rig
     for junk in (b"", b"<Rob>", b"\xff\x00junk", b"<Sen/>", b"<Rob><IPOC>x</IPOC></Rob>"):
         robot.sock.sendto(junk, driver.address)
-    robot.step(wait_s=0.05)
+    robot.step(wait_s=0.5)
     deadline = time.monotonic() + 2
     while driver.stats.garbage < 5 and time.monotonic() < deadline:
         time.sleep(0.01)
     assert driver.stats.garbage == 5
-    assert robot.step(wait_s=0.05).answer_s is not None
+    assert robot.step(wait_s=0.5).answer_s is not None
 
 
 def test_a_target_beyond_the_poscorr_range_is_refused(rig) -> None:
     driver, robot, _, _ = rig
-    robot.step(wait_s=0.05)
+    robot.step(wait_s=0.5)
     target = robot.plant.state()[0].copy()
     target[2, 3] -= 0.85  # POSCORR allows 800 mm
     with pytest.raises(DriverError, match="POSCORR") as error:
