@@ -255,7 +255,7 @@ class EgmDriver(StreamingDriver):
             correction_m=settings.correction_mm * 1e-3,
             correction_rad=settings.correction_deg * _DEG,
         )
-        silence = min(settings.comm_timeout_s, 0.5)
+        silence = settings.comm_timeout_s  # the robot itself stops EGM after as long
         super().__init__(
             device, arm, settings.cycle_s, limits, settings.settle, settings.late_after_s, silence
         )

@@ -168,7 +168,8 @@ def load_rsi_settings(path: str | Path) -> RsiSettings:
             cycles=int(number("settle_cycles", 10)),
             timeout_s=number("settle_timeout_s", 3.0),
         ),
-        silence_s=number("silence_ms", 200.0) * 1e-3,
+        # the robot gives up after Timeout late cycles in a row: silence beyond that is lost
+        silence_s=number("silence_ms", max(200.0, (config.timeout_packets or 0) * cycle_ms)) * 1e-3,
         T_rist_flange=_frame(tuple(float(v) for v in frame)),
         user={str(k): float(v) for k, v in user.items()},
         priority=int(number("priority", 0, low=-1)),

@@ -218,6 +218,7 @@ class SetpointStream:
         self.rot_accel_rad_s2 = rot_accel_rad_s2
         self.T_hold = T_start.copy()  # the set-point at rest, without the correction
         self.motion: Motion | None = None
+        self.queued: Motion | None = None  # starts where a zone motion ends
         self.correction = Correction(np.zeros(3), np.zeros(3))
         self.sent = T_start.copy()  # the last set-point given out, correction included
         self.clamped_steps = 0
@@ -236,17 +237,20 @@ class SetpointStream:
         configuration: Configuration | None = None,
         near: NDArray[np.float64] | None = None,
     ) -> Motion:
-        """A motion from the set-point at rest to ``T_target``; raises `KinematicsError`.
+        """A motion to ``T_target`` from the set-point at rest, or from the end of a zone
+        motion under way (then `queue` it); raises `KinematicsError`.
 
         MoveJ solves the target with the model (in ``configuration`` and closest to
         ``near``, else to ``q_now``) and runs the axes on a straight line; MoveL keeps
         the flange on a straight line and checks reach along it.
         """
-        if self.motion is not None:
-            raise RuntimeError("a motion is under way")
         if not (math.isfinite(speed_mps) and speed_mps > 0.0):
             raise ValueError(f"speed_mps must be > 0, got {speed_mps}")
-        T0, arm, limits = self.T_hold.copy(), self.arm, self.limits
+        current = self.motion
+        T0 = (current.T_target if current is not None else self.T_hold).copy()
+        if current is not None and current.q_target is not None:
+            q_now = current.q_target
+        arm, limits = self.arm, self.limits
         cap_m = 0.9 * limits.step_m / self.cycle_s
         cap_rad = 0.9 * limits.step_rad / self.cycle_s
         from cell.geometry import Pose
@@ -304,8 +308,25 @@ class SetpointStream:
     def start(self, motion: Motion) -> None:
         self.motion = motion
 
+    def can_queue(self) -> bool:
+        """A zone motion under way within its zone, with nothing queued behind it."""
+        motion = self.motion
+        return (
+            motion is not None
+            and self.queued is None
+            and not motion.law.stopping
+            and self.within_zone(motion)
+        )
+
+    def queue(self, motion: Motion) -> None:
+        self.queued = motion
+
     def stop(self, code: str, reason: str) -> None:
         """A controlled stop on the path (nothing happens at rest)."""
+        queued, self.queued = self.queued, None
+        if queued is not None and queued.stop_code is None:
+            queued.stop_code, queued.stop_reason = code, reason
+            queued.arrived = True
         motion = self.motion
         if motion is None or motion.law.stopping:
             return
@@ -344,7 +365,7 @@ class SetpointStream:
             if motion.law.done(motion.t_s):
                 motion.arrived = True
                 self.T_hold = T_path
-                self.motion = None
+                self.motion, self.queued = self.queued, None
         else:
             T_path = self.T_hold
         c = self.correction

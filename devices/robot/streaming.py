@@ -247,7 +247,7 @@ class StreamingDriver:
                     self.stats.handler_late += 1
             motion = stream.motion
             T = stream.step()
-            if motion is not None and stream.motion is None:
+            if motion is not None and stream.motion is not motion:
                 self._arrived_at = cycle.index
                 self._settled_for = 0
             self._track_settling(cycle, T)
@@ -324,7 +324,8 @@ class StreamingDriver:
                     f"motion refused: the robot is not streaming ({why}); start the robot's "
                     "guided-motion program (docs/drivers.md)",
                 )
-            if stream.motion is not None:
+            queue = stream.motion is not None
+            if queue and not stream.can_queue():
                 raise DriverError(ErrorCode.BUSY, "a motion is under way; wait or stop it")
             config, near = confdata_hint(configuration) if configuration else (None, None)
             q_now = np.asarray(last.joints_planned_rad or last.joints_rad, dtype=float)
@@ -342,7 +343,10 @@ class StreamingDriver:
                 raise DriverError(ErrorCode.BAD_REQUEST, str(exc)) from None
             started = self._cycles
             self._settled_for = 0
-            stream.start(motion)
+            if queue:
+                stream.queue(motion)
+            else:
+                stream.start(motion)
             self._changed.notify_all()
             return self._wait(motion, started, deadline)
 

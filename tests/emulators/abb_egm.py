@@ -114,6 +114,7 @@ class AbbEgmController:
         self._halt = threading.Event()
         self._thread: threading.Thread | None = None
         self._reference: NDArray[np.float64] | None = None
+        self._guided_at: int | None = None  # seqno of the last reference taken
 
     def robot_message(self) -> bytes:
         T, T_set, q, q_set = self.plant.state()
@@ -167,12 +168,15 @@ class AbbEgmController:
         if q_ref is None:
             self.events.append("a planned pose out of reach")
             return
-        limit = math.radians(self.guards.max_speed_deg_s) * self.guards.sample_s
+        # the set-point may move MaxSpeedDeviation × the time since the last reference
+        cycles = self.seqno - self._guided_at if self._guided_at is not None else 1
+        self._guided_at = self.seqno
+        limit = math.radians(self.guards.max_speed_deg_s) * self.guards.sample_s * cycles
         step = np.abs(q_ref - q_set).max()
         if step > limit * 1.0001:
-            self.events.append(
-                f"MaxSpeedDeviation: {math.degrees(step / self.guards.sample_s):.1f}°/s"
-            )
+            axis = int(np.argmax(np.abs(q_ref - q_set))) + 1
+            speed = math.degrees(step / (self.guards.sample_s * cycles))
+            self.events.append(f"MaxSpeedDeviation: axis {axis} at {speed:.1f}°/s")
             q_ref = q_set + (q_ref - q_set) * (limit / step)
             reference = robot.nominal.forward_matrix(q_ref)
         dp = reference[:3, 3] - T_set[:3, 3]
