@@ -277,6 +277,16 @@ class EgmDriver(StreamingDriver):
             str(context.device), robot_model(context.cell.robot), load_egm_settings(context.config)
         )
 
+    def _warm_up_protocol(self, T: NDArray[np.float64], q: NDArray[np.float64]) -> None:
+        answer = encode_pose(0, T)
+        message = pb.EgmRobot()
+        message.header.mtype = _DATA
+        for part in (message.feedBack, message.planned):
+            part.joints.joints.extend(np.degrees(q).tolist())
+            part.cartesian.CopyFrom(pb.EgmSensor.FromString(answer).planned.cartesian)
+        decode_robot(message.SerializeToString())
+        encode_path_correction(0, np.zeros(3), 0)
+
     # -- the socket --------------------------------------------------------------------------
     def _bind(self) -> None:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

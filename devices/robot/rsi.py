@@ -327,6 +327,18 @@ class RsiDriver(StreamingDriver):
             delay=delay,
         )
 
+    def _warm_up_protocol(self, T: NDArray[np.float64], q: NDArray[np.float64]) -> None:
+        frame = dict(zip(CORRECTION_AXES, (*(T[:3, 3] * 1e3), *matrix_abc(T[:3, :3])), strict=True))
+        axes = dict(zip(JOINT_AXES, np.degrees(q), strict=True))
+        parts = ['<Rob TYPE="KUKA">']
+        for element, values in (("RIst", frame), ("RSol", frame), ("AIPos", axes), ("ASPos", axes)):
+            attributes = " ".join(f'{k}="{v:.4f}"' for k, v in values.items())
+            parts.append(f"<{element} {attributes}/>")
+        parts.append('<Delay D="0"/><IPOC>0</IPOC></Rob>')
+        self.parse("".join(parts).encode())
+        self.encode({}, 0)
+        matrix_abc(abc_matrix(1.0, 2.0, 3.0))
+
     # -- the socket --------------------------------------------------------------------------------
     def _bind(self) -> None:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

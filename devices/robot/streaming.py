@@ -158,6 +158,7 @@ class StreamingDriver:
         self._on_report = on_report
         if on_event is not None:
             self._on_event = on_event
+        self._warm_up()
         self._bind()
         self._thread = driver_thread(
             self.run_socket, f"{self.device} {self.protocol}", self._on_event
@@ -189,6 +190,28 @@ class StreamingDriver:
     def run_socket(self) -> None:
         """The driver thread: receive, `answer_cycle`, send, `after_cycle`, until stopped."""
         raise NotImplementedError
+
+    def _warm_up(self) -> None:
+        """Run the cycle's code once before the robot connects: the first cycles' imports
+        and caches would otherwise make them late (RSI stops after Timeout in a row)."""
+        arm = self.arm
+        q = np.clip(np.array([0.1, 0.2, 0.3, 0.4, 0.8, 0.6]), arm.q_min, arm.q_max)
+        T = arm.forward_matrix(q)
+        stream = SetpointStream(arm, self._cycle_s, self.limits, T)
+        target = T.copy()
+        target[2, 3] += 1e-3
+        for kind in ("MoveL", "MoveJ"):
+            try:
+                stream.start(stream.plan(kind, target, 0.1, None, None, q))  # type: ignore[arg-type]
+                for _ in range(3):
+                    stream.step()
+            except (KinematicsError, ValueError):
+                pass
+            stream.motion = None
+        self._warm_up_protocol(T, q)
+
+    def _warm_up_protocol(self, T: NDArray[np.float64], q: NDArray[np.float64]) -> None:
+        """Decode and encode one message of the protocol (default: nothing)."""
 
     def _new_stream(self, stream: SetpointStream) -> None:
         """Configure a stream as the robot (re)starts its guided motion (default: nothing)."""

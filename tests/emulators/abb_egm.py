@@ -106,6 +106,7 @@ class AbbEgmController:
     stopped: str | None = None
     converged_s: float = 0.0
     restarts: int = 0
+    late_answers: int = 0  # answers that came after their cycle
     _silent_s: float = 0.0
 
     def __post_init__(self) -> None:
@@ -143,8 +144,12 @@ class AbbEgmController:
         except (ValueError, KeyError, IndexError):
             self.events.append("an answer that is not an EGM sensor message")
             return None
-        if header.get(1, [None])[0] != seqno:
-            self.events.append(f"seqno {header.get(1)} answered for {seqno}")
+        answered = header.get(1, [None])[0]
+        if answered != seqno:
+            if isinstance(answered, int) and 0 < answered < seqno:
+                self.late_answers += 1  # an earlier cycle's answer, too late to count
+            else:
+                self.events.append(f"seqno {answered} answered, never sent (now {seqno})")
             return None
         mtype = header.get(3, [0])[0]
         cycle = Cycle(seqno, 0.0)

@@ -142,6 +142,8 @@ class KukaRsiController:
         self.events: list[str] = []  # limits hit, IPOC or Type mismatches
         self.stopped: str | None = None
         self.mute = False  # stop sending (the robot's controller halted)
+        self.late_answers = 0  # answers that came after their cycle
+        self._sent: set[int] = set()
         self._thread: threading.Thread | None = None
         self._halt = threading.Event()
 
@@ -177,7 +179,10 @@ class KukaRsiController:
             return None
         answered = sen.findtext("IPOC")
         if answered is None or int(answered) != ipoc:
-            self.events.append(f"IPOC {answered} answered in cycle {ipoc}")
+            if answered is not None and answered.isdigit() and int(answered) in self._sent:
+                self.late_answers += 1  # an earlier cycle's answer, too late to count
+            else:
+                self.events.append(f"IPOC {answered} answered, never sent (now {ipoc})")
             return None
         values = {}
         for tag in self.config.receive:
@@ -229,6 +234,7 @@ class KukaRsiController:
         """Send this cycle's ``<Rob>``, take an answer until the cycle ends, move the plant."""
         wait = self.cycle_s if wait_s is None else wait_s
         cycle = Cycle(self.ipoc, time.perf_counter())
+        self._sent.add(self.ipoc)
         self.sock.sendto(self.rob(), self.driver)
         deadline = cycle.sent_at + wait
         accepted = None
