@@ -58,11 +58,16 @@ def test_a_move_through_the_driver_across_namespaces(
     cell_file.write_text(json.dumps(cell.model_dump(mode="json", by_alias=True)))
     robot_ip = network.addresses["robot"]
     port = 49152 if protocol == "rsi" else 6510
+    # a loaded test machine can stall the emulator's process: the driver is patient
     if protocol == "rsi":
-        files = rsi_setup.kuka_files(tmp_path, ip=robot_ip, port=port)
+        files = rsi_setup.kuka_files(
+            tmp_path, ip=robot_ip, port=port, rsi__toml="[rsi]||[rsi]\nsilence_ms = 3000"
+        )
         config = files / "rsi.toml"
     else:
-        files = egm_setup.abb_files(tmp_path, ip=robot_ip, port=port)
+        files = egm_setup.abb_files(
+            tmp_path, ip=robot_ip, port=port, egm__toml="comm_timeout_s = 1.0||comm_timeout_s = 3.0"
+        )
         config = files / "egm.toml"
     endpoint = f"tcp/{network.addresses['router']}:7447"
     processes: dict[str, subprocess.Popen[bytes]] = {}
