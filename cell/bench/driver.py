@@ -1,13 +1,14 @@
 """``cell bench driver``: the RSI or EGM driver under a robot that sends every cycle, for a minute.
 
 The robot side is a separate process (a robot controller is another machine: it must not
-share the driver's interpreter): on an absolute 4 ms schedule it sends ``<Rob>`` or
+share the driver's interpreter), and so is the robot agent with its driver, as ``cell agent
+robot`` runs it: on an absolute 4 ms schedule it sends ``<Rob>`` or
 ``EgmRobot`` to the driver on loopback, matches each answer to its cycle by IPOC / seqno,
 and moves its reported pose by the corrections, so that the driver's motions finish. An
 answer counts late if it arrives after the next cycle's message has gone, missing if it
 never arrives. The driver runs as in a cell: behind the robot agent on a zenoh bus
-through a router, and a client on the bus commands small MoveL motions back to back for
-the whole run; the time from a command's query to the robot side's first cycle whose
+through a router, and a client on the bus (this process) commands small MoveL motions back
+to back for the whole run; the time from a command's query to the robot side's first cycle whose
 answer moves it is the command's latency. Every instant is CLOCK_MONOTONIC, which the
 two processes share. The load average is printed with the tables: measure on a quiet
 machine.
@@ -167,6 +168,33 @@ def _robot_side(
     conn.close()
 
 
+def _agent_side(protocol: str, config: str, endpoint: str, conn: Any) -> None:
+    """The robot agent with the protocol's driver, in its own process, until told to stop."""
+    from cell.bus import deploy_config, open_session
+    from cell.celldesc import load_cell
+    from cell.protocol import DeviceId
+    from devices.drivers import DriverContext, DriverRegistry
+    from devices.robot.agent import RobotAgent
+
+    cell = load_cell()
+    device = DeviceId("robot", cell.robot.id)
+    with open_session(
+        deploy_config("robot"), cell_id=cell.id, name=str(device), connect=[endpoint]
+    ) as bus:
+        driver = (
+            DriverRegistry.default()
+            .get("robot", protocol)
+            .build(DriverContext(bus, device, cell, Path(config)))
+        )
+        agent = RobotAgent(bus, device, driver)
+        agent.start()
+        conn.send((driver.address, driver.cycle_s))
+        conn.recv()
+        stats = driver.stats
+        conn.send((np.array(stats.samples), stats.late, stats.garbage))
+        agent.close()
+
+
 def _files(protocol: str, where: Path, port: int, priority: int) -> Path:
     """The shipped robot-side files and driver config on a loopback port."""
     if protocol == "rsi":
@@ -206,8 +234,6 @@ def run(protocol: str, duration_s: float = 60.0, priority: int = 0) -> DriverBen
     from cell.celldesc import load_cell
     from cell.clients.robot import Robot
     from cell.geometry import Pose
-    from devices.drivers import DriverContext, DriverRegistry
-    from devices.robot.agent import RobotAgent
     from devices.sim.world import READY_T_BASE_FLANGE
 
     if protocol not in ("rsi", "egm"):
@@ -233,33 +259,30 @@ def run(protocol: str, duration_s: float = 60.0, priority: int = 0) -> DriverBen
 
             pose = [*(T_start[:3, 3] * 1e3).tolist(), *matrix_quaternion(T_start[:3, :3])]
         endpoint = free_endpoint()
+        spawn = mp.get_context("spawn")
         with (
             open_session(name="router", mode="router", listen=[endpoint], multicast_scouting=False),
-            open_session(
-                deploy_config("robot"), cell_id=cell.id, name=str(device), connect=[endpoint]
-            ) as robot_bus,
             open_session(
                 deploy_config("controller"), cell_id=cell.id, name="bench", connect=[endpoint]
             ) as bus,
         ):
-            driver = (
-                DriverRegistry.default()
-                .get("robot", protocol)
-                .build(DriverContext(robot_bus, device, cell, config))
+            # the robot agent with its driver in its own process, as `cell agent robot` runs it
+            agent_pipe, agent_end = spawn.Pipe()
+            agent = spawn.Process(
+                target=_agent_side, args=(protocol, str(config), endpoint, agent_end), daemon=True
             )
-            agent = RobotAgent(robot_bus, device, driver)
             agent.start()
-            cycle_s = driver.cycle_s
-            parent, child = mp.Pipe()
+            address, cycle_s = agent_pipe.recv()
+            parent, child = spawn.Pipe()
             start = {"pose": pose, "joints_deg": np.degrees(q_start).tolist(), "priority": priority}
-            side = mp.get_context("spawn").Process(
+            side = spawn.Process(
                 target=_robot_side,
-                args=(protocol, driver.address, start, cycle_s, duration_s, child),
+                args=(protocol, address, start, cycle_s, duration_s, child),
                 daemon=True,
             )
             side.start()
             robot = Robot(bus, device)
-            robot.setup(10.0)
+            robot.setup(30.0)
             commands: list[float] = []
             sign = 1.0
             end = time.monotonic() + duration_s - 1.0
@@ -274,11 +297,10 @@ def run(protocol: str, duration_s: float = 60.0, priority: int = 0) -> DriverBen
                 time.sleep(0.02 + 0.03 * np.random.default_rng(len(commands)).random())
             result = parent.recv()
             side.join(10.0)
-            stats = driver.stats
-            driver_answers = np.array(stats.samples)
-            driver_late, garbage = stats.late, stats.garbage
             robot.close()
-            agent.close()
+            agent_pipe.send("stop")
+            driver_answers, driver_late, garbage = agent_pipe.recv()
+            agent.join(10.0)
     sent, answered, onsets = result["sent"], result["answered"], result["onsets"]
     got = ~np.isnan(answered)
     answer = answered[got] - sent[got]

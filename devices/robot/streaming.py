@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -38,6 +39,9 @@ from devices.robot.setpoints import Limits, Motion, SetpointStream, offset_betwe
 __all__ = ["AnswerStats", "Settle", "StreamingDriver"]
 
 log = logging.getLogger(__name__)
+
+SWITCH_INTERVAL_S = 0.0002
+"""The interpreter's thread switch interval while a streaming driver runs (see `open`)."""
 
 HANDLER_BUDGET_FRACTION = 0.25
 """A cycle handler that takes longer than this fraction of the cycle is late: its
@@ -159,6 +163,9 @@ class StreamingDriver:
         if on_event is not None:
             self._on_event = on_event
         self._warm_up()
+        # A thread woken by the robot's message waits for the GIL up to the switch interval
+        # (5 ms by default, more than a cycle): ask the holder to let go sooner.
+        sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL_S))
         self._bind()
         self._thread = driver_thread(
             self.run_socket, f"{self.device} {self.protocol}", self._on_event
