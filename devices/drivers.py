@@ -226,7 +226,9 @@ class DriverRegistry:
         driver = self._types.get(f"{kind}.{name}")
         if driver is None:
             names = ", ".join(d.name for d in self.of_kind(kind)) or "none"
-            raise DriverTypeError(f"unknown {kind} driver {name!r}: available drivers: {names}")
+            raise DriverTypeError(
+                f"unknown driver {name!r} for the {kind} agent: available drivers: {names}"
+            )
         return driver
 
     def of_kind(self, kind: str) -> list[DriverType]:
