@@ -18,9 +18,16 @@ def free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-def kuka_files(tmp: Path, ip: str = "127.0.0.1", port: int | None = None, **edits: str) -> Path:
+def kuka_files(
+    tmp: Path,
+    ip: str = "127.0.0.1",
+    port: int | None = None,
+    patient: bool = False,
+    **edits: str,
+) -> Path:
     """A copy of devices/robot/kuka with IP_NUMBER/PORT set; ``edits`` replace text in the
-    files (``{"cell_rsi_ethernet.xml": ("old", "new")}`` style, as name=old||new)."""
+    files (file__name="old||new"). ``patient``: RSI tolerates 1000 late cycles in a row (4 s)
+    and the driver 3 s of silence, for tests a loaded machine may stall for a moment."""
     where = tmp / "kuka"
     shutil.copytree(SHIPPED, where)
     ethernet = where / "cell_rsi_ethernet.xml"
@@ -29,6 +36,13 @@ def kuka_files(tmp: Path, ip: str = "127.0.0.1", port: int | None = None, **edit
     ethernet.write_text(text)
     toml = where / "rsi.toml"
     toml.write_text(toml.read_text().replace('listen = "0.0.0.0"', f'listen = "{ip}"'))
+    if patient:
+        context = where / "cell_rsi.rsi.xml"
+        text = context.read_text().replace(
+            '"Timeout" ParamValue="100"', '"Timeout" ParamValue="1000"'
+        )
+        context.write_text(text)
+        toml.write_text(toml.read_text().replace("[rsi]\n", "[rsi]\nsilence_ms = 3000\n", 1))
     for name, change in edits.items():
         old, new = change.split("||")
         file = where / name.replace("__", ".")

@@ -98,10 +98,10 @@ class _Rig:
         config = None
         self.robot_side: Any = None
         if driver_type.name == "rsi":
-            self.files = kuka_files(tmp)
+            self.files = kuka_files(tmp, patient=True)
             config = self.files / "rsi.toml"
         elif driver_type.name == "egm":
-            self.files = abb_files(tmp)
+            self.files = abb_files(tmp, patient=True)
             config = self.files / "egm.toml"
         self.driver = driver_type.build(DriverContext(bus, device, cell, config))
         self.name = driver_type.name

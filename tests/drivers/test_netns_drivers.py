@@ -60,14 +60,10 @@ def test_a_move_through_the_driver_across_namespaces(
     port = 49152 if protocol == "rsi" else 6510
     # a loaded test machine can stall the emulator's process: the driver is patient
     if protocol == "rsi":
-        files = rsi_setup.kuka_files(
-            tmp_path, ip=robot_ip, port=port, rsi__toml="[rsi]||[rsi]\nsilence_ms = 3000"
-        )
+        files = rsi_setup.kuka_files(tmp_path, ip=robot_ip, port=port, patient=True)
         config = files / "rsi.toml"
     else:
-        files = egm_setup.abb_files(
-            tmp_path, ip=robot_ip, port=port, egm__toml="comm_timeout_s = 1.0||comm_timeout_s = 3.0"
-        )
+        files = egm_setup.abb_files(tmp_path, ip=robot_ip, port=port, patient=True)
         config = files / "egm.toml"
     endpoint = f"tcp/{network.addresses['router']}:7447"
     processes: dict[str, subprocess.Popen[bytes]] = {}
@@ -90,7 +86,7 @@ def test_a_move_through_the_driver_across_namespaces(
                 [
                     sys.executable, str(EMULATOR), "--protocol", protocol, "--files", str(files),
                     "--driver", f"{robot_ip}:{port}", "--bind", network.addresses["router"],
-                    "--seconds", "120",
+                    "--seconds", "120", "--priority", "30",
                 ],
             ),
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

@@ -55,14 +55,10 @@ def stack(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[dict[str, 
                     plant = SimCellPlant(SimRobotDriver(bus, device, cell))
                     if protocol == "rsi":
                         # a loaded test machine can stall the emulator: be patient
-                        files = rsi_setup.kuka_files(
-                            tmp_path, rsi__toml="[rsi]||[rsi]\nsilence_ms = 3000"
-                        )
+                        files = rsi_setup.kuka_files(tmp_path, patient=True)
                         config = files / "rsi.toml"
                     else:
-                        files = egm_setup.abb_files(
-                            tmp_path, egm__toml="comm_timeout_s = 1.0||comm_timeout_s = 3.0"
-                        )
+                        files = egm_setup.abb_files(tmp_path, patient=True)
                         config = files / "egm.toml"
                     driver = (
                         DriverRegistry.default()

@@ -15,6 +15,7 @@ it again.
 from __future__ import annotations
 
 import math
+import os
 import re
 import select
 import socket
@@ -107,6 +108,7 @@ class AbbEgmController:
     converged_s: float = 0.0
     restarts: int = 0
     late_answers: int = 0  # answers that came after their cycle
+    priority: int = 0  # SCHED_FIFO priority of the real-time loop, 0: none
     _silent_s: float = 0.0
 
     def __post_init__(self) -> None:
@@ -234,6 +236,8 @@ class AbbEgmController:
         self._thread.start()
 
     def _run(self) -> None:
+        if self.priority:  # a robot controller is a real-time system
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
         period = self.guards.sample_s
         next_t = time.perf_counter()
         while not self._halt.is_set() and self.stopped is None:

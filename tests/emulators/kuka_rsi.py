@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import re
 import select
 import socket
@@ -143,6 +144,7 @@ class KukaRsiController:
         self.stopped: str | None = None
         self.mute = False  # stop sending (the robot's controller halted)
         self.late_answers = 0  # answers that came after their cycle
+        self.priority = 0  # SCHED_FIFO priority of the real-time loop, 0: none
         self._sent: set[int] = set()
         self._thread: threading.Thread | None = None
         self._halt = threading.Event()
@@ -267,6 +269,8 @@ class KukaRsiController:
         self._thread.start()
 
     def _run(self) -> None:
+        if self.priority:  # a robot controller is a real-time system
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
         next_t = time.perf_counter()
         while not self._halt.is_set() and self.stopped is None:
             if self.mute:

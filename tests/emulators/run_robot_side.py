@@ -28,6 +28,7 @@ def main() -> int:
     parser.add_argument("--driver", required=True, help="ip:port of the driver")
     parser.add_argument("--bind", default="0.0.0.0")
     parser.add_argument("--seconds", type=float, default=5.0)
+    parser.add_argument("--priority", type=int, default=0, help="SCHED_FIFO, as a robot's")
     args = parser.parse_args()
     host, port = args.driver.rsplit(":", 1)
     plant = SimRobotPlant()
@@ -46,6 +47,7 @@ def main() -> int:
 
         guards = RapidGuards.read(args.files / "CellEgm.mod")
         robot = AbbEgmController(guards, plant, (host, int(port)), bind=(args.bind, 0))
+    robot.priority = args.priority
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
     robot.start()
