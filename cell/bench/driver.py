@@ -216,9 +216,8 @@ def _files(protocol: str, where: Path, port: int, priority: int) -> Path:
         text = config.read_text().replace('listen = "0.0.0.0"', 'listen = "127.0.0.1"')
         config.write_text(text.replace("port = 6510", f"port = {port}"))
         table = "[egm]"
-    if priority:
-        text = config.read_text()
-        config.write_text(text.replace(table, f"{table}\npriority = {priority}", 1))
+    text = re.sub(r"(?m)^priority = .*$", "", config.read_text())
+    config.write_text(text.replace(table, f"{table}\npriority = {priority}", 1))
     return config
 
 
@@ -228,7 +227,7 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def run(protocol: str, duration_s: float = 60.0, priority: int = 0) -> DriverBench:
+def run(protocol: str, duration_s: float = 60.0, priority: int = 20) -> DriverBench:
     """One run: the robot side for ``duration_s``, the agent stack commanding MoveLs."""
     from cell.bus import deploy_config, free_endpoint, open_session
     from cell.celldesc import load_cell
@@ -334,7 +333,7 @@ def _ms(values: NDArray[np.float64], q: float | None) -> str:
     return f"{(np.max(values) if q is None else np.percentile(values, q)) * 1e3:.3f}"
 
 
-def main(protocol: str, duration_s: float = 60.0, priority: int = 0) -> DriverBench:
+def main(protocol: str, duration_s: float = 60.0, priority: int = 20) -> DriverBench:
     from rich.console import Console
     from rich.table import Table
 

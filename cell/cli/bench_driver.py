@@ -14,8 +14,11 @@ def driver(
     protocol: Annotated[str, typer.Option(help="rsi (KUKA) or egm (ABB)")] = "rsi",
     duration: Annotated[float, typer.Option(min=2.0, help="seconds of 4 ms cycles")] = 60.0,
     priority: Annotated[
-        int, typer.Option(min=0, max=99, help="SCHED_FIFO priority of both sides (0: none)")
-    ] = 0,
+        int,
+        typer.Option(
+            min=0, max=99, help="SCHED_FIFO priority of the driver and the robot side (0: none)"
+        ),
+    ] = 20,
 ) -> None:
     """Answer time p50/p99/p99.9/max, late and missing answers, bus command → correction."""
     if protocol not in ("rsi", "egm"):
