@@ -1,8 +1,9 @@
 """What the robot agent needs of a robot controller: reports, motions, stop, tool, soft servo.
 
-The simulated IRB4400 (`devices.robot.sim_driver`) is one implementation; a driver for a
-real controller (ABB EGM or RSI for the 250 Hz reports, RAPID variables as in thesis
-app. A for the motions) implements the same protocol.
+The simulated IRB4400 (`devices.robot.sim_driver`) is one implementation; the KUKA RSI
+(`devices.robot.rsi`) and ABB EGM (`devices.robot.egm`) drivers are two more, and also
+`RealtimeRobotDriver`s: they own the robot's 4 ms cycle and take the path-compensation
+loop's `Correction` in it (docs/drivers.md).
 """
 
 from __future__ import annotations
