@@ -8,6 +8,7 @@ The default cell that the shipped tasks use is ``cell/data/default_cell.toml``.
 
 from __future__ import annotations
 
+import json
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -16,6 +17,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from cell.pose_model import PoseModel
+from cell.protocol.keys import DeviceId
 
 SCHEMA = "cell-description/1"
 
@@ -230,13 +232,31 @@ class CellDescriptionError(ValueError):
     """A cell description file that cannot be used; the message names the file."""
 
 
+def cell_devices(cell: CellDescription) -> list[DeviceId]:
+    """Every device of the cell description, in the order a launcher starts their agents."""
+    return [
+        DeviceId("plc", cell.plc.id),
+        DeviceId("robot", cell.robot.id),
+        DeviceId("tracker", cell.tracker.id),
+        *(DeviceId("module", m.id) for m in cell.modules),
+    ]
+
+
 def default_cell_path() -> Path:
     return Path(str(resources.files("cell.data").joinpath("default_cell.toml")))
 
 
 def load_cell(path: str | Path | None = None) -> CellDescription:
-    """Load a cell description, or the default cell when ``path`` is None."""
+    """Load a cell description, or the default cell when ``path`` is None.
+
+    TOML, or the JSON of a `CellDescription` that a launcher writes for its processes.
+    """
     file = Path(path) if path is not None else default_cell_path()
+    if file.suffix == ".json":
+        try:
+            return CellDescription.model_validate(json.loads(file.read_text(encoding="utf-8")))
+        except (OSError, ValueError) as exc:
+            raise CellDescriptionError(f"{file}: not a cell description: {exc}") from exc
     try:
         data = tomllib.loads(file.read_text(encoding="utf-8"))
     except FileNotFoundError as exc:

@@ -8,6 +8,12 @@ goes last. The children die with the launcher (PR_SET_PDEATHSIG), so none is orp
 if it is killed. This is the one place on the controller side that starts ``devices``
 code, and it does so by module name in subprocesses only.
 
+Without keys the simulated cell stays on loopback, on plain TCP, without access control,
+and says so (`SimCell.transport`); it refuses any other address. With the cell's keys
+(``keys``, from ``cell keys init``) it listens on ``tls/`` with mutual TLS and the access
+control of the cell, the simulation's ``sim/**`` grants included: each agent presents its
+device's certificate.
+
 `agents_reachable` tells ``cell execute`` whether a cell's agents are already on a router.
 """
 
@@ -29,11 +35,24 @@ from types import TracebackType
 import zenoh
 
 import cell as cell_package
-from cell.bus import BusConfigError, deploy_config, free_endpoint, make_config, open_session
-from cell.celldesc import CellDescription, load_cell
+from cell.bus import (
+    BusConfigError,
+    BusOptions,
+    check_keys,
+    deploy_config,
+    free_endpoint,
+    is_loopback,
+    is_secure,
+    make_config,
+    open_session,
+)
+from cell.celldesc import CellDescription, cell_devices, load_cell
+from cell.deployment import INSECURE_NOTE
 from cell.protocol import DEVICE_KINDS, DeviceId, Keys, parse_key
+from cell.protocol.access import CONTROLLER, identities
 
 __all__ = [
+    "SIM_ENDPOINT",
     "SimCell",
     "SimCellError",
     "agent_command",
@@ -43,6 +62,8 @@ __all__ = [
     "stop_processes",
 ]
 
+SIM_ENDPOINT = "tcp/127.0.0.1:7447"
+"""Where ``cell sim`` listens by default, and where ``cell execute`` looks for it."""
 START_TIMEOUT_S = 90.0
 """How long a simulated cell may take to be all alive on a loaded machine."""
 INTERRUPT_GRACE_S = 5.0  # after SIGINT, before SIGTERM
@@ -54,29 +75,36 @@ class SimCellError(RuntimeError):
     """The simulated cell did not start; the message quotes the failing process's log."""
 
 
-def cell_devices(cell: CellDescription) -> list[DeviceId]:
-    """Every device of the cell description, in the order the agents start."""
-    return [
-        DeviceId("plc", cell.plc.id),
-        DeviceId("robot", cell.robot.id),
-        DeviceId("tracker", cell.tracker.id),
-        *(DeviceId("module", m.id) for m in cell.modules),
-    ]
-
-
 def _python() -> list[str]:
     return [sys.executable, "-m", "cell"]
 
 
-def router_command(listen: str) -> list[str]:
-    """``cell router`` from the shipped ``deploy/router.json5``, listening on ``listen``."""
-    return [*_python(), "router", "--config", str(deploy_config("router")), "--listen", listen]
+def router_command(
+    listen: str, cell_file: Path | None = None, keys: Path | None = None
+) -> list[str]:
+    """``cell router`` of a simulated cell from the shipped ``deploy/router.json5``.
+
+    With ``keys``, mutual TLS and the cell's access control with the sim grants.
+    """
+    command = [*_python(), "router", "--config", str(deploy_config("router")), "--listen", listen]
+    if cell_file is not None:
+        command += ["--cell", str(cell_file)]
+    if keys is not None:
+        command += ["--keys", str(keys), "--simulated"]
+    return command
 
 
 def agent_command(
-    device: DeviceId, connect: str, cell_file: Path, seed: int | None = None
+    device: DeviceId,
+    connect: str,
+    cell_file: Path,
+    seed: int | None = None,
+    keys: Path | None = None,
 ) -> list[str]:
-    """``cell agent`` for ``device`` from its shipped ``deploy/<kind>.json5``."""
+    """``cell agent`` for ``device`` from its shipped ``deploy/<kind>.json5``.
+
+    With ``keys``, it presents the device's certificate from there.
+    """
     command = [
         *_python(),
         "agent",
@@ -92,6 +120,8 @@ def agent_command(
     ]
     if seed is not None:
         command += ["--seed", str(seed)]
+    if keys is not None:
+        command += ["--keys", str(keys)]
     return command
 
 
@@ -153,13 +183,29 @@ def stop_processes(
                 break
 
 
-def _host_port(endpoint: str) -> tuple[str, int]:
-    protocol, _, address = endpoint.partition("/")
+def _client_endpoint(listen: str, keys: Path | None) -> str:
+    """Where clients connect to a router listening on ``listen``; refuses what is not allowed.
+
+    Without keys only ``tcp/`` on loopback; with keys only ``tls/``.
+    """
+    protocol, _, address = listen.partition("/")
     host, _, port = address.rpartition(":")
-    if protocol != "tcp" or not port.isdigit():
-        raise SimCellError(f"the simulated cell listens on tcp/<host>:<port>, not {endpoint!r}")
+    if not port.isdigit() or protocol not in ("tcp", "tls"):
+        raise SimCellError(
+            f"the simulated cell listens on tcp/<host>:<port> or tls/<host>:<port>, not {listen!r}"
+        )
+    if keys is None and not (protocol == "tcp" and is_loopback(listen)):
+        raise SimCellError(
+            f"the simulated cell listens on {listen} only with TLS: without the cell's keys it "
+            f"stays on loopback (e.g. {SIM_ENDPOINT}); for other hosts make keys with `cell "
+            "keys init` and listen on tls/<address>:<port> with them (docs/deploy.md)"
+        )
+    if keys is not None and not is_secure(listen):
+        raise SimCellError(f"with the cell's keys the simulated cell listens on tls/, not {listen}")
     host = host.strip("[]")
-    return ("127.0.0.1" if host in ("0.0.0.0", "") else host), int(port)
+    if host in ("0.0.0.0", "::", ""):
+        host = "localhost" if protocol == "tls" else "127.0.0.1"
+    return f"{protocol}/{host}:{port}"
 
 
 def _tail(log: Path | None, lines: int = 15) -> str:
@@ -169,13 +215,19 @@ def _tail(log: Path | None, lines: int = 15) -> str:
     return "\n".join(f"    {line}" for line in text)
 
 
-def agents_reachable(endpoint: str, cell_id: str, timeout_s: float) -> bool:
-    """Whether any device agent of cell ``cell_id`` holds a token at the router ``endpoint``."""
+def agents_reachable(
+    endpoint: str, cell_id: str, timeout_s: float, bus: BusOptions | None = None
+) -> bool:
+    """Whether any device agent of cell ``cell_id`` holds a token at the router ``endpoint``.
+
+    ``bus`` gives the keys (and config) to reach a TLS router with, as the controller.
+    """
     tokens = Keys(cell_id).alive_all()
+    options = bus or BusOptions()
     try:
         config = make_config(
-            deploy_config("controller"),
-            connect=[endpoint],
+            options.config or deploy_config("controller"),
+            **{**options.session_args(CONTROLLER), "connect": [endpoint], "listen": None},
             options={"connect/timeout_ms": max(1, round(timeout_s * 1000))},
         )
         session = zenoh.open(config)
@@ -202,7 +254,9 @@ class SimCell:
     replaces its ``sim.seed``. ``listen`` is the router's endpoint (default: a free port
     on 127.0.0.1); ``endpoint`` is where the controller connects. Each process's output
     goes to ``<runs_dir or a temporary directory>/simcell-*/<name>.log`` when ``quiet``,
-    to this terminal otherwise.
+    to this terminal otherwise. Without ``keys`` the cell is on loopback only, plain TCP;
+    with ``keys`` (a directory from ``cell keys init`` naming ``listen``'s host for the
+    router) it runs with mutual TLS and the cell's access control.
     """
 
     def __init__(
@@ -214,15 +268,25 @@ class SimCell:
         runs_dir: Path | None = None,
         quiet: bool = True,
         start_timeout_s: float = START_TIMEOUT_S,
+        keys: Path | None = None,
     ) -> None:
         description = cell if cell is not None else load_cell()
         if seed is not None:
             sim = description.sim.model_copy(update={"seed": seed})
             description = description.model_copy(update={"sim": sim})
         self.cell = description
-        self.listen = listen or free_endpoint()
-        host, port = _host_port(self.listen)
-        self.endpoint = f"tcp/{host}:{port}"
+        self.keys = keys
+        self.listen = listen or (
+            free_endpoint() if keys is None else free_endpoint().replace("tcp/", "tls/")
+        )
+        self.endpoint = _client_endpoint(self.listen, keys)
+        self.bus = BusOptions(connect=(self.endpoint,), keys=keys)
+        if keys is not None:
+            for name in identities(cell_devices(description)):
+                try:
+                    check_keys(keys, name)
+                except BusConfigError as exc:
+                    raise SimCellError(str(exc)) from None
         self.runs_dir = runs_dir
         self.quiet = quiet
         self.start_timeout_s = start_timeout_s
@@ -230,6 +294,13 @@ class SimCell:
         self.logs: dict[str, Path] = {}
         self.startup_s: float | None = None
         self.directory: Path | None = None
+
+    @property
+    def transport(self) -> str:
+        """How the cell's processes talk, for the operator."""
+        if self.keys is None:
+            return INSECURE_NOTE
+        return f"mutual TLS with the keys in {self.keys}, the cell's access control (sim/** open)"
 
     # -- lifecycle ----------------------------------------------------------------------------
     def __enter__(self) -> SimCell:
@@ -244,9 +315,9 @@ class SimCell:
             encoding="utf-8",
         )
         try:
-            self._start("router", router_command(self.listen))
+            self._start("router", router_command(self.listen, self.cell_file, self.keys))
             for device in cell_devices(self.cell):
-                self._start(str(device), agent_command(device, self.endpoint, self.cell_file))
+                self._start(str(device), self._agent_command(device))
             self.wait_alive([str(d) for d in cell_devices(self.cell)], self.start_timeout_s)
         except BaseException:
             self.close()
@@ -277,13 +348,17 @@ class SimCell:
         """Wait until the named agents hold their tokens; a process that exits is an error."""
         deadline = time.monotonic() + timeout_s
         devices = {name: DeviceId.parse(name) for name in names}
-        with open_session(
-            deploy_config("controller"),
-            cell_id=self.cell.id,
-            name="launcher",
-            connect=[self.endpoint],
-            options={"connect/timeout_ms": max(1, round(timeout_s * 1000))},
-        ) as bus:
+        try:
+            launcher = open_session(
+                deploy_config("controller"),
+                cell_id=self.cell.id,
+                name="launcher",
+                **self.bus.session_args(CONTROLLER),
+                options={"connect/timeout_ms": max(1, round(timeout_s * 1000))},
+            )
+        except BusConfigError as exc:
+            raise SimCellError(f"{exc}\n  router:\n{_tail(self.logs.get('router'))}") from None
+        with launcher as bus:
             watch = bus.presence()
             waiting = dict(devices)
             while waiting:
@@ -324,6 +399,8 @@ class SimCell:
         old = self.processes.get(name)
         if old is not None and old.poll() is None:
             stop_processes({name: old})
-        device = DeviceId.parse(name)
-        self._start(name, agent_command(device, self.endpoint, self.cell_file))
+        self._start(name, self._agent_command(DeviceId.parse(name)))
         self.wait_alive([name], timeout_s)
+
+    def _agent_command(self, device: DeviceId) -> list[str]:
+        return agent_command(device, self.endpoint, self.cell_file, keys=self.keys)

@@ -1,26 +1,27 @@
 """One agent process: its session from the shipped deploy config, the agent, until a signal.
 
-``cell agent robot --connect tcp/10.0.0.5:7447`` runs `run_agent`. The session opens from
-``deploy/<kind>.json5`` (client mode, the agent's own lease) or ``--config``, with the
-endpoints overridden by ``--connect`` / ``--listen``. SIGINT or SIGTERM closes the agent
-and its session cleanly (everything undeclared), so the process never hangs at exit.
+``cell agent robot --connect tls/10.0.0.5:7447 --keys /etc/cell/keys`` runs `run_agent`.
+The session opens from ``deploy/<kind>.json5`` (client mode, the agent's own lease) or
+``--config``, with the endpoints overridden by ``--connect`` / ``--listen``, presenting the
+certificate of the device's identity (``robot-r1``) from the cell's keys. SIGINT or SIGTERM
+closes the agent and its session cleanly (everything undeclared), so the process never
+hangs at exit.
 """
 
 from __future__ import annotations
 
-import json
 import signal
 import sys
 import threading
-from collections.abc import Callable, Sequence
-from pathlib import Path
+from collections.abc import Callable
 
-from cell.bus import Bus, deploy_config, open_session
-from cell.celldesc import CellDescription, CellDescriptionError, load_cell
+from cell.bus import Bus, BusOptions, deploy_config, open_session
+from cell.celldesc import CellDescription
 from cell.protocol import DEVICE_KINDS, DeviceId
+from cell.protocol.access import identity
 from devices.agent import Agent
 
-__all__ = ["DRIVERS", "build_agent", "check_agent", "default_id", "load_cell_file", "run_agent"]
+__all__ = ["DRIVERS", "build_agent", "check_agent", "default_id", "run_agent"]
 
 DRIVERS = ("sim",)
 """The drivers an agent can run; real protocol drivers join this list."""
@@ -78,25 +79,12 @@ def build_agent(bus: Bus, kind: str, device_id: str, cell: CellDescription, driv
     return ModuleAgent(bus, device, SimModuleDriver(bus, device, cell))
 
 
-def load_cell_file(path: str | Path | None) -> CellDescription:
-    """A cell description from TOML (``load_cell``) or the JSON a launcher writes."""
-    if path is not None and Path(path).suffix == ".json":
-        file = Path(path)
-        try:
-            return CellDescription.model_validate(json.loads(file.read_text(encoding="utf-8")))
-        except (OSError, ValueError) as exc:
-            raise CellDescriptionError(f"{file}: not a cell description: {exc}") from exc
-    return load_cell(path)
-
-
 def run_agent(
     kind: str,
     *,
     cell: CellDescription,
     device_id: str | None = None,
-    config_file: str | Path | None = None,
-    connect: Sequence[str] | None = None,
-    listen: Sequence[str] | None = None,
+    bus: BusOptions | None = None,
     seed: int | None = None,
     driver: str = "sim",
     stop: threading.Event | None = None,
@@ -115,24 +103,26 @@ def run_agent(
     cell = with_seed(cell, seed)
     device_id = device_id or default_id(kind, cell)
     device = check_agent(kind, device_id, cell, driver)
-    file = config_file if config_file is not None else deploy_config(kind)
+    options = bus or BusOptions()
+    file = options.config if options.config is not None else deploy_config(kind)
     stop = stop or threading.Event()
     if threading.current_thread() is threading.main_thread():
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, lambda *_: stop.set())
-    bus = open_session(
-        file,
-        cell_id=cell.id,
-        name=str(device),
-        connect=list(connect) if connect else None,
-        listen=list(listen) if listen else None,
+    session = open_session(
+        file, cell_id=cell.id, name=str(device), **options.session_args(identity(device))
     )
-    with bus:
-        agent = build_agent(bus, kind, device_id, cell, driver)
+    with session:
+        agent = build_agent(session, kind, device_id, cell, driver)
         try:
             agent.start()
-            where = ", ".join(connect or listen or ["the endpoints of " + str(file)])
-            say(f"cell agent {device} ({driver}) of cell {cell.id!r} on {where}")
+            where = ", ".join(
+                options.connect or options.listen or ["the endpoints of " + str(file)]
+            )
+            say(
+                f"cell agent {device} ({driver}) of cell {cell.id!r} on {where} "
+                f"({session.transport})"
+            )
             sys.stdout.flush()
             while not stop.wait(0.2) and not agent.failed.is_set():
                 pass

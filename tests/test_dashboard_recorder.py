@@ -121,7 +121,7 @@ def test_start_recorder_needs_a_sink() -> None:
     ("args", "message"),
     [
         (["--cell", "missing.toml"], "missing.toml: no such cell description file"),
-        (["--tls-cert", "c.pem"], "--tls-cert, --tls-key and --mtls need --tls-ca"),
+        (["--tls-cert", "c.pem"], "--tls-cert and --tls-key need --tls-ca"),
         (["--user", "ops"], "give both --user and --password-file"),
         (["--rate", "0"], "Invalid value for '--rate'"),
         (["--spawn"], "--spawn needs a display"),

@@ -37,6 +37,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from cell.bus import BusOptions
 from cell.celldesc import CellDescription, load_cell
 from cell.controller.connection import ConnectedCell, connect_cell
 from cell.controller.handlers import bind_core_handlers
@@ -154,7 +155,7 @@ def run_bench(
     seed0: int,
     cell: CellDescription,
     task_file: Path,
-    connect: list[str] | None,
+    bus: BusOptions | None,
     dashboard: bool,
     connector: Connector | None = None,
     progress: Callable[[str], None] = print,
@@ -168,7 +169,7 @@ def run_bench(
 
         def open_cell(seed: int) -> AbstractContextManager[ConnectedCell]:
             return connector(
-                cell, connect=connect, no_sim=False, seed=seed, runs_dir=folder, say=_silent
+                cell, bus=bus or BusOptions(), no_sim=False, seed=seed, runs_dir=folder, say=_silent
             )
 
         shared = stack.enter_context(open_cell(seed0))
@@ -294,7 +295,7 @@ def main(
     seed0: int,
     cell_file: Path | None,
     task_file: Path | None,
-    connect: list[str] | None,
+    bus: BusOptions | None,
     dashboard: bool,
 ) -> None:
     cell = load_cell(cell_file)
@@ -303,7 +304,7 @@ def main(
         seed0=seed0,
         cell=cell,
         task_file=task_file or DEFAULT_TASK_FILE,
-        connect=connect,
+        bus=bus,
         dashboard=dashboard,
     )
     print_tables(series)

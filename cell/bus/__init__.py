@@ -26,21 +26,31 @@ only saves every agent and client from repeating the same care:
 - Liveliness: an agent declares its token; watchers get appear/vanish calls
   on one callback thread per bus, in order, and can wait for a device.
 
-One concept per module, as rclpy has them: `errors`, `qos`, `config` (zenoh configs and
-`open_session`), `publisher`, `subscription` (`Latest`, `Queue`), `client` (queries),
-`service` (served commands and their worker lanes), `liveliness` and `session` (`Bus`).
+One concept per module, as rclpy has them: `errors`, `qos`, `config` (zenoh configs,
+TLS from a cell's keys, plain TCP only on loopback, and `open_session`), `acl` (the
+router's access control from `cell.protocol.access`), `publisher`, `subscription`
+(`Latest`, `Queue`), `client` (queries), `service` (served commands and their worker
+lanes), `liveliness` and `session` (`Bus`).
 """
 
 from __future__ import annotations
 
 from cell.bus.config import (
+    DEFAULT_KEYS_DIR,
     DEPLOY_ROLES,
     Auth,
+    BusOptions,
+    KeyFiles,
     Tls,
+    check_keys,
     deploy_config,
     free_endpoint,
+    is_loopback,
+    is_secure,
+    key_files,
     make_config,
     open_session,
+    transport_summary,
 )
 from cell.bus.errors import (
     BusClosedError,
@@ -60,6 +70,7 @@ from cell.bus.subscription import Latest, Queue
 
 __all__ = [
     "COMMAND",
+    "DEFAULT_KEYS_DIR",
     "DEPLOY_ROLES",
     "ESTOP",
     "EVENT",
@@ -70,10 +81,12 @@ __all__ = [
     "BusClosedError",
     "BusConfigError",
     "BusError",
+    "BusOptions",
     "CommandContext",
     "CommandError",
     "CommandHandler",
     "DeadlineError",
+    "KeyFiles",
     "Latest",
     "Publisher",
     "Qos",
@@ -82,8 +95,13 @@ __all__ = [
     "QueueOverflowError",
     "Served",
     "Tls",
+    "check_keys",
     "deploy_config",
     "free_endpoint",
+    "is_loopback",
+    "is_secure",
+    "key_files",
     "make_config",
     "open_session",
+    "transport_summary",
 ]

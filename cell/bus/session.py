@@ -40,6 +40,7 @@ class Bus(Client):
         self.session = session
         self.keys = Keys(cell_id)
         self.name = name
+        self.transport = ""  # how the session talks, e.g. "mutual TLS as robot-r1" (open_session)
         self._owned: list[Any] = []
         self._lock = threading.Lock()
         self._callbacks: Lane | None = None

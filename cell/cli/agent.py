@@ -7,24 +7,18 @@ from typing import Annotated
 
 import typer
 
+from cell.bus import BusOptions
 from cell.cli import app
+from cell.cli.bus_options import bus_options
 
 
 @app.command("agent")
+@bus_options("agent", kind="agent")
 def agent(
+    bus: BusOptions,
     kind: Annotated[str, typer.Argument(help="tracker, robot, plc or module")],
     id: Annotated[
         str | None, typer.Option("--id", help="device id (default: the cell description's)")
-    ] = None,
-    connect: Annotated[
-        list[str] | None,
-        typer.Option(help="router endpoint to connect to, e.g. tcp/10.0.0.5:7447 (repeatable)"),
-    ] = None,
-    listen: Annotated[
-        list[str] | None, typer.Option(help="endpoint to listen on instead (repeatable)")
-    ] = None,
-    config: Annotated[
-        Path | None, typer.Option(help="zenoh JSON5 config (default: deploy/<kind>.json5)")
     ] = None,
     cell: Annotated[
         Path | None, typer.Option(help="cell description, TOML (default: the shipped cell)")
@@ -32,20 +26,22 @@ def agent(
     seed: Annotated[int | None, typer.Option(min=0, help="seed of the simulated cell")] = None,
     driver: Annotated[str, typer.Option(help="device driver: sim")] = "sim",
 ) -> None:
-    """Run one device agent until Ctrl-C or SIGTERM."""
+    """Run one device agent until Ctrl-C or SIGTERM.
+
+    On the plant: ``cell agent robot --connect tls/<router>:7447 --keys /etc/cell/keys``;
+    it presents the certificate of its identity (robot-r1). Plain tcp/ only on loopback.
+    """
     from cell.bus import BusConfigError
-    from cell.celldesc import CellDescriptionError
-    from devices.process import load_cell_file, run_agent
+    from cell.celldesc import CellDescriptionError, load_cell
+    from devices.process import run_agent
 
     try:
-        description = load_cell_file(cell)
+        description = load_cell(cell)
         status = run_agent(
             kind,
             cell=description,
             device_id=id,
-            config_file=config,
-            connect=connect,
-            listen=listen,
+            bus=bus,
             seed=seed,
             driver=driver,
             say=typer.echo,

@@ -7,11 +7,15 @@ from typing import Annotated
 
 import typer
 
+from cell.bus import BusOptions
 from cell.cli import bench_app
+from cell.cli.bus_options import bus_options
 
 
 @bench_app.command("adjust")
+@bus_options("bench adjust")
 def adjust(
+    bus: BusOptions,
     runs: Annotated[int, typer.Option(min=1, help="seeded simulated cells to run")] = 100,
     seed: Annotated[int, typer.Option(min=0, help="seed of the first cell")] = 0,
     cell_file: Annotated[
@@ -20,16 +24,14 @@ def adjust(
     task_file: Annotated[
         Path | None, typer.Option("--tasks", help="task file (default tasks/hexapod.xml)")
     ] = None,
-    connect: Annotated[
-        list[str] | None,
-        typer.Option("--connect", metavar="EP", help="a simulated cell already running there"),
-    ] = None,
     dashboard: Annotated[
         bool, typer.Option(help="run every seed also with the dashboard recording; the ratio")
     ] = False,
 ) -> None:
     """Iterations, wall time, measured and true residual and the controller's own time per
-    iteration of the hexapod adjustment (thesis 8.2), as p50 / p95 / max."""
+    iteration of the hexapod adjustment (thesis 8.2), as p50 / p95 / max.
+
+    --connect reaches a simulated cell already running there (`cell sim`)."""
     from cell.bench.adjust import main
 
     main(
@@ -37,6 +39,6 @@ def adjust(
         seed0=seed,
         cell_file=cell_file,
         task_file=task_file,
-        connect=connect,
+        bus=bus,
         dashboard=dashboard,
     )

@@ -12,9 +12,10 @@ from typing import Annotated
 
 import typer
 
+from cell.bus import BusOptions
 from cell.cli import app
+from cell.cli.bus_options import bus_options
 
-BUS = "Bus (zenoh)"
 RERUN = "Rerun viewer (several at once are fine)"
 
 
@@ -30,45 +31,15 @@ def _watch_parent(pid: int, stop: threading.Event) -> None:
 
 
 @app.command("dashboard")
+@bus_options("dashboard")
 def dashboard(
-    connect: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--connect",
-            help="zenoh endpoint of the cell's router, e.g. tcp/10.0.0.5:7447 (repeatable)",
-            rich_help_panel=BUS,
-        ),
-    ] = None,
-    config: Annotated[
-        Path | None,
-        typer.Option(
-            help="zenoh JSON5 config (default: the shipped deploy/dashboard.json5)",
-            rich_help_panel=BUS,
-        ),
-    ] = None,
+    bus: BusOptions,
     cell_file: Annotated[
         Path | None,
         typer.Option("--cell", help="cell description TOML (default: the default cell)"),
     ] = None,
     cell_id: Annotated[
         str | None, typer.Option(help="cell id of the bus keys (default: the description's)")
-    ] = None,
-    tls_ca: Annotated[
-        Path | None, typer.Option(help="TLS root CA certificate", rich_help_panel=BUS)
-    ] = None,
-    tls_cert: Annotated[
-        Path | None, typer.Option(help="TLS certificate of this side", rich_help_panel=BUS)
-    ] = None,
-    tls_key: Annotated[
-        Path | None, typer.Option(help="TLS private key of this side", rich_help_panel=BUS)
-    ] = None,
-    mtls: Annotated[
-        bool, typer.Option(help="present the certificate (mutual TLS)", rich_help_panel=BUS)
-    ] = False,
-    user: Annotated[str | None, typer.Option(help="zenoh usrpwd user", rich_help_panel=BUS)] = None,
-    password_file: Annotated[
-        Path | None,
-        typer.Option(help="file holding the usrpwd password", rich_help_panel=BUS),
     ] = None,
     save: Annotated[
         Path | None, typer.Option(help="save the recording to this .rrd", rich_help_panel=RERUN)
@@ -125,36 +96,20 @@ def dashboard(
     --save, --serve, --spawn and --viewer (Rerun's own --connect/--url).
     Stop with Ctrl-C: the recording is flushed and closed.
     """
-    from cell.bus import Auth, BusConfigError, Tls, deploy_config, open_session
+    from cell.bus import BusConfigError, deploy_config, open_session
     from cell.celldesc import CellDescriptionError, load_cell
     from cell.dashboard.app import Dashboard, run_dashboard
     from cell.dashboard.blueprint import default_blueprint
     from cell.dashboard.layout import CellLayout
     from cell.dashboard.recorder import READY
     from cell.dashboard.sinks import SinkError, Sinks, close_recording, open_recording
+    from cell.protocol.access import DASHBOARD
 
     try:
         cell = load_cell(cell_file)
     except CellDescriptionError as exc:
         typer.echo(f"cell dashboard: {exc}", err=True)
         raise typer.Exit(2) from None
-    tls = None
-    if tls_ca is not None:
-        tls = Tls(tls_ca, tls_cert, tls_key, mutual=mtls)
-    elif tls_cert or tls_key or mtls:
-        typer.echo("cell dashboard: --tls-cert, --tls-key and --mtls need --tls-ca", err=True)
-        raise typer.Exit(2)
-    auth = None
-    if user is not None or password_file is not None:
-        if user is None or password_file is None:
-            typer.echo("cell dashboard: give both --user and --password-file", err=True)
-            raise typer.Exit(2)
-        try:
-            password = password_file.read_text(encoding="utf-8").strip()
-        except OSError as exc:
-            typer.echo(f"cell dashboard: cannot read {password_file}: {exc}", err=True)
-            raise typer.Exit(2) from None
-        auth = Auth(user=user, password=password)
     sinks = Sinks(
         save=save,
         serve=serve or not (save or spawn or viewer),
@@ -178,13 +133,11 @@ def dashboard(
     me = name or _default_name()
     try:
         with open_session(
-            config if config is not None else deploy_config("dashboard"),
+            bus.config if bus.config is not None else deploy_config("dashboard"),
             cell_id=cell_id or cell.id,
             name=f"dashboard/{me}",
-            connect=connect or None,
-            tls=tls,
-            auth=auth,
-        ) as bus:
+            **bus.session_args(DASHBOARD),
+        ) as session:
             rec, where = open_recording(
                 sinks, default_blueprint(layout), recording_id=run_id, recording_name=run_id
             )
@@ -193,7 +146,7 @@ def dashboard(
                     typer.echo(f"cell dashboard: {line}")
                 dash = Dashboard(rec, layout, sim_truth=sim_truth)
                 stats = run_dashboard(
-                    bus,
+                    session,
                     dash,
                     stop,
                     name=me,

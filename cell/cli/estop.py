@@ -7,16 +7,17 @@ from typing import Annotated
 
 import typer
 
+from cell.bus import BusOptions
 from cell.cli import app
+from cell.cli.bus_options import bus_options
 
 
 @app.command("estop")
+@bus_options("estop")
 def estop(
+    bus: BusOptions,
     clear: Annotated[bool, typer.Option("--clear", help="clear it instead of raising it")] = False,
     reason: Annotated[str, typer.Option(help="why, for the operators' log")] = "",
-    connect: Annotated[
-        list[str] | None, typer.Option(help="router endpoint (default: deploy/controller.json5's)")
-    ] = None,
     cell: Annotated[
         Path | None, typer.Option(help="cell description, TOML (default: the shipped cell)")
     ] = None,
@@ -24,23 +25,26 @@ def estop(
 ) -> None:
     """Raise the e-stop (every output drops, every agent stops motion), or clear it.
 
-    This is not a safety function: the hard e-stop belongs to the safety chain.
+    This is not a safety function: the hard e-stop belongs to the safety chain. Only the
+    controller's identity may command the PLC, so over TLS it presents the controller's
+    certificate from --keys.
     """
     from cell.bus import BusConfigError, deploy_config, open_session
     from cell.celldesc import CellDescriptionError, load_cell
     from cell.clients import DeviceError, Plc
     from cell.protocol import DeviceId
+    from cell.protocol.access import CONTROLLER
 
     try:
         description = load_cell(cell)
         with open_session(
-            deploy_config("controller"),
+            bus.config or deploy_config("controller"),
             cell_id=description.id,
             name="operator",
-            connect=connect or None,
+            **bus.session_args(CONTROLLER),
             options={"connect/timeout_ms": max(1, round(timeout_s * 1000))},
-        ) as bus:
-            plc = Plc(bus, DeviceId("plc", description.plc.id))
+        ) as session:
+            plc = Plc(session, DeviceId("plc", description.plc.id))
             plc.setup(timeout_s)
             state = (
                 plc.clear_estop()

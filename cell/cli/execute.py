@@ -7,31 +7,31 @@ from typing import Annotated
 
 import typer
 
+from cell.bus import BusOptions
 from cell.cli import app
+from cell.cli.bus_options import bus_options
 from cell.store import DEFAULT_RUNS_DIR
 
 HELP = (
     "Run a task file: probe, dock, adjust, drill, each precise motion closed through the "
     "tracker; journal every step and write runs/<run>/report.json.\n\n"
-    "Without --connect it uses the agents at the router of deploy/controller.json5, and if "
-    "none answer (and --no-sim is not given) starts the simulated cell itself. Exit 0 when "
+    "Without --connect it uses the agents at the router of deploy/controller.json5 (over "
+    "mutual TLS with the cell's keys, --keys) or of a `cell sim` on this host, and if none "
+    "answer (and neither --no-sim nor --keys is given) starts the simulated cell itself, on "
+    "loopback without TLS. Exit 0 when "
     "the run completed, 1 when it failed or was aborted, 2 when an input is invalid "
     "(nothing moved; every problem as file:line: ...)."
 )
 
 
 @app.command("execute", help=HELP)
+@bus_options("execute")
 def execute_command(
+    bus: BusOptions,
     file: Annotated[Path, typer.Argument(help="task file exported from CAD (XML)")],
     cell_file: Annotated[
         Path | None,
         typer.Option("--cell", help="cell description (TOML); default: the built-in cell"),
-    ] = None,
-    connect: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--connect", metavar="EP", help="router endpoint, e.g. tcp/10.0.0.5:7447 (repeatable)"
-        ),
     ] = None,
     no_sim: Annotated[
         bool,
@@ -72,7 +72,7 @@ def execute_command(
         ExecuteOptions(
             file=file,
             cell_file=cell_file,
-            connect=list(connect or []),
+            bus=bus,
             no_sim=no_sim,
             yes=yes,
             resume=resume,

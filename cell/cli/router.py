@@ -1,8 +1,7 @@
-"""``cell router``: the cell's zenoh router, embedded, from a standard zenoh JSON5 config."""
+"""``cell router``: the cell's zenoh router, embedded, with the cell's keys and access control."""
 
 from __future__ import annotations
 
-import json
 import signal
 import threading
 from pathlib import Path
@@ -10,48 +9,58 @@ from typing import Annotated
 
 import typer
 
+from cell.bus import BusOptions
 from cell.cli import app
+from cell.cli.bus_options import bus_options
 
 
 @app.command("router")
+@bus_options("router", kind="router")
 def router(
-    config: Annotated[
+    bus: BusOptions,
+    cell: Annotated[
         Path | None,
-        typer.Option(help="zenoh JSON5 config (default: the shipped deploy/router.json5)"),
+        typer.Option(help="cell description, TOML, whose access control to enforce"),
     ] = None,
-    listen: Annotated[
-        list[str] | None,
-        typer.Option(help="listen endpoint, replaces the config's (repeatable)"),
-    ] = None,
+    simulated: Annotated[
+        bool,
+        typer.Option("--simulated", help="a simulated cell: let the sim agents use sim/**"),
+    ] = False,
     lease_s: Annotated[
         float | None, typer.Option(help="this router's lease, s (default: the config's)")
     ] = None,
 ) -> None:
     """Run the cell's zenoh router until Ctrl-C or SIGTERM.
 
-    The same config file works with the official ``zenohd -c``, so a plant
-    can swap in ``zenohd`` without changing anything else.
+    By default it listens on tls/0.0.0.0:7447 with mutual TLS (the cell's keys from `cell
+    keys init`, --keys) and enforces the access control generated from the cell
+    description (--cell). Plain tcp/ is accepted only on loopback, without access control.
+    The same config works with the official ``zenohd -c`` (`cell keys init` writes one).
     """
     import zenoh
 
-    from cell.bus import BusConfigError, deploy_config, make_config
+    from cell.bus import BusConfigError
+    from cell.celldesc import CellDescriptionError, load_cell
+    from cell.deployment import router_config
 
-    file = config if config is not None else deploy_config("router")
     try:
-        zenoh_config = make_config(file, mode="router", listen=listen or None, lease_s=lease_s)
-        session = zenoh.open(zenoh_config)
-    except BusConfigError as exc:
+        description = load_cell(cell)
+        built = router_config(description, bus, lease_s=lease_s, simulated=simulated)
+        session = zenoh.open(built.config)
+    except (BusConfigError, CellDescriptionError) as exc:
         typer.echo(f"cell router: {exc}", err=True)
         raise typer.Exit(1) from None
     except zenoh.ZError as exc:
-        endpoints = json.loads(zenoh_config.get_json("listen/endpoints"))
-        typer.echo(f"cell router: cannot listen on {endpoints}: {exc}", err=True)
+        typer.echo(f"cell router: cannot listen on {built.listen}: {exc}", err=True)
         raise typer.Exit(1) from None
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
-    endpoints = json.loads(zenoh_config.get_json("listen/endpoints"))
-    typer.echo(f"cell router {session.zid()} listening on {', '.join(endpoints)} ({file})")
+    typer.echo(
+        f"cell router {session.zid()} listening on {', '.join(built.listen)} ({built.source})"
+    )
+    for note in built.notes:
+        typer.echo(f"cell router: {note}")
     try:
         while not stop.wait(0.5):
             pass

@@ -9,16 +9,19 @@ from typing import Annotated
 
 import typer
 
+from cell.bus import BusOptions
 from cell.cli import app
+from cell.cli.bus_options import bus_options
 
 
 @app.command("sim")
+@bus_options("sim", kind="launcher")
 def sim(
+    bus: BusOptions,
     cell: Annotated[
         Path | None, typer.Option(help="cell description, TOML (default: the shipped cell)")
     ] = None,
     seed: Annotated[int | None, typer.Option(min=0, help="seed of the simulated cell")] = None,
-    listen: Annotated[str, typer.Option(help="the router's endpoint")] = "tcp/127.0.0.1:7447",
     logs: Annotated[
         Path | None,
         typer.Option(help="each process's log under this directory (default: a temporary one)"),
@@ -30,10 +33,13 @@ def sim(
     """Run the simulated cell in the foreground; Ctrl-C stops every process cleanly.
 
     ``cell execute`` in another terminal finds its agents at the router; so do
-    ``cell agent ...`` processes started elsewhere.
+    ``cell agent ...`` processes started elsewhere. The router listens on
+    tcp/127.0.0.1:7447 (--listen), on loopback only and without TLS or access control;
+    with --keys (from `cell keys init`) it may listen on tls/<address>:<port>, with
+    mutual TLS and the cell's access control.
     """
-    from cell.celldesc import CellDescriptionError, load_cell
-    from cell.launcher import SimCell, SimCellError, cell_devices
+    from cell.celldesc import CellDescriptionError, cell_devices, load_cell
+    from cell.launcher import SIM_ENDPOINT, SimCell, SimCellError
 
     try:
         description = load_cell(cell)
@@ -44,14 +50,24 @@ def sim(
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
     try:
-        with SimCell(
-            description, seed=seed, listen=listen, runs_dir=logs, quiet=not verbose
-        ) as cell_:
+        if len(bus.listen) > 1:
+            raise SimCellError("the simulated cell's router listens on one endpoint")
+        listen = bus.listen[0] if bus.listen else SIM_ENDPOINT
+        simcell = SimCell(
+            description,
+            seed=seed,
+            listen=listen,
+            runs_dir=logs,
+            quiet=not verbose,
+            keys=bus.keys,
+        )
+        with simcell as cell_:
             devices = ", ".join(str(d) for d in cell_devices(cell_.cell))
             typer.echo(
                 f"cell sim: cell {cell_.cell.id!r} (seed {cell_.cell.sim.seed}) at "
                 f"{cell_.endpoint}: {devices} alive after {cell_.startup_s:.1f} s; Ctrl-C stops"
             )
+            typer.echo(f"cell sim: {cell_.transport}")
             if not verbose:
                 typer.echo(f"cell sim: logs in {cell_.directory}")
             while not stop.wait(0.5):

@@ -1,11 +1,14 @@
 """Reaching the cell: the agents already on the bus, or a simulated cell started here.
 
-``cell execute`` connects as a client of the cell's router (`deploy/controller.json5`).
-With ``--connect`` it goes where it is told; without, it looks for agents of the cell at
-the router of the shipped config, and if none answer (and ``--no-sim`` is not given) it
-starts the simulated cell itself (`cell.launcher.SimCell`), so that a fresh clone's
-``cell execute tasks/hexapod.xml`` just works. The controller holds its own liveliness
-token, ``alive/controller/<id>``, so that agents notice a controller that vanished.
+``cell execute`` connects as a client of the cell's router (`deploy/controller.json5`),
+with the controller's certificate from the cell's keys (``--keys``). With ``--connect``
+it goes where it is told. Without, it looks for agents of the cell at the router of the
+shipped config (over TLS, when this host has the keys) and at a ``cell sim`` on this
+host (`cell.launcher.SIM_ENDPOINT`); if none answer, and neither ``--no-sim`` nor keys
+were given, it starts the simulated cell itself (`cell.launcher.SimCell`, on loopback
+without TLS, and says so), so that a fresh clone's ``cell execute tasks/hexapod.xml``
+just works. The controller holds its own liveliness token, ``alive/controller/<id>``, so
+that agents notice a controller that vanished.
 """
 
 from __future__ import annotations
@@ -17,11 +20,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from cell.bus import BusConfigError, deploy_config, make_config, open_session
+import zenoh
+
+from cell.bus import BusConfigError, BusOptions, check_keys, deploy_config, open_session
+from cell.bus.config import default_keys_dir, is_secure
 from cell.controller.clock import Clock
 from cell.controller.errors import ControllerError
 from cell.controller.events import BusEvents
 from cell.protocol import DeviceId
+from cell.protocol.access import identity
 
 if TYPE_CHECKING:
     from cell.bus import Bus
@@ -30,6 +37,7 @@ if TYPE_CHECKING:
     from cell.simtruth import TruthMonitor
 
 CONTROLLER = DeviceId("controller", "main")
+IDENTITY = identity(CONTROLLER)
 PROBE_TIMEOUT_S = 1.5
 """How long to look for agents already running before starting the simulated cell."""
 CONNECT_TIMEOUT_S = 20.0
@@ -52,19 +60,33 @@ class ConnectedCell:
     bus: Bus | None = None
     clock: Clock | None = None
     """None: the wall clock. An in-process simulated cell brings its own."""
+    keys: Path | None = None
+    """The cell's keys this controller used, for the processes it starts (the recorder)."""
 
 
-def default_endpoints() -> list[str]:
-    """The router the shipped controller config connects to (``tcp/127.0.0.1:7447``)."""
-    config = make_config(deploy_config("controller"))
+def default_endpoints(bus: BusOptions | None = None) -> list[str]:
+    """The router the controller's config connects to (shipped: ``tls/localhost:7447``)."""
+    file = bus.config if bus is not None and bus.config is not None else None
+    config = zenoh.Config.from_file(str(file or deploy_config("controller")))
     return list(json.loads(config.get_json("connect/endpoints")))
+
+
+def _has_keys(bus: BusOptions) -> str | None:
+    """None when this host has the controller's keys, else why not."""
+    if bus.tls is not None:
+        return None
+    try:
+        check_keys(bus.keys or default_keys_dir(), bus.identity or IDENTITY)
+    except BusConfigError as exc:
+        return str(exc)
+    return None
 
 
 @contextmanager
 def connect_cell(
     cell: CellDescription,
     *,
-    connect: list[str] | None,
+    bus: BusOptions,
     no_sim: bool,
     seed: int | None,
     runs_dir: Path,
@@ -72,44 +94,37 @@ def connect_cell(
 ) -> Iterator[ConnectedCell]:
     """Open the bus to the cell's agents (or a simulated cell started here) and the clients."""
     from cell.clients import CellClients, DeviceError
-    from cell.launcher import SimCell, agents_reachable
+    from cell.launcher import SimCell
 
     with ExitStack() as stack:
         started_here = False
-        if connect:
-            endpoints = list(connect)
+        options = bus
+        if bus.connect:
+            endpoints = list(bus.connect)
         else:
-            endpoints = default_endpoints()
-            if not any(agents_reachable(ep, cell.id, PROBE_TIMEOUT_S) for ep in endpoints):
-                where = ", ".join(endpoints)
-                if no_sim:
-                    raise ConnectError(
-                        f"no agents of cell {cell.id!r} answer at {where}: start them (`cell "
-                        "sim` for the simulated cell, `cell agent ...` on the plant) or pass "
-                        "--connect with the router's endpoint"
-                    )
-                say(
-                    f"no agents of cell {cell.id!r} answer at {where}: starting the simulated "
-                    "cell here (router and agents as processes; `cell sim` runs it alone)"
-                )
+            endpoints, options, sim_needed = _find_cell(cell, bus, no_sim, say)
+            if sim_needed:
                 sim = stack.enter_context(SimCell(cell, seed=seed, runs_dir=runs_dir))
-                endpoints, started_here = [sim.endpoint], True
+                endpoints, options, started_here = [sim.endpoint], sim.bus, True
+                say(f"simulated cell at {sim.endpoint}: {sim.transport}")
         if seed is not None and not started_here:
             say(f"--seed {seed} applies only to a simulated cell started here; ignored")
         try:
-            bus = stack.enter_context(
+            session = stack.enter_context(
                 open_session(
-                    deploy_config("controller"),
+                    options.config or deploy_config("controller"),
                     cell_id=cell.id,
                     name="controller",
-                    connect=endpoints,
+                    **{**options.session_args(IDENTITY), "connect": endpoints},
                 )
             )
         except BusConfigError as exc:
             raise ConnectError(str(exc)) from exc
-        bus.declare_alive(CONTROLLER)
+        if not started_here:
+            say(f"controller on {', '.join(endpoints)}: {session.transport}")
+        session.declare_alive(CONTROLLER)
         try:
-            clients = CellClients.connect(bus, cell, timeout_s=CONNECT_TIMEOUT_S)
+            clients = CellClients.connect(session, cell, timeout_s=CONNECT_TIMEOUT_S)
         except DeviceError as exc:
             raise ConnectError(f"cell {cell.id!r} at {', '.join(endpoints)}: {exc}") from exc
         stack.callback(clients.close)
@@ -117,6 +132,55 @@ def connect_cell(
         if clients.sim is not None:
             from cell.simtruth import TruthMonitor
 
-            truth = TruthMonitor(bus)
+            truth = TruthMonitor(session)
             stack.callback(truth.close)
-        yield ConnectedCell(clients, truth, BusEvents(bus), endpoints, started_here, bus)
+        yield ConnectedCell(
+            clients,
+            truth,
+            BusEvents(session),
+            endpoints,
+            started_here,
+            session,
+            keys=options.keys if any(is_secure(e) for e in endpoints) else None,
+        )
+
+
+def _find_cell(
+    cell: CellDescription, bus: BusOptions, no_sim: bool, say: Callable[[str], None]
+) -> tuple[list[str], BusOptions, bool]:
+    """Without --connect: the endpoints where the cell's agents answer, and how to reach them.
+
+    The plant's router first, over TLS, when this host has the controller's keys; then a
+    ``cell sim`` on this host. The last item says that nothing answered and a simulated
+    cell may be started here; with keys or --no-sim that is an error instead.
+    """
+    from cell.launcher import SIM_ENDPOINT, agents_reachable
+
+    tried: list[str] = []
+    plant = default_endpoints(bus)
+    missing = _has_keys(bus)
+    if missing is None:
+        for endpoint in plant:
+            if agents_reachable(endpoint, cell.id, PROBE_TIMEOUT_S, bus):
+                return [endpoint], bus, False
+        tried += plant
+    else:
+        tried.append(f"{', '.join(plant)} (not tried: {missing.partition(':')[0]})")
+    local = BusOptions()
+    if agents_reachable(SIM_ENDPOINT, cell.id, PROBE_TIMEOUT_S, local):
+        return [SIM_ENDPOINT], local, False
+    tried.append(SIM_ENDPOINT)
+    where = " or ".join(tried)
+    explicit = bus.keys is not None or bus.tls is not None
+    if no_sim or explicit:
+        hint = f" ({missing})" if missing is not None and explicit else ""
+        raise ConnectError(
+            f"no agents of cell {cell.id!r} answer at {where}{hint}: start them (`cell sim` "
+            "for the simulated cell, `cell agent ...` on the plant) or pass --connect with "
+            "the router's endpoint"
+        )
+    say(
+        f"no agents of cell {cell.id!r} answer at {where}: starting the simulated cell here "
+        "(router and agents as processes; `cell sim` runs it alone)"
+    )
+    return [], bus, True

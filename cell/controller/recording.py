@@ -75,8 +75,11 @@ def start_recording(
     run_id: str,
     cell_file: Path | None = None,
     bus: Any | None = None,
+    keys: Path | None = None,
 ) -> tuple[Any | None, str]:
     """The running recorder (or None) and a line saying what happens to the recording.
+
+    Over TLS the recorder presents the dashboard's identity from the cell's ``keys``.
 
     A recorder that cannot start costs the run its recording, not the run: the line says so.
     """
@@ -97,6 +100,7 @@ def start_recording(
             spawn=options.spawn,
             run_id=run_id,
             cell_file=cell_file,
+            bus_args=["--keys", str(keys)] if keys is not None else [],
         )
         recorder.wait_ready(READY_TIMEOUT_S, bus=bus)  # our bus sees it: no event is missed
     except (RecorderError, OSError) as exc:

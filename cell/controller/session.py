@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING
 
 from rich.console import Console
 
+from cell.bus import BusOptions
 from cell.controller.clock import WallClock
 from cell.controller.connection import ConnectedCell, ConnectError, connect_cell
 from cell.controller.context import ControllerSettings
@@ -54,7 +55,7 @@ Connector = Callable[..., AbstractContextManager[ConnectedCell]]
 class ExecuteOptions:
     file: Path
     cell_file: Path | None = None
-    connect: list[str] = field(default_factory=list)
+    bus: BusOptions = field(default_factory=BusOptions)
     no_sim: bool = False
     yes: bool = False
     resume: str | None = None
@@ -113,7 +114,7 @@ def execute(
         try:
             with connector(
                 cell,
-                connect=options.connect or None,
+                bus=options.bus,
                 no_sim=options.no_sim,
                 seed=options.seed,
                 runs_dir=options.runs_dir,
@@ -288,6 +289,7 @@ def _run(
         run_id=executor.run_id,
         cell_file=options.cell_file,
         bus=connected.bus,
+        keys=connected.keys,
     )
     console.print(line, markup=False, soft_wrap=True)
     try:

@@ -17,6 +17,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from cell.bus import BusOptions
 from cell.celldesc import CellDescription, load_cell
 from cell.clients import (
     BeamBroken,
@@ -432,7 +433,7 @@ class FaultOnEvent:
 def connect_double(
     cell: CellDescription,
     *,
-    connect: list[str] | None,
+    bus: BusOptions,
     no_sim: bool,
     seed: int | None,
     runs_dir: Path,

@@ -18,7 +18,7 @@ def test_the_benchmark_measures_each_seeded_adjust_and_prints_the_table() -> Non
         seed0=3,
         cell=load_cell(),
         task_file=DEFAULT_TASK_FILE,
-        connect=None,
+        bus=None,
         dashboard=False,
         connector=connect_double,
         progress=lines.append,
