@@ -60,6 +60,7 @@ from cell.bus.errors import (
     DeadlineError,
     QueryCancelledError,
     QueueOverflowError,
+    ReplyConflictError,
 )
 from cell.bus.liveliness import AliveWatch
 from cell.bus.publisher import Publisher
@@ -93,6 +94,7 @@ __all__ = [
     "QueryCancelledError",
     "Queue",
     "QueueOverflowError",
+    "ReplyConflictError",
     "Served",
     "Tls",
     "check_keys",

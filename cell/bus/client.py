@@ -14,7 +14,13 @@ from typing import TYPE_CHECKING, TypeVar
 import zenoh
 from pydantic import BaseModel
 
-from cell.bus.errors import CommandError, DeadlineError, QueryCancelledError, format_seconds
+from cell.bus.errors import (
+    CommandError,
+    DeadlineError,
+    QueryCancelledError,
+    ReplyConflictError,
+    format_seconds,
+)
 from cell.bus.qos import COMMAND, Qos
 from cell.protocol import (
     DeviceId,
@@ -93,6 +99,63 @@ class Client:
                 backoff_s = min(backoff_s * 2, 0.05)
                 continue
             return self._reply(reply, key, source, reply_model, timeout_s)
+
+    def query_sole(
+        self,
+        key: str,
+        request: BaseModel,
+        reply_model: type[M],
+        timeout_s: float,
+        qos: Qos = COMMAND,
+        cancel: zenoh.CancellationToken | None = None,
+    ) -> tuple[M, str | None]:
+        """`query` a key that one session alone may answer; the reply and its session id.
+
+        The query goes to every queryable on ``key`` (target ALL, no consolidation) and
+        waits until all have answered (zenoh finalises the query) or the deadline, so that
+        a second answer is seen, whether it comes before or after the right one: then
+        `ReplyConflictError` names the sessions, and no reply is returned. The session id
+        is zenoh's ``replier_id`` (what the replying session says it is; the router's
+        access control makes it who it is).
+        """
+        if not timeout_s > 0:
+            raise ValueError(f"timeout_s must be positive, got {timeout_s}")
+        source = describe_source(key)
+        deadline = time.monotonic() + timeout_s
+        payload = encode(request)
+        backoff_s = 0.002
+        while True:
+            remaining = deadline - time.monotonic()
+            if cancel is not None and cancel.is_cancelled:
+                raise QueryCancelledError(f"query to {source} cancelled")
+            if remaining <= 0:
+                raise DeadlineError(self._no_reply(key, source, timeout_s))
+            replies = list(
+                self.session.get(
+                    key,
+                    payload=payload,
+                    attachment=encode_deadline(remaining),
+                    timeout=remaining,
+                    target=zenoh.QueryTarget.ALL,
+                    consolidation=zenoh.ConsolidationMode.NONE,
+                    congestion_control=qos.congestion_control,
+                    priority=qos.priority,
+                    express=qos.express,
+                    cancellation_token=cancel,
+                )
+            )
+            if cancel is not None and cancel.is_cancelled:
+                raise QueryCancelledError(f"query to {source} cancelled")
+            answers = [r for r in replies if not _zenoh_timeout(r)]
+            if len(answers) > 1:
+                raise ReplyConflictError(key, [_replier(r) or "unknown" for r in answers])
+            if answers:
+                reply = answers[0]
+                return self._reply(reply, key, source, reply_model, timeout_s), _replier(reply)
+            if replies:  # only zenoh's own timeout: a queryable took it and never answered
+                raise DeadlineError(self._no_reply(key, source, timeout_s))
+            time.sleep(min(backoff_s, max(0.0, deadline - time.monotonic())))
+            backoff_s = min(backoff_s * 2, 0.05)
 
     def query_all(
         self,
@@ -189,3 +252,15 @@ class Client:
             )
         key = self.keys.cmd(device, verb)
         return self.query(key, request, spec.reply, timeout_s, cancel=cancel)
+
+
+def _replier(reply: zenoh.Reply) -> str | None:
+    """The zenoh session id of a reply's sender, as hex text, or None."""
+    replier = reply.replier_id
+    return None if replier is None else str(replier.zid)
+
+
+def _zenoh_timeout(reply: zenoh.Reply) -> bool:
+    """Whether ``reply`` is zenoh's own "Timeout" error, not an answer of a queryable."""
+    err = reply.err
+    return reply.ok is None and err is not None and err.payload.to_bytes() == b"Timeout"

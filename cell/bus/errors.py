@@ -12,6 +12,7 @@ __all__ = [
     "DeadlineError",
     "QueryCancelledError",
     "QueueOverflowError",
+    "ReplyConflictError",
 ]
 
 
@@ -33,6 +34,20 @@ class DeadlineError(BusError, TimeoutError):
 
 class QueryCancelledError(BusError):
     """A query given up before its deadline because its ``cancel`` token was cancelled."""
+
+
+class ReplyConflictError(BusError):
+    """More than one reply to a query that one session alone may answer.
+
+    ``repliers`` are the zenoh session ids that answered, in order of arrival.
+    """
+
+    def __init__(self, key: str, repliers: list[str]) -> None:
+        super().__init__(
+            f"{len(repliers)} replies to {key}, from sessions {', '.join(repliers)}: only "
+            "one session may answer it; another process answers in its name"
+        )
+        self.key, self.repliers = key, repliers
 
 
 class QueueOverflowError(BusError):

@@ -15,6 +15,7 @@ from cell.clients.errors import (
     DeviceRefused,
     DeviceStalled,
     EStopActive,
+    ProvenanceError,
 )
 from cell.clients.module import Module
 from cell.clients.plc import Plc
@@ -35,6 +36,7 @@ __all__ = [
     "EStopActive",
     "Module",
     "Plc",
+    "ProvenanceError",
     "Robot",
     "SimOperator",
     "Tracker",

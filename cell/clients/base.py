@@ -30,7 +30,7 @@ from cell.clients.errors import (
     DeviceRefused,
     DeviceStalled,
 )
-from cell.protocol import STATE_MODELS, DeviceId, Message, StreamMessage
+from cell.protocol import STATE_MODELS, DeviceId, Message, StreamMessage, command
 
 __all__ = ["DEFAULT_STALE_S", "DeviceClient"]
 
@@ -215,12 +215,23 @@ class DeviceClient(Generic[S]):
 
     def _call(self, verb: str, request: Message, timeout_s: float) -> Message:
         """Command ``verb``; agent refusals, silence and vanishing become typed errors."""
+        return self._call_sole(verb, request, timeout_s, sole=False)[0]
+
+    def _call_sole(
+        self, verb: str, request: Message, timeout_s: float, *, sole: bool = True
+    ) -> tuple[Message, str | None]:
+        """`_call`, and the replying session; with ``sole``, a second reply raises
+        `cell.bus.ReplyConflictError` (`cell.bus.Client.query_sole`)."""
         self._raise_if_gone()
         token = zenoh.CancellationToken()
         with self._lock:
             self._inflight.add(token)
         try:
-            return self.bus.call(self.device, verb, request, timeout_s, cancel=token)
+            if not sole:
+                return self.bus.call(self.device, verb, request, timeout_s, cancel=token), None
+            spec = command(self.device.kind, verb)
+            key = self.bus.keys.cmd(self.device, verb)
+            return self.bus.query_sole(key, request, spec.reply, timeout_s, cancel=token)
         except QueryCancelledError:
             fault = self._fault
             if fault is None:

@@ -12,6 +12,7 @@ __all__ = [
     "DeviceRefused",
     "DeviceStalled",
     "EStopActive",
+    "ProvenanceError",
 ]
 
 
@@ -53,3 +54,9 @@ class BeamBroken(DeviceError):
 
 class EStopActive(DeviceError):
     """The cell's e-stop is active."""
+
+
+class ProvenanceError(DeviceError):
+    """What arrived cannot be the device's: another session holds its token or answered in
+    its name, or a measurement disagrees with its own stream. ``code``: ``impostor``,
+    ``second_reply`` or ``stream``."""

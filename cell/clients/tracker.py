@@ -1,14 +1,21 @@
-"""The tracker proxy: the latest sample, windowed measurements, waiting out a beam break."""
+"""The tracker proxy: the latest sample, windowed measurements, waiting out a beam break.
+
+A measurement counts only from the tracker itself (`cell.clients.provenance`): the only
+reply, from the session holding the tracker's liveliness token, and in agreement with the
+tracker's own stream. Anything else raises `ProvenanceError` and is never returned.
+"""
 
 from __future__ import annotations
 
 import time
 
-from cell.bus import CommandError, DeadlineError
-from cell.clients.base import DeviceClient
-from cell.clients.errors import BeamBroken, DeviceError
+from cell.bus import Bus, CommandError, DeadlineError, ReplyConflictError
+from cell.clients.base import DEFAULT_STALE_S, DeviceClient
+from cell.clients.errors import BeamBroken, DeviceError, ProvenanceError
+from cell.clients.provenance import StreamHistory, check_against_stream, token_holders
 from cell.protocol import (
     Ack,
+    DeviceId,
     Empty,
     ErrorCode,
     SelectTarget,
@@ -17,7 +24,15 @@ from cell.protocol import (
     TrackerSample,
 )
 
-__all__ = ["BEAM_CODES", "Tracker"]
+__all__ = ["BEAM_CODES", "STALE_S", "Tracker"]
+
+STALE_S = 1.0
+"""The tracker's stream is stale after this: it samples at 100 Hz or more, and says it is
+stopped ten times a second. Watching the stream as well as the token catches a tracker
+that is gone although its token is not (a second holder), in about this time."""
+STREAM_CATCH_UP_S = 0.25
+"""How long a measurement may wait for the stream to show its window's last sample."""
+HOLDERS_TIMEOUT_S = 1.0
 
 BEAM_CODES = frozenset(
     {
@@ -36,6 +51,20 @@ class Tracker(DeviceClient[TrackerSample]):
     """A laser tracker agent (LTD800 6DOF, FARO ION 3DOF)."""
 
     kind = "tracker"
+
+    def __init__(self, bus: Bus, device: DeviceId, *, stale_after_s: float = DEFAULT_STALE_S):
+        super().__init__(bus, device, stale_after_s=min(stale_after_s, STALE_S))
+        self._history: StreamHistory | None = None
+
+    def subscribe(self) -> None:
+        super().subscribe()
+        if self._history is None:
+            self._history = StreamHistory(self.bus, self.bus.keys.state(self.device))
+
+    def close(self) -> None:
+        super().close()
+        if self._history is not None:
+            self._history.close()
 
     def latest(self) -> TrackerSample | None:
         """The newest sample (a latest-value stream: it never lags), or None before the first.
@@ -56,14 +85,73 @@ class Tracker(DeviceClient[TrackerSample]):
         """The mean of ``samples`` ok samples, or of a ``window_s`` window, taken after now.
 
         Raises `BeamBroken` (its ``code`` is the tracker's status) when fewer than
-        ``min_samples`` were ok, `DeviceRefused` when the deadline cut the window short.
+        ``min_samples`` were ok, `DeviceRefused` when the deadline cut the window short,
+        `ProvenanceError` when it is not the tracker's own (see the module).
         """
         request = TrackerMeasure(samples=samples, window_s=window_s, min_samples=min_samples)
-        result = self._call("measure", request, timeout_s)
+        self._raise_if_gone()
+        assert self._history is not None
+        started = time.monotonic()
+        speaker = self._speaker(min(HOLDERS_TIMEOUT_S, timeout_s))
+        before = self._history.newest_t_s()
+        remaining = max(timeout_s - (time.monotonic() - started), 0.001)
+        try:
+            result, replier = self._call_sole("measure", request, remaining)
+        except ReplyConflictError as exc:
+            raise ProvenanceError(
+                self.name,
+                "second_reply",
+                f"measure: refused: {exc.repliers[0]} and {len(exc.repliers) - 1} other "
+                f"session(s) answered ({', '.join(exc.repliers)}); only the tracker's session "
+                "may: another process answers in the tracker's name",
+            ) from None
         assert isinstance(result, TrackerMeasurement)
+        if speaker is not None and replier != speaker:
+            raise ProvenanceError(
+                self.name,
+                "impostor",
+                f"measure: refused: the reply came from session {replier}, but {speaker} "
+                f"holds the liveliness token of {self.name}",
+            )
         if result.status != "ok" or result.n == 0:
             raise BeamBroken(self.name, result.status, f"measure: no ok sample ({result.status})")
+        why = self._disagreement(result, before)
+        if why is not None:
+            raise ProvenanceError(
+                self.name, "stream", f"measure: refused, it disagrees with the stream: {why}"
+            )
         return result
+
+    def _speaker(self, timeout_s: float) -> str | None:
+        """The session holding the tracker's token, or None when the router does not say.
+
+        Two holders are an impostor: `ProvenanceError`.
+        """
+        holders = token_holders(self.bus, self.bus.keys.alive(self.device), timeout_s)
+        if holders is None or not holders:
+            return None  # unknown (no admin space), or gone: the query says which
+        if len(holders) > 1:
+            raise ProvenanceError(
+                self.name,
+                "impostor",
+                f"{len(holders)} sessions hold the liveliness token of {self.name} "
+                f"({', '.join(holders)}): another process claims to be the tracker; no "
+                "measurement is taken until it is gone",
+            )
+        return holders[0]
+
+    def _disagreement(self, result: TrackerMeasurement, before: float | None) -> str | None:
+        """Why ``result`` disagrees with the stream, waiting briefly for its last samples."""
+        assert self._history is not None
+        deadline = time.monotonic() + STREAM_CATCH_UP_S
+        while True:
+            stream = self._history.update()
+            why = check_against_stream(result, stream, requested_after_t_s=before)
+            last = result.t_last_s
+            behind = not stream or (last is not None and stream[-1].t_s < last)
+            if why is None or not behind or time.monotonic() > deadline:
+                return why
+            time.sleep(0.01)
 
     def _refused(self, verb: str, exc: CommandError) -> DeviceError:
         if verb == "measure" and exc.code in BEAM_CODES:
