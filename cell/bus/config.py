@@ -111,7 +111,8 @@ def check_keys(directory: Path, identity: str) -> KeyFiles:
             "a cell's bus uses mutual TLS beyond loopback. Create the cell's keys once with "
             "`cell keys init --out DIR`, copy ca.pem and this identity's "
             f"{identity}.pem and {identity}.key to this host, and pass --keys DIR (or put "
-            f"them in {DEFAULT_KEYS_DIR}); see docs/deploy.md"
+            f"them in {DEFAULT_KEYS_DIR}); see docs/deploy.md. A `cell sim` on this host "
+            "needs no keys: --connect tcp/127.0.0.1:7447"
         )
     return files
 

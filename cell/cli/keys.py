@@ -29,7 +29,7 @@ def init(
             "--router-host",
             metavar="HOST",
             help="name or address clients reach the router by, in its certificate "
-            "(repeatable; default: localhost and 127.0.0.1)",
+            "(repeatable; localhost and 127.0.0.1 are always in)",
         ),
     ] = None,
     days: Annotated[int, typer.Option(min=1, help="validity of the certificates, days")] = 825,
@@ -64,7 +64,7 @@ def init(
         typer.echo(f"cell keys init: {exc}", err=True)
         raise typer.Exit(2) from None
     names = identities(cell_devices(description))
-    hosts = list(router_host or DEFAULT_ROUTER_HOSTS)
+    hosts = list(dict.fromkeys([*(router_host or []), *DEFAULT_ROUTER_HOSTS]))
     try:
         issue(out, description.id, names, router_hosts=hosts, days=days, force=force)
         host = hosts[0]

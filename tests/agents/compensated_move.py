@@ -98,11 +98,17 @@ def main() -> int:
 
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--connect", required=True)
+    parser.add_argument("--keys", type=Path, help="the cell's keys, for a tls/ endpoint")
     parser.add_argument("--timeout", type=float, default=60.0)
     args = parser.parse_args()
     cell = load_cell()
     with open_session(
-        deploy_config("controller"), cell_id=cell.id, name="controller", connect=[args.connect]
+        deploy_config("controller"),
+        cell_id=cell.id,
+        name="controller",
+        connect=[args.connect],
+        keys=args.keys,
+        identity="controller",
     ) as bus:
         clients = CellClients.connect(bus, cell, timeout_s=args.timeout)
         try:

@@ -1,10 +1,13 @@
 """A cell across hosts: router, tracker, robot and controller in their own network namespaces.
 
 The router's namespace holds a bridge; each other namespace joins it by a veth pair with
-an address on one private subnet, so every agent reaches the router only by TCP to the
-router's namespace address, as on a plant network. The PLC and module agents run in the
-router's namespace. Nothing is created in the test's own namespace, no traffic leaves the
-namespaces made here, and every one of them is deleted afterwards, also on failure.
+an address on one private subnet, so every agent reaches the router only over the
+network, as on a plant network, and with mutual TLS: the cell's keys come from `cell keys
+init`, the router's certificate names its address, and the router enforces the cell's
+access control (with the simulation's sim/** grants: the agents run sim drivers). The PLC
+and module agents run in the router's namespace. Nothing is created in the test's own
+namespace, no traffic leaves the namespaces made here, and every one of them is deleted
+afterwards, also on failure.
 """
 
 from __future__ import annotations
@@ -22,7 +25,9 @@ from pathlib import Path
 import pytest
 
 from cell.celldesc import load_cell
+from cell.certificates import issue
 from cell.launcher import agent_command, cell_devices, router_command, spawn, stop_processes
+from cell.protocol.access import identities
 
 pytestmark = [pytest.mark.netns, pytest.mark.slow]
 
@@ -99,37 +104,70 @@ def network() -> Iterator[Network]:
         assert not set(net.hosts.values()) & _namespaces(), "a namespace was left behind"
 
 
-def test_a_compensated_move_across_network_namespaces(network: Network, tmp_path: Path) -> None:
+def _logs(folder: Path) -> str:
+    return "\n".join(f"{p.name}:\n{p.read_text()[-1500:]}" for p in folder.glob("*.log"))
+
+
+def test_a_compensated_move_across_network_namespaces_over_mutual_tls(
+    network: Network, tmp_path: Path
+) -> None:
     cell = load_cell()
     cell_file = tmp_path / "cell.json"
     cell_file.write_text(json.dumps(cell.model_dump(mode="json", by_alias=True)))
-    endpoint = f"tcp/{network.addresses['router']}:7447"
+    keys = tmp_path / "keys"
+    router_address = network.addresses["router"]
+    issue(keys, cell.id, identities(cell_devices(cell)), router_hosts=[router_address])
+    endpoint = f"tls/{router_address}:7447"
     where = {"tracker": "tracker", "robot": "robot"}  # the rest: the router's namespace
     processes: dict[str, subprocess.Popen[bytes]] = {}
     try:
         processes["router"] = spawn(
-            network.run_in("router", router_command(endpoint)), tmp_path / "router.log"
+            network.run_in("router", router_command(endpoint, cell_file, keys)),
+            tmp_path / "router.log",
         )
         for device in cell_devices(cell):
             role = where.get(device.kind, "router")
             log = tmp_path / f"{device.kind}-{device.id}.log"
-            command = agent_command(device, endpoint, cell_file)
+            command = agent_command(device, endpoint, cell_file, keys=keys)
             processes[str(device)] = spawn(network.run_in(role, command), log)
+        move = [sys.executable, str(HERE / "compensated_move.py"), "--connect", endpoint]
         controller = subprocess.run(
-            network.run_in(
-                "controller",
-                [sys.executable, str(HERE / "compensated_move.py"), "--connect", endpoint],
-            ),
+            network.run_in("controller", [*move, "--keys", str(keys)]),
             capture_output=True,
             text=True,
             timeout=240,
         )
-        logs = "\n".join(f"{p.name}:\n{p.read_text()[-1500:]}" for p in tmp_path.glob("*.log"))
-        assert controller.returncode == 0, controller.stderr[-3000:] + logs
+        assert controller.returncode == 0, controller.stderr[-3000:] + _logs(tmp_path)
         result = json.loads(controller.stdout.strip().splitlines()[-1])
         assert result["status"] == "converged", result
         assert result["eps_p_m"] <= 50e-6
         assert result["eps_r_rad"] <= 5e-4
+        assert "mutual TLS" in (tmp_path / "router.log").read_text()
+        # Across the network, neither plain TCP nor the dashboard's certificate moves it.
+        abuse = subprocess.run(
+            network.run_in(
+                "controller",
+                [
+                    sys.executable,
+                    str(HERE / "abuse.py"),
+                    "--router",
+                    router_address,
+                    "--keys",
+                    str(keys),
+                ],
+            ),
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert abuse.returncode == 0, abuse.stdout + abuse.stderr[-3000:]
+        verdicts = json.loads(abuse.stdout.strip().splitlines()[-1])
+        assert verdicts == {
+            "plain tcp refused": True,
+            "plain tcp to the tls port fails": True,
+            "dashboard cannot move the robot": True,
+            "controller moves the robot": True,
+        }, verdicts
     finally:
         stop_processes(processes)
     for name, process in processes.items():

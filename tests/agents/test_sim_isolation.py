@@ -23,6 +23,7 @@ PROTOCOL = {  # where the sim keys and messages are defined and re-exported
     "cell/protocol/keys.py",
     "cell/protocol/sim.py",
     "cell/protocol/commands.py",
+    "cell/protocol/access.py",  # who may write each key, sim keys included (the router's ACL)
 }
 MAY_READ_TRUTH = {
     "cell/simtruth.py",

@@ -203,7 +203,9 @@ def test_without_agents_no_sim_and_a_dead_router_say_where_they_looked(tmp_path:
     path.write_text(MOVES)
     alone = execute(str(path), "--yes", "--no-sim", cwd=tmp_path, timeout=120)
     assert alone.returncode == 1
-    assert "no agents of cell 'lab' answer at tcp/127.0.0.1:7447" in alone.stderr
+    assert "no agents of cell 'lab' answer at tls/localhost:7447" in alone.stderr
+    assert "not tried: no TLS keys for 'controller'" in alone.stderr  # nor silently plain
+    assert "or tcp/127.0.0.1:7447" in alone.stderr  # a `cell sim` on this host
     nowhere = free_endpoint()
     dead = execute(str(path), "--yes", "--connect", nowhere, cwd=tmp_path, timeout=120)
     assert dead.returncode == 1
