@@ -243,3 +243,25 @@ def test_a_cell_description_of_json_loads_like_toml(tmp_path: Path) -> None:
     file.write_text(json.dumps(CELL.model_dump(mode="json", by_alias=True)))
     assert load_cell(file) == CELL
     assert isinstance(load_cell(file), CellDescription)
+
+
+@pytest.mark.parametrize("listen", ["tcp/0.0.0.0:7447", "tcp/10.0.0.5:7447", "tls/127.0.0.1:7447"])
+def test_the_simulated_cell_without_keys_stays_on_loopback_tcp(listen: str) -> None:
+    from cell.launcher import SimCell, SimCellError
+
+    with pytest.raises(SimCellError, match=r"only with TLS|stays on loopback"):
+        SimCell(CELL, listen=listen)
+
+
+def test_the_simulated_cell_with_keys_listens_on_tls_only(tmp_path: Path) -> None:
+    from cell.certificates import issue
+    from cell.launcher import SimCell, SimCellError
+
+    with pytest.raises(SimCellError, match=r"no TLS keys for 'router'"):
+        SimCell(CELL, listen="tls/127.0.0.1:7447", keys=tmp_path)
+    issue(tmp_path, CELL.id, identities(DEVICES))
+    with pytest.raises(SimCellError, match="listens on tls/"):
+        SimCell(CELL, listen="tcp/127.0.0.1:7447", keys=tmp_path)
+    sim = SimCell(CELL, listen="tls/0.0.0.0:7447", keys=tmp_path)
+    assert sim.endpoint == "tls/localhost:7447"
+    assert "mutual TLS" in sim.transport

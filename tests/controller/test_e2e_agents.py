@@ -55,6 +55,7 @@ def test_a_fresh_clone_runs_the_hexapod_file_on_a_simulated_cell_it_starts(
     result = execute(str(HEXAPOD), "--yes", cwd=tmp_path)
     assert result.returncode == 0, result.stdout + result.stderr
     assert "starting the simulated cell here" in result.stdout
+    assert "plain TCP on loopback: no TLS and no access control" in result.stdout  # says so
     report = read_report(only_report(tmp_path / "runs"))
     assert report.status == "completed"
     for task in report.tasks:
