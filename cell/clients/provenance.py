@@ -95,7 +95,12 @@ def token_holders(bus: Bus, key: str, timeout_s: float) -> list[str] | None:
 
 
 class StreamHistory:
-    """The recent samples of a tracker's stream, kept by zenoh in a ring, decoded on demand."""
+    """The tracker's stream since a request, kept by zenoh in a ring, decoded on demand.
+
+    `mark` drops what came before (a measurement's samples are all taken after its
+    request) and returns the device time of the newest sample; `update` decodes what came
+    since. Undecodable payloads are counted and skipped.
+    """
 
     def __init__(self, bus: Bus, key: str, capacity: int = HISTORY) -> None:
         self.key = key
@@ -104,31 +109,44 @@ class StreamHistory:
         self.undecodable = 0
         self._subscriber = bus.session.declare_subscriber(key, zenoh.handlers.RingChannel(capacity))
 
-    def update(self) -> list[TrackerSample]:
-        """Take what arrived since the last call; returns every sample kept, oldest first."""
-        while True:
-            try:
-                sample = self._subscriber.try_recv()
-            except zenoh.ZError:
-                break
-            if sample is None:
-                break
-            try:
-                self._samples.append(
-                    decode(
-                        sample.payload.to_bytes(),
-                        TrackerSample,
-                        key=str(sample.key_expr),
-                        reader=self._reader,
-                    )
-                )
-            except (DecodeError, ValueError):
-                self.undecodable += 1
-        return list(self._samples)
+    def _drain(self) -> list[zenoh.Sample]:
+        raw: list[zenoh.Sample] = []
+        with contextlib.suppress(zenoh.ZError):
+            while (sample := self._subscriber.try_recv()) is not None:
+                raw.append(sample)
+        return raw
 
-    def newest_t_s(self) -> float | None:
-        samples = self.update()
-        return samples[-1].t_s if samples else None
+    def _decode(self, sample: zenoh.Sample) -> TrackerSample | None:
+        try:
+            return decode(
+                sample.payload.to_bytes(),
+                TrackerSample,
+                key=str(sample.key_expr),
+                reader=self._reader,
+            )
+        except (DecodeError, ValueError):
+            self.undecodable += 1
+            return None
+
+    def mark(self) -> float | None:
+        """Forget everything so far; the device time of the newest sample, or None."""
+        raw = self._drain()
+        newest = self._samples[-1] if self._samples else None
+        for sample in reversed(raw):  # only the newest that decodes is needed
+            decoded = self._decode(sample)
+            if decoded is not None:
+                newest = decoded
+                break
+        self._samples.clear()
+        return None if newest is None else newest.t_s
+
+    def update(self) -> list[TrackerSample]:
+        """Take what arrived since the last call; every sample since `mark`, oldest first."""
+        for sample in self._drain():
+            decoded = self._decode(sample)
+            if decoded is not None:
+                self._samples.append(decoded)
+        return list(self._samples)
 
     def close(self) -> None:
         with contextlib.suppress(zenoh.ZError):
@@ -204,8 +222,12 @@ def check_against_stream(
     seen = TrackerMeasurement.from_samples(window)
     share = math.sqrt(max(0.0, 1.0 / m - 1.0 / n))
     gap_p, gap_r = _position_gap(measurement, seen), _rotation_gap(measurement, seen)
-    limit_p = EXACT_M + SIGMAS * seen.std_position_m * share
-    limit_r = EXACT_RAD + SIGMAS * seen.std_rotation_rad * share
+    # The spread of the samples seen, or the tracker's own 1σ when a few samples show less;
+    # never the measurement's claim.
+    spread_p = max(seen.std_position_m, *(s.sigma_position_m or 0.0 for s in window))
+    spread_r = max(seen.std_rotation_rad, *(s.sigma_rotation_rad or 0.0 for s in window))
+    limit_p = EXACT_M + SIGMAS * spread_p * share
+    limit_r = EXACT_RAD + SIGMAS * spread_r * share
     if gap_p > limit_p or gap_r > limit_r:
         return (
             f"its mean is {gap_p * 1e6:.1f} µm and {gap_r:.2g} rad from the mean of the "

@@ -93,7 +93,7 @@ class Tracker(DeviceClient[TrackerSample]):
         assert self._history is not None
         started = time.monotonic()
         speaker = self._speaker(min(HOLDERS_TIMEOUT_S, timeout_s))
-        before = self._history.newest_t_s()
+        before = self._history.mark()
         remaining = max(timeout_s - (time.monotonic() - started), 0.001)
         try:
             result, replier = self._call_sole("measure", request, remaining)

@@ -109,3 +109,26 @@ def test_a_rotation_off_by_a_milliradian_is_refused() -> None:
     why = check_against_stream(forged, stream, requested_after_t_s=stream[19].t_s)
     assert why is not None
     assert "0.001 rad" in why
+
+
+def test_a_claimed_spread_does_not_widen_what_is_accepted() -> None:
+    stream = _stream(60)
+    honest = p.TrackerMeasurement.from_samples(stream[20:50])
+    x, y, z = honest.T_world_reflector.position_m
+    forged = honest.model_copy(
+        update={
+            "T_world_reflector": PoseModel(position_m=(x + 1e-3, y, z)),
+            "std_position_m": 1.0,
+            "n": 60,  # as if the stream had missed half of them
+        }
+    )
+    why = check_against_stream(forged, stream, requested_after_t_s=stream[19].t_s)
+    assert why is not None
+    assert "1000." in why
+
+
+def test_two_samples_of_three_seen_are_judged_by_the_trackers_own_sigma() -> None:
+    stream = _stream(60)
+    measurement = p.TrackerMeasurement.from_samples(stream[20:23])
+    seen = [s for s in stream if s.seq != stream[21].seq]
+    assert check_against_stream(measurement, seen, requested_after_t_s=stream[19].t_s) is None
