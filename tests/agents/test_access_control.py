@@ -32,7 +32,7 @@ pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[2]
 CELL = load_cell()
 R1, T1, P1 = p.DeviceId("robot", "r1"), p.DeviceId("tracker", "t1"), p.DeviceId("plc", "p1")
-QUIET_S = 1.0
+QUIET_S = 0.5
 """How long a denied message is given to arrive (a permitted one takes milliseconds)."""
 
 

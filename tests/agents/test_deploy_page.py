@@ -6,11 +6,16 @@ Each host's ``/etc/cell/keys`` is a folder of its own (``$CELL_KEYS``), filled b
 page's ``scp -p`` lines as written, so a file the page forgets to copy fails the host
 that needs it. Commands run in the order of the page; each long-running one is waited for
 until it says it is up, as an operator would look at its terminal.
+
+It takes about a minute and a half (the hexapod run on three hosts), too long for every
+run of the suite: set ``CELL_TEST_DEPLOY_PAGE=1`` to run it (after changing the page, the
+deploy files or the bus options). test_netns covers TLS across namespaces every time.
 """
 
 from __future__ import annotations
 
 import glob
+import os
 import re
 import shlex
 import shutil
@@ -26,7 +31,14 @@ from test_netns import Network, network  # noqa: F401 - the fixture
 from cell.launcher import spawn, stop_processes
 from cell.report import read_report
 
-pytestmark = [pytest.mark.netns, pytest.mark.slow]
+pytestmark = [
+    pytest.mark.netns,
+    pytest.mark.slow,
+    pytest.mark.skipif(
+        not os.environ.get("CELL_TEST_DEPLOY_PAGE"),
+        reason="runs docs/deploy.md as written, about 90 s: set CELL_TEST_DEPLOY_PAGE=1",
+    ),
+]
 
 ROOT = Path(__file__).resolve().parents[2]
 PAGE = ROOT / "docs" / "deploy.md"
