@@ -30,8 +30,9 @@ STALE_S = 1.0
 """The tracker's stream is stale after this: it samples at 100 Hz or more, and says it is
 stopped ten times a second. Watching the stream as well as the token catches a tracker
 that is gone although its token is not (a second holder), in about this time."""
-STREAM_CATCH_UP_S = 0.25
-"""How long a measurement may wait for the stream to show its window's last sample."""
+STREAM_CATCH_UP_S = STALE_S
+"""How long a measurement may wait for the stream to show its window's last sample (the
+reply can overtake the stream; a stream further behind is stale anyway)."""
 HOLDERS_TIMEOUT_S = 1.0
 
 BEAM_CODES = frozenset(
