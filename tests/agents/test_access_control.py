@@ -128,6 +128,8 @@ class Cell:
         )
 
     def _set_outputs(self, request: p.SetOutputs, context: cb.CommandContext) -> p.Message:
+        if "drill_feed" in request.outputs:
+            raise cb.CommandError("interlock", "drill feed without spindle")
         self.outputs.append(request)
         return p.OutputsApplied(outputs=dict(request.outputs), cycle=1)
 
@@ -167,6 +169,8 @@ def test_the_legitimate_roles_command_answer_and_publish(cell: Cell) -> None:
     assert len(cell.moves) >= 1
     applied = ctl.call(P1, "set_outputs", p.SetOutputs(outputs={"spindle_on": False}), 5.0)
     assert isinstance(applied, p.OutputsApplied)
+    with pytest.raises(cb.CommandError, match="interlock: drill feed without spindle"):
+        ctl.call(P1, "set_outputs", p.SetOutputs(outputs={"drill_feed": True}), 5.0)  # reply_err
     reply, replier = ctl.query_sole(
         ctl.keys.cmd(T1, "measure"), p.TrackerMeasure(samples=1), p.TrackerMeasurement, 5.0
     )
