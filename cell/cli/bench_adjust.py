@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from cell.bus import BusOptions
 from cell.cli import bench_app
 from cell.cli.bus_options import bus_options
+
+if TYPE_CHECKING:
+    from cell.bus import BusOptions
 
 
 @bench_app.command("adjust")

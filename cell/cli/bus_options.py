@@ -20,11 +20,12 @@ import functools
 import inspect
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import typer
 
-from cell.bus.config import Auth, BusOptions, Tls
+if TYPE_CHECKING:
+    from cell.bus.config import BusOptions
 
 __all__ = ["PANEL", "bus_options"]
 
@@ -154,6 +155,8 @@ class BusOptionError(ValueError):
 
 
 def _build(values: dict[str, Any], router: bool) -> BusOptions:
+    from cell.bus.config import Auth, BusOptions, Tls  # zenoh: only when a command runs
+
     tls_ca, tls_cert, tls_key = values.get("tls_ca"), values.get("tls_cert"), values.get("tls_key")
     tls = None
     if tls_ca is not None:
@@ -198,10 +201,16 @@ def bus_options(command_name: str, kind: str = "client") -> Callable[[F], F]:
     names = SETS[kind]
 
     def decorate(command: F) -> F:
-        signature = inspect.signature(command, eval_str=True)
+        signature = inspect.signature(command)  # annotations unevaluated: BusOptions is lazy
         if "bus" not in signature.parameters:
             raise TypeError(f"{command.__name__} needs a parameter `bus: BusOptions`")
-        params = [p for p in signature.parameters.values() if p.name != "bus"]
+        params = [
+            p.replace(annotation=eval(p.annotation, command.__globals__))
+            if isinstance(p.annotation, str)
+            else p
+            for p in signature.parameters.values()
+            if p.name != "bus"
+        ]
         for name in names:
             annotation, default = _OPTIONS[name]
             params.append(

@@ -8,13 +8,15 @@ import signal
 import socket
 import threading
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from cell.bus import BusOptions
 from cell.cli import app
 from cell.cli.bus_options import bus_options
+
+if TYPE_CHECKING:
+    from cell.bus import BusOptions
 
 RERUN = "Rerun viewer (several at once are fine)"
 

@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from cell.bus import BusOptions
 from cell.cli import app
 from cell.cli.bus_options import bus_options
 from cell.store import DEFAULT_RUNS_DIR
+
+if TYPE_CHECKING:
+    from cell.bus import BusOptions
 
 HELP = (
     "Run a task file: probe, dock, adjust, drill, each precise motion closed through the "
