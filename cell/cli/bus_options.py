@@ -20,7 +20,7 @@ import functools
 import inspect
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar, get_type_hints
 
 import typer
 
@@ -201,13 +201,13 @@ def bus_options(command_name: str, kind: str = "client") -> Callable[[F], F]:
     names = SETS[kind]
 
     def decorate(command: F) -> F:
-        signature = inspect.signature(command)  # annotations unevaluated: BusOptions is lazy
+        signature = inspect.signature(command)
         if "bus" not in signature.parameters:
             raise TypeError(f"{command.__name__} needs a parameter `bus: BusOptions`")
+        # BusOptions is imported only under TYPE_CHECKING (zenoh is heavy): stand in for it.
+        hints = get_type_hints(command, localns={"BusOptions": object}, include_extras=True)
         params = [
-            p.replace(annotation=eval(p.annotation, command.__globals__))
-            if isinstance(p.annotation, str)
-            else p
+            p.replace(annotation=hints.get(p.name, p.annotation))
             for p in signature.parameters.values()
             if p.name != "bus"
         ]
