@@ -44,6 +44,7 @@ ROOT = Path(__file__).resolve().parents[2]
 PAGE = ROOT / "docs" / "deploy.md"
 HOSTS = {"A": ("10.0.0.5", "router"), "B": ("10.0.0.6", "robot"), "C": ("10.0.0.7", "controller")}
 UP = {"router": "listening on", "agent": "cell agent", "dashboard": "cell dashboard: ready"}
+"""The commands that run until stopped, and what each prints once it is up."""
 UP_TIMEOUT_S = 90.0
 
 
@@ -118,7 +119,7 @@ def test_the_deploy_page_runs_as_written_on_three_hosts(
                 command = _cell(_addresses(line, network))
                 env = ["env", f"CELL_KEYS={etc[host]}"]
                 name = "router" if command[3] == "router" else f"{host}{number}-{command[3]}"
-                if command[3] == "execute":
+                if command[3] not in UP:  # a one-shot command: it runs to its end
                     done = subprocess.run(
                         network.run_in(role, [*env, *command]),
                         cwd=runs,
