@@ -3,30 +3,26 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from cell.cli import app
+from cell.cli.bus_options import bus_options
+
+if TYPE_CHECKING:
+    from cell.bus import BusOptions
 
 
 @app.command("agent")
+@bus_options("agent", kind="agent")
 def agent(
+    bus: BusOptions,
     kind: Annotated[
         str | None, typer.Argument(help="tracker, robot, plc or module", show_default=False)
     ] = None,
     id: Annotated[
         str | None, typer.Option("--id", help="device id (default: the cell description's)")
-    ] = None,
-    connect: Annotated[
-        list[str] | None,
-        typer.Option(help="router endpoint to connect to, e.g. tcp/10.0.0.5:7447 (repeatable)"),
-    ] = None,
-    listen: Annotated[
-        list[str] | None, typer.Option(help="endpoint to listen on instead (repeatable)")
-    ] = None,
-    config: Annotated[
-        Path | None, typer.Option(help="zenoh JSON5 config (default: deploy/<kind>.json5)")
     ] = None,
     cell: Annotated[
         Path | None, typer.Option(help="cell description, TOML (default: the shipped cell)")
@@ -42,10 +38,14 @@ def agent(
         bool, typer.Option("--list-drivers", help="list the installed drivers and exit")
     ] = False,
 ) -> None:
-    """Run one device agent until Ctrl-C or SIGTERM."""
+    """Run one device agent until Ctrl-C or SIGTERM.
+
+    On the plant: ``cell agent robot --connect tls/<router>:7447 --keys /etc/cell/keys``;
+    it presents the certificate of its identity (robot-r1). Plain tcp/ only on loopback.
+    """
     from cell.bus import BusConfigError
-    from cell.celldesc import CellDescriptionError
-    from devices.process import load_cell_file, run_agent
+    from cell.celldesc import CellDescriptionError, load_cell
+    from devices.process import run_agent
 
     if list_drivers:
         _list_drivers(kind)
@@ -54,14 +54,12 @@ def agent(
         typer.echo("cell agent: name the agent's kind: tracker, robot, plc or module", err=True)
         raise typer.Exit(2)
     try:
-        description = load_cell_file(cell)
+        description = load_cell(cell)
         status = run_agent(
             kind,
             cell=description,
             device_id=id,
-            config_file=config,
-            connect=connect,
-            listen=listen,
+            bus=bus,
             seed=seed,
             driver=driver,
             driver_config=driver_config,
