@@ -1,4 +1,4 @@
-"""A controller's MoveL through the bus: ``python netns_move.py --connect tcp/... --dz 0.01``.
+"""A controller's MoveL through the bus: ``python netns_move.py --connect tls/... --keys DIR``.
 
 Waits for the robot's state, moves the flange by ``--dz`` along base z, prints JSON."""
 
@@ -21,10 +21,16 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--connect", required=True)
     parser.add_argument("--dz", type=float, default=0.01)
+    parser.add_argument("--keys", type=Path, help="the cell's keys, for a tls/ endpoint")
     args = parser.parse_args()
     cell = load_cell()
     with open_session(
-        deploy_config("controller"), cell_id=cell.id, name="controller", connect=[args.connect]
+        deploy_config("controller"),
+        cell_id=cell.id,
+        name="controller",
+        connect=[args.connect],
+        keys=args.keys,
+        identity="controller",
     ) as bus:
         robot = Robot(bus, DeviceId("robot", cell.robot.id))
         robot.setup(30.0)

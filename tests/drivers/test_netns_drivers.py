@@ -22,8 +22,10 @@ from pathlib import Path
 import pytest
 
 from cell.celldesc import load_cell
-from cell.launcher import agent_command, router_command, spawn, stop_processes
+from cell.certificates import issue
+from cell.launcher import agent_command, cell_devices, router_command, spawn, stop_processes
 from cell.protocol import DeviceId
+from cell.protocol.access import identities
 from tests.agents.test_netns import Network, _namespaces
 from tests.drivers import egm_setup, rsi_setup
 
@@ -65,13 +67,17 @@ def test_a_move_through_the_driver_across_namespaces(
     else:
         files = egm_setup.abb_files(tmp_path, ip=robot_ip, port=port, patient=True)
         config = files / "egm.toml"
-    endpoint = f"tcp/{network.addresses['router']}:7447"
+    keys = tmp_path / "keys"  # off loopback the bus is mutual TLS (docs/deploy.md)
+    router_address = network.addresses["router"]
+    issue(keys, cell.id, identities(cell_devices(cell)), router_hosts=[router_address])
+    endpoint = f"tls/{router_address}:7447"
     processes: dict[str, subprocess.Popen[bytes]] = {}
     try:
         processes["router"] = spawn(
-            network.run_in("router", router_command(endpoint)), tmp_path / "router.log"
+            network.run_in("router", router_command(endpoint, cell_file, keys)),
+            tmp_path / "router.log",
         )
-        command = agent_command(DeviceId("robot", cell.robot.id), endpoint, cell_file)
+        command = agent_command(DeviceId("robot", cell.robot.id), endpoint, cell_file, keys=keys)
         command += ["--driver", protocol, "--driver-config", str(config)]
         processes["robot"] = spawn(network.run_in("robot", command), tmp_path / "robot.log")
         # the robot's program is started once the driver listens, as on the teach pendant
@@ -94,7 +100,10 @@ def test_a_move_through_the_driver_across_namespaces(
         move = subprocess.run(
             network.run_in(
                 "controller",
-                [sys.executable, str(HERE / "netns_move.py"), "--connect", endpoint],
+                [
+                    sys.executable, str(HERE / "netns_move.py"), "--connect", endpoint,
+                    "--keys", str(keys),
+                ],
             ),
             capture_output=True, text=True, timeout=180,
         )  # fmt: skip
