@@ -1,8 +1,9 @@
 """What the robot agent needs of a robot controller: reports, motions, stop, tool, soft servo.
 
-The simulated IRB4400 (`devices.robot.sim_driver`) is one implementation; a driver for a
-real controller (ABB EGM or RSI for the 250 Hz reports, RAPID variables as in thesis
-app. A for the motions) implements the same protocol.
+The simulated IRB4400 (`devices.robot.sim_driver`) is one implementation; the KUKA RSI
+(`devices.robot.rsi`) and ABB EGM (`devices.robot.egm`) drivers are two more, and also
+`RealtimeRobotDriver`s: they own the robot's 4 ms cycle and take the path-compensation
+loop's `Correction` in it (docs/drivers.md).
 """
 
 from __future__ import annotations
@@ -15,13 +16,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cell.path import ToolPath
+from devices.agent import EventSink
 
 __all__ = [
     "Correction",
     "CycleHandler",
     "MotionDone",
     "MotionKind",
-    "RealtimeDriver",
+    "PathDriver",
+    "RealtimeRobotDriver",
     "RobotCycle",
     "RobotDriver",
     "RobotReport",
@@ -55,18 +58,15 @@ class MotionDone:
 
 @dataclass(frozen=True)
 class RobotCycle:
-    """One interpolation cycle of a driver with real-time correction (RSI IPOC, EGM seqno).
+    """One interpolation cycle of a robot controller, as the driver that owns the cycle sees it.
 
-    The driver's side of the loop is described in docs/realtime.md. ``T_base_flange`` is
-    what the encoders say (actual);
-    ``T_base_flange_planned`` is the interpolator's set-point *without* the real-time
-    correction (RSI's RSol less RKorr, EGM's planned pose), None if the controller does not
-    report it; ``joints_planned_rad`` is the axis set-point the controller commands, with
-    the correction.
+    ``index`` is the driver's cycle counter (RSI IPOC, EGM seqno, the simulation's tick);
+    ``t_s`` the ``time.monotonic()`` of the robot instant reported. Poses are T_base_flange
+    (4×4, m): the reported one and the interpolator's set-point (RSI RSol, EGM planned).
     """
 
     index: int
-    t_s: float  # time.monotonic() of the robot instant this cycle reports
+    t_s: float
     T_base_flange: NDArray[np.float64]
     T_base_flange_planned: NDArray[np.float64] | None
     joints_rad: tuple[float, float, float, float, float, float]
@@ -76,13 +76,13 @@ class RobotCycle:
 
 @dataclass(frozen=True)
 class Correction:
-    """The cumulative set-point offset of the flange in base, and the speed override.
+    """The cumulative set-point offset of the flange in the robot base frame (Bath 5.1).
 
-    Cumulative, as the Bath seed's corrections are (5.1: the whole behaves as PI):
-    ``translation_m`` is added to the flange position, ``rotation_rad`` (a rotation vector)
-    turns the flange about its own point. ``override`` in (0, 1] scales the path speed
-    (automatic speed control, Bath sec. 9). ``stop`` asks the driver for a controlled stop
-    of the motion (the loop's measurements went stale).
+    ``translation_m`` (3,) is added to the set-point's position; ``rotation_rad`` (3,), a
+    rotation vector in base axes, turns the set-point about its own origin. ``override`` in
+    (0, 1] scales the programmed speed (automatic speed control, Bath 9); 1.0 is none.
+    ``stop`` asks for a controlled stop of the motion on its path (the loop's measurements
+    went stale, Bath 5: as RSI stops a path whose sensor stopped answering).
     """
 
     translation_m: NDArray[np.float64]
@@ -92,8 +92,8 @@ class Correction:
 
 
 CycleHandler = Callable[[RobotCycle], "Correction | None"]
-"""Called once per cycle from the driver's own thread; returns within the cycle, never
-blocks; None holds the last correction."""
+"""Called once per interpolation cycle from the driver's own thread; returns the cumulative
+correction, or None to hold the last one. It must return well within the cycle."""
 
 
 class RobotDriver(Protocol):
@@ -103,7 +103,9 @@ class RobotDriver(Protocol):
     the controller's rate (250 Hz for an IRB4400 on EGM/RSI); it must return quickly.
     """
 
-    def open(self, on_report: Callable[[RobotReport], None]) -> None: ...
+    def open(
+        self, on_report: Callable[[RobotReport], None], on_event: EventSink | None = None
+    ) -> None: ...
 
     def move(
         self,
@@ -150,20 +152,32 @@ class RobotDriver(Protocol):
     def close(self) -> None: ...
 
 
-class RealtimeDriver(RobotDriver, Protocol):
-    """A driver that owns a real-time correction cycle (the simulated robot, RSI, EGM).
+class RealtimeRobotDriver(RobotDriver, Protocol):
+    """A robot driver that owns a real-time cycle and takes a correction every cycle.
 
-    A driver without it simply lacks `set_cycle_handler`; the agent refuses a path task
-    on it with a clear message.
+    Contract shared with the path-compensation loop (docs/drivers.md): without a handler,
+    or when it raises or is late, the driver holds the last correction and counts the
+    cycle as late; it enforces its own per-cycle and total limits and reports clamping.
     """
 
-    cycle_s: float
-    late_cycles: int
-    """Cycles whose handler was late or raised (the last correction was held)."""
+    @property
+    def cycle_s(self) -> float:
+        """The interpolation cycle, s (0.004 for RSI, EGM and the simulated robot)."""
+        ...
 
     def set_cycle_handler(self, handler: CycleHandler | None) -> None:
-        """Install (or with None remove) the per-cycle handler."""
+        """Register the per-cycle handler (None removes it: the correction is held)."""
         ...
+
+
+class PathDriver(RealtimeRobotDriver, Protocol):
+    """A real-time driver that also runs continuous tool paths (the simulated robot).
+
+    ``T_base_flange_planned`` of its cycles is the programmed set-point without the
+    correction; ``late_cycles`` counts the answers that came back late (docs/realtime.md).
+    """
+
+    late_cycles: int
 
     def move_path(
         self,
