@@ -145,7 +145,8 @@ class Arc:
         return self.radius_m * abs(self.sweep_rad)
 
     def _angle(self, u: float) -> float:
-        return math.copysign(u / self.radius_m, self.sweep_rad)
+        phi = u / self.radius_m
+        return phi if self.sweep_rad > 0.0 else -phi
 
     def position(self, u: float) -> NDArray[np.float64]:
         phi = self._angle(u)
@@ -254,7 +255,8 @@ class ToolPath:
                 segments.append(Line(current, entry))
                 seg_rotations.append(rotations[i])
             radius = zone / math.tan(0.5 * turn)
-            inward = d2 - d1
+            # The fillet's centre lies normal to the incoming line, on the side it turns to.
+            inward = d2 - float(d1 @ d2) * d1
             centre = entry + radius * (inward / np.linalg.norm(inward))
             normal = np.cross(d1, d2)
             segments.append(Arc(centre, entry, normal, turn))

@@ -15,7 +15,7 @@ if TYPE_CHECKING:
     from devices.module.sim_driver import SimModuleDriver
     from devices.plc.driver import PlcDriver
     from devices.plc.sim_driver import SimPlcDriver
-    from devices.robot.driver import RealtimeRobotDriver, RobotDriver
+    from devices.robot.driver import PathDriver, RealtimeRobotDriver, RobotDriver
     from devices.robot.egm import EgmDriver
     from devices.robot.rsi import RsiDriver
     from devices.robot.sim_driver import SimRobotDriver
@@ -25,8 +25,13 @@ if TYPE_CHECKING:
     def robot_drivers(sim: SimRobotDriver, rsi: RsiDriver, egm: EgmDriver) -> list[RobotDriver]:
         return [sim, rsi, egm]
 
-    def realtime_robot_drivers(rsi: RsiDriver, egm: EgmDriver) -> list[RealtimeRobotDriver]:
-        return [rsi, egm]
+    def realtime_robot_drivers(
+        sim: SimRobotDriver, rsi: RsiDriver, egm: EgmDriver
+    ) -> list[RealtimeRobotDriver]:
+        return [sim, rsi, egm]
+
+    def path_drivers(sim: SimRobotDriver) -> list[PathDriver]:
+        return [sim]
 
     def tracker_drivers(sim: SimTrackerDriver) -> list[TrackerDriver]:
         return [sim]
