@@ -20,7 +20,7 @@ from cell.reachability import default_inverse_kinematics
 from cell.store import Store
 from cell.tasks import Environment, TaskRegistry
 from cell.tasks.sequence import TaskSequence
-from tests.controller.simcell import SimCellClients, SimClock, SimTruth
+from devices.inproc import SimCellClients, SimClock, SimTruth
 
 ROOT = Path(__file__).resolve().parents[2]
 TASKS = ROOT / "tasks"

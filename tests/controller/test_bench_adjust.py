@@ -8,7 +8,7 @@ from rich.console import Console
 
 from cell.bench.adjust import DEFAULT_TASK_FILE, print_tables, rows, run_bench
 from cell.celldesc import load_cell
-from tests.controller.simcell import connect_double
+from devices.inproc import connect_inproc
 
 
 def test_the_benchmark_measures_each_seeded_adjust_and_prints_the_table() -> None:
@@ -20,7 +20,7 @@ def test_the_benchmark_measures_each_seeded_adjust_and_prints_the_table() -> Non
         task_file=DEFAULT_TASK_FILE,
         connect=None,
         dashboard=False,
-        connector=connect_double,
+        connector=connect_inproc,
         progress=lines.append,
     )
     (one,) = series

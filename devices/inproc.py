@@ -1,15 +1,18 @@
-"""A `cell.clients.CellClients` on the pure `devices.sim.world.SimWorld`, in one process.
+"""The simulated cell answered in this process: `cell.clients` on the pure `SimWorld`.
 
-The controller's tests drive handlers and whole runs against it: the `cell.clients` API
-the controller uses, with the same typed errors, answered by the simulated cell stepped
-in simulated time. Waiting (a motion, a settle time, a measurement window) advances the world, so a
-run is deterministic for a seed and runs faster than real time. Faults are injected
-with `lose`, `stall` and `estop`; the beam with the world's own `tracker.break_beam`.
+`SimCellClients` gives the controller the `cell.clients.CellClients` API, with the same
+typed errors, answered by `devices.sim.world.SimWorld` stepped in simulated time: waiting
+(a motion, a settle time, a measurement window) advances the world, so a run is
+deterministic for a seed and runs several times faster than real time. There is no bus
+and there are no agent processes; the controller itself is unchanged (it never imports
+`devices`). The benchmarks (`cell bench adjust`, `cell bench drill`) and the controller's
+tests use it through `connect_inproc`; `cell execute` reaches agents on a bus instead.
+Faults are injected with `lose` and `press_estop`; the beam with the world's own
+`tracker.break_beam`.
 """
 
 from __future__ import annotations
 
-import os
 import sys
 import threading
 from collections.abc import Callable, Iterator
@@ -383,11 +386,10 @@ class SimTruth:
 
     def pose(self, body: str, timeout_s: float = 1.0) -> Pose:
         poses = self.world.body_poses()
-        truth = self.world.truth
         if body.endswith(".capto"):
             owner = body.removesuffix(".capto")
-            if owner == "chuck":
-                return poses["robot/chuck"] @ truth.T_chuck_capto
+            if owner == "chuck":  # the seat of a male Capto, as clamped (agents: chuck.capto)
+                return Pose.from_matrix_unchecked(self.world.end_effector.seat().copy())
             if f"module/{owner}" in poses:
                 return poses[f"module/{owner}"]
             return poses[f"frame/{owner}/capto"]
@@ -395,6 +397,8 @@ class SimTruth:
             return poses["drill/bushing"]
         if body == "base":
             return poses["robot/base"]
+        if body == "reflector":
+            return poses["reflector"]
         return poses[f"robot/{body}"]
 
     def holes(self) -> list[object]:
@@ -404,45 +408,24 @@ class SimTruth:
         return None
 
 
-class FaultOnEvent:
-    """An event sink that loses a device at a task's first compensation iteration.
-
-    ``CELL_TEST_FAULT=lose:<device>:<task index>`` asks for it in a ``cell execute``
-    started through ``tests/controller/sim_cli.py``.
-    """
-
-    def __init__(self, clients: SimCellClients, spec: str) -> None:
-        verb, device, index = spec.split(":")
-        if verb != "lose":
-            raise ValueError(f"CELL_TEST_FAULT: unknown fault {spec!r}")
-        self.clients, self.device, self.index = clients, device, int(index)
-
-    def publish(self, event: object) -> None:
-        if getattr(event, "event", "") != "compensation_iteration":
-            return
-        if (
-            getattr(event, "task_index", None) == self.index
-            and self.device not in self.clients.faults.lost
-        ):
-            print(f"test: {self.device} vanishes", file=sys.stderr, flush=True)
-            self.clients.lose(self.device)
-
-
 @contextmanager
-def connect_double(
+def connect_inproc(
     cell: CellDescription,
     *,
-    connect: list[str] | None,
-    no_sim: bool,
-    seed: int | None,
-    runs_dir: Path,
-    say: Callable[[str], None],
+    connect: list[str] | None = None,
+    no_sim: bool = False,
+    seed: int | None = None,
+    runs_dir: Path | None = None,
+    say: Callable[[str], None] = lambda text: None,
+    events: object | None = None,
 ) -> Iterator[ConnectedCell]:
-    """`cell.controller.connection.connect_cell` for the in-process simulated cell."""
+    """`cell.controller.connection.connect_cell` for the simulated cell in this process.
+
+    ``events`` is an extra event sink (e.g. a fault injector); ``connect``, ``no_sim``
+    and ``runs_dir`` are accepted for the same signature and ignored.
+    """
     clients = SimCellClients.for_cell(cell, seed)
-    say("simulated cell in this process (controller tests)")
-    fault = os.environ.get("CELL_TEST_FAULT")
-    events = FaultOnEvent(clients, fault) if fault else None
+    say("simulated cell in this process, in simulated time (no agents, no bus)")
     yield ConnectedCell(
         clients,  # type: ignore[arg-type]
         SimTruth(clients.world),  # type: ignore[arg-type]
