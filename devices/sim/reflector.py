@@ -2,6 +2,12 @@
 
 The reflector travels on a Capto adapter (T_capto_reflector, the same on c1, c2, the chuck,
 a module's or the drill frame's Capto); each mounting adds the Capto's small repeatability.
+The adapter clamps on a Capto in one of `CAPTO_INDEXES` orientations about the Capto's axis,
+the three positions of its tri-lobe polygon: index k turns it by k·120° about the capto's z
+(T_capto_reflector(k) = Rz(k·120°)·T_capto_reflector). The default cell's adapter is an
+elbow (the reflector looks along the capto's x), so at index 1 or 2 the reflector faces
+120° away from where it faces at index 0: beyond the 6DOF reflector's ±40° acceptance
+whenever index 0 faces the tracker.
 Occluders (a person, a trolley) cut the beam from the tracker head, at the world origin, to
 the reflector. The single-process `devices.sim.world.SimWorld` and the tracker agent share
 these rules.
@@ -15,12 +21,31 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cell.celldesc import CellDescription, OccluderSpec
+from devices.sim.rotations import exp_rotation
 from devices.sim.truth import SimWorldError
 
+CAPTO_INDEXES = 3
+"""Orientations in which a Capto coupling clamps: its tri-lobe polygon repeats every 120°."""
+
+
+def index_turn(index: int) -> NDArray[np.float64]:
+    """Rz(index · 120°) as a 4×4: the adapter's turn about the capto axis at ``index``."""
+    if not 0 <= index < CAPTO_INDEXES:
+        raise SimWorldError(
+            f"Capto index {index} does not exist: a Capto clamps in {CAPTO_INDEXES} "
+            f"orientations, 0 to {CAPTO_INDEXES - 1}"
+        )
+    m = np.eye(4)
+    m[:3, :3] = exp_rotation(np.array([0.0, 0.0, 2.0 * np.pi * index / CAPTO_INDEXES]))
+    return m
+
+
 __all__ = [
+    "CAPTO_INDEXES",
     "LineOfSight",
     "ReflectorMount",
     "carrier_body",
+    "index_turn",
     "mount_refusal",
     "segment_hits",
 ]
@@ -73,11 +98,14 @@ class ReflectorMount:
     def __init__(self, T_capto_reflector: NDArray[np.float64]) -> None:
         self._T_capto_reflector = T_capto_reflector
         self.on: str | None = None
+        self.index = 0
         self.T_body_reflector = np.eye(4)  # the adapter, with this mounting's repeatability
 
-    def mount(self, body: str | None, repeatability: NDArray[np.float64]) -> None:
-        self.on = body
-        self.T_body_reflector = self._T_capto_reflector @ repeatability
+    def mount(self, body: str | None, repeatability: NDArray[np.float64], index: int = 0) -> None:
+        """Put the adapter on ``body`` in Capto orientation ``index`` (see `index_turn`)."""
+        turn = index_turn(index)
+        self.on, self.index = body, index
+        self.T_body_reflector = turn @ self._T_capto_reflector @ repeatability
 
 
 def carrier_body(place: str, cell: CellDescription) -> str:

@@ -289,12 +289,16 @@ class SimTracker:
         *,
         target: str = "",
         line_of_sight: bool = True,
+        smr: bool = False,
     ) -> TrackerReading:
         """Measure the reflector at simulated time ``t_s``.
 
         ``T_world_reflector`` is the true pose (None when no reflector is mounted);
         ``velocity_mps`` its true velocity in world, or None to take it from the previous
-        sample; ``line_of_sight`` False when an occluder cuts the beam.
+        sample; ``line_of_sight`` False when an occluder cuts the beam. ``smr`` measures a
+        ball prism instead: its centre is the pose's position, the reading is a position
+        only (3DOF) with the same position errors, and neither its orientation nor the 6DOF
+        range limits apply (the operator turns the ball towards the tracker).
         """
         spec = self.spec
         if not math.isfinite(t_s):
@@ -316,7 +320,7 @@ class SimTracker:
         if T_world_reflector is None:
             return self._lost(TrackerStatus.NO_TARGET, t_s, target, "no reflector is mounted")
         distance = float(np.linalg.norm(p_true))
-        problem = self._geometry_problem(T_world_reflector, distance)
+        problem = self._geometry_problem(T_world_reflector, distance, smr)
         if problem is not None:
             return self._lost(problem[0], t_s, target, problem[1])
         problem_text = self._beam_problem(t_s, line_of_sight, p_true, distance, velocity)
@@ -337,7 +341,9 @@ class SimTracker:
                 return TrackerReading(TrackerStatus.ACQUIRING, t_s, target, reason=why)
             self._locked, self._acquiring_since = True, None
             self._adm_bias = float(self._rng_adm.standard_normal())  # the ADM re-initialises
-        return self._measure(t_s, target, T_world_reflector, p_true, distance, speed, vibration)
+        return self._measure(
+            t_s, target, T_world_reflector, p_true, distance, speed, vibration, smr
+        )
 
     def _velocity(
         self,
@@ -356,7 +362,7 @@ class SimTracker:
         return (p_true - self._p_last) / dt
 
     def _geometry_problem(
-        self, T_world_reflector: Pose, distance: float
+        self, T_world_reflector: Pose, distance: float, smr: bool = False
     ) -> tuple[TrackerStatus, str] | None:
         spec = self.spec
         p = T_world_reflector.position
@@ -378,6 +384,8 @@ class SimTracker:
                 f"reflector at {math.degrees(elevation):.1f}° vertical; {spec.model} covers "
                 f"{math.degrees(e_min):.1f}° to {math.degrees(e_max):.1f}°"
             )
+        if smr:
+            return None
         if spec.dof == 6:
             o_min, o_max = spec.orientation_range_m
             if not o_min <= distance <= o_max:
@@ -433,6 +441,7 @@ class SimTracker:
         distance: float,
         speed: float,
         vibration: NDArray[np.float64],
+        smr: bool = False,
     ) -> TrackerReading:
         spec = self.spec
         speed_class = spec.speed_class(speed)
@@ -467,7 +476,7 @@ class SimTracker:
                 z + se * error_radial + ce * error_vertical,
             ]
         )
-        if spec.dof == 3:
+        if spec.dof == 3 or smr:
             return TrackerReading(
                 TrackerStatus.OK, t_s, target, position_m=position, speed_class=speed_class
             )

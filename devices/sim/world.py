@@ -10,8 +10,10 @@ robot's 4 ms tick, the tracker at its own sample rate. Each tick:
    and, while the drill feeds, the drill's disturbance about the bushing (`devices.sim.drill`);
 3. a docked module follows the chuck (or, locked, holds it), the pressure foot pushes back;
    their wrench goes to the robot (`set_external_wrench`, at the flange in base axes);
-4. the tracker samples the reflector on whichever body carries it, with line of sight
-   through the occluders, and the measurement enters the PLC's tracker slave;
+4. the tracker samples its selected target, the 6DOF reflector on whichever body carries
+   it or the ball prism (SMR) on the site the operator placed it on (`devices.sim.smr`),
+   with line of sight through the occluders, and the measurement enters the PLC's tracker
+   slave;
 5. the sensors (clamped, docked, locked, pre-pressure, depth) go to the PLC's inputs.
 
 The true relations (T_world_base, the mounts, the chuck's clamp, the reflector's adapter,
@@ -55,6 +57,7 @@ from devices.sim.plc import SimPlc
 from devices.sim.reflector import LineOfSight, ReflectorMount, mount_refusal
 from devices.sim.rotations import exp_rotation, log_rotation
 from devices.sim.seeding import rng_for
+from devices.sim.smr import SmrSite, ball_centre, site_body, site_refusal
 from devices.sim.tracker import SimTracker, TrackerReading, tracker_spec
 from devices.sim.truth import ROBOT_MOUNTS, CellTruth, SimWorldError, resolve_truth
 
@@ -64,7 +67,9 @@ if TYPE_CHECKING:
 __all__ = [
     "CHUCK_ACTUATION_S",
     "READY_T_BASE_FLANGE",
+    "REFLECTOR",
     "ROBOT_TICK_S",
+    "SMR",
     "CellTruth",
     "RobotModel",
     "SimEvent",
@@ -74,6 +79,9 @@ __all__ = [
     "resolve_truth",
     "robot_at",
 ]
+
+REFLECTOR, SMR = "reflector", "smr"
+"""The tracker's two targets: the 6DOF reflector and the 1.5-inch ball prism."""
 
 READY_T_BASE_FLANGE = Pose.from_quat([1.1, 0.0, 1.3], [0.0, 1.0, 0.0, 0.0])
 """Where `SimWorld.from_cell` starts the robot: above the work zone, tool down, flange x
@@ -151,6 +159,8 @@ class SimWorld:
         self.end_effector = EndEffector(cell, self.truth, robot, self._rng, self._event)
         self._line_of_sight = LineOfSight(cell.sim.occluders)
         self._reflector = ReflectorMount(self.truth.T_capto_reflector.matrix)
+        self._smr: SmrSite | None = None
+        self._target = REFLECTOR
         self._cycle = 0
         self._pending_s = 0.0
         self._T_world_reflector: NDArray[np.float64] | None = None
@@ -229,7 +239,8 @@ class SimWorld:
                 self.modules[change.released].undock()
             elif change.released == "reflector":
                 self._reflector.on = None
-                self.tracker.break_beam()
+                if self._target == REFLECTOR:
+                    self.tracker.break_beam()
             if change.clamped is not None:
                 module = self.modules[change.clamped]
                 module.dock()
@@ -270,6 +281,47 @@ class SimWorld:
         self._sample_tracker(t)
 
     # -- the tracker ------------------------------------------------------------------------
+    def _target_matrix(self) -> NDArray[np.float64] | None:
+        """The selected target's true pose (the ball's: its centre, world axes)."""
+        if self._target == REFLECTOR:
+            return self._reflector_matrix()
+        p = self._smr_centre()
+        if p is None:
+            return None
+        m = np.eye(4)
+        m[:3, 3] = p
+        return m
+
+    def _smr_centre(self) -> NDArray[np.float64] | None:
+        site = self._smr
+        if site is None:
+            return None
+        body = site_body(site, self.cell)
+        hole_xy, diameter = None, 6e-3
+        if site.feature == "hole":
+            assert self.cell.drill_frame is not None
+            drilled = [h for h in self.drilled_holes if h.hole_id == site.hole]
+            hole_xy = drilled[-1].entry_xy_m
+            spec = next(h for h in self.cell.drill_frame.holes if h.id == site.hole)
+            diameter = spec.diameter_m
+        T_world_body = self._body_matrix(body)
+        return ball_centre(site, T_world_body, hole_xy_m=hole_xy, hole_diameter_m=diameter)
+
+    def _body_matrix(self, body: str) -> NDArray[np.float64]:
+        if body == "frame":
+            assert self.frame is not None
+            return self.frame.T_world_frame.matrix
+        if body == "bushing":
+            return self.end_effector.bodies()["bushing"]
+        if body in ("c1", "c2"):
+            return self.end_effector.mount_matrix(body)
+        owner = body.removesuffix(".capto")
+        if owner in self.modules:
+            return self.modules[owner].matrix
+        assert self.frame is not None
+        assert owner == self.frame.id
+        return self.frame.T_world_capto.matrix
+
     def _reflector_matrix(self) -> NDArray[np.float64] | None:
         on = self._reflector.on
         if on is None:
@@ -285,7 +337,7 @@ class SimWorld:
         return self.frame.T_world_capto.matrix @ T_body_reflector
 
     def _sample_tracker(self, t: float) -> None:
-        previous, current = self._T_world_reflector, self._reflector_matrix()
+        previous, current = self._T_world_reflector, self._target_matrix()
         self._T_world_reflector = current
         rate = self.tracker.spec.sample_rate_hz
         while self._next_sample_index / rate <= t + 1e-12:
@@ -317,12 +369,14 @@ class SimWorld:
                 T
             )  # a product of proper rotations; skip the 50 µs check
             line_of_sight = self._line_of_sight.clear(T[:3, 3])
+        smr = self._target == SMR
         reading = self.tracker.sample(
             t_sample,
             pose,
             velocity,
-            target=self._reflector.on or "",
+            target=SMR if smr else self._reflector.on or "",
             line_of_sight=line_of_sight,
+            smr=smr,
         )
         self.latest_reading = reading
         self._readings.append(reading)
@@ -356,8 +410,52 @@ class SimWorld:
         """What the chuck clamps: a module id, ``drill``, ``reflector`` or None."""
         return self.end_effector.chuck.holds
 
-    def mount_reflector(self, body: str | None, *, break_beam: bool = True) -> None:
-        """The operator moves the reflector to ``body`` (c1, c2, chuck, a module, the frame).
+    @property
+    def target(self) -> str:
+        """The target the tracker follows: ``reflector`` or ``smr``."""
+        return self._target
+
+    @property
+    def smr_site(self) -> SmrSite | None:
+        return self._smr
+
+    def select_target(self, target: str) -> None:
+        """Turn the tracker to the reflector or the ball (SMR): it re-acquires (a break)."""
+        if target not in (REFLECTOR, SMR):
+            raise SimWorldError(f"no target {target!r}; targets: {REFLECTOR}, {SMR}")
+        if target != self._target:
+            self._target = target
+            self._T_world_reflector = None
+            self.tracker.break_beam()
+
+    def place_smr(self, site: SmrSite | None) -> None:
+        """The operator puts the ball on ``site`` (None takes it away), from simulation truth.
+
+        The operator carries the ball with the beam on it, as one does with a tracker, so
+        the tracker keeps its lock (and its distance meter's offset); the ball then rests
+        on the true surface.
+        """
+        if site is not None:
+            docked = [module_id for module_id, m in self.modules.items() if m.docked]
+            refusal = site_refusal(
+                site,
+                self.cell,
+                reflector_on=self._reflector.on,
+                docked=docked,
+                tool=self.end_effector.tool,
+                drilled=[h.hole_id for h in self.drilled_holes if h.hole_id is not None],
+            )
+            if refusal is not None:
+                raise SimWorldError(refusal)
+        self._smr = site
+        if self._target == SMR:
+            self._T_world_reflector = None  # no interpolation across the move
+        what = f"ball placed on {site.label()}" if site else "ball taken away"
+        self._event(self.t_s, "operator", what)
+
+    def mount_reflector(self, body: str | None, *, break_beam: bool = True, index: int = 0) -> None:
+        """The operator moves the reflector to ``body`` (c1, c2, chuck, a module, the frame),
+        its adapter in Capto orientation ``index`` (`devices.sim.reflector.index_turn`).
 
         The beam breaks while it is carried, and the tracker re-acquires it. None takes it
         away.
@@ -371,12 +469,28 @@ class SimWorld:
             self.end_effector.hold_reflector(True)
         elif self._reflector.on == "chuck":
             self.end_effector.hold_reflector(False)
-        self._reflector.mount(body, self.end_effector.repeatability())
-        self._T_world_reflector = None  # no interpolation across the move
-        if break_beam:
-            self.tracker.break_beam()
+        if (
+            self._smr is not None
+            and self._smr.body == body
+            and self._smr.feature
+            in (
+                "face",
+                "flat0",
+                "flat1",
+                "flat2",
+            )
+        ):
+            self._smr = None  # the adapter goes where the ball was: the ball comes off
+        self._reflector.mount(body, self.end_effector.repeatability(), index)
+        if self._target == REFLECTOR:
+            self._T_world_reflector = None  # no interpolation across the move
+            if break_beam:
+                self.tracker.break_beam()
+        where = f" at Capto index {index}" if index else ""
         self._event(
-            self.t_s, "operator", f"reflector mounted on {body}" if body else "reflector removed"
+            self.t_s,
+            "operator",
+            f"reflector mounted on {body}{where}" if body else "reflector removed",
         )
 
     def mount_tool(self, tool: str | None) -> None:
@@ -413,6 +527,9 @@ class SimWorld:
         reflector = self._reflector_matrix()
         if reflector is not None:
             poses["reflector"] = Pose.from_matrix_unchecked(reflector)
+        smr = self._smr_centre()
+        if smr is not None:
+            poses["smr"] = Pose.from_translation(smr)
         return poses
 
     def _event(self, t: float, source: str, message: str) -> None:
