@@ -7,6 +7,7 @@ transforms it finds with its residual statistics, and raises `CalibrationError` 
 
 from __future__ import annotations
 
+from cell.calibration.adapter import AdapterFit, fit_reflector_adapter
 from cell.calibration.bushing import BushingFit, fit_bushing
 from cell.calibration.circle import Circle, fit_circle
 from cell.calibration.co_optimisation import (
@@ -25,6 +26,7 @@ from cell.calibration.smr_offset import SmrOffset, smr_offset_from_wrist_circles
 
 __all__ = [
     "BALL_PRISM_RADIUS_M",
+    "AdapterFit",
     "BushingFit",
     "CalibrationError",
     "Circle",
@@ -43,6 +45,7 @@ __all__ = [
     "fit_bushing",
     "fit_circle",
     "fit_drill_frame",
+    "fit_reflector_adapter",
     "fit_rigid",
     "reflector_bushing",
     "relative",
