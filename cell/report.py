@@ -39,6 +39,15 @@ class Residual(_Report):
     rotation_rad: float = Field(ge=0.0)
 
 
+class VerifiedItem(_Report):
+    """One verified item of a final state: a hole, or a released module's capto."""
+
+    name: str
+    measured: Residual
+    truth: Residual | None = Field(None, description="simulation truth, never measured")
+    within_tolerance: bool
+
+
 class TaskReport(_Report):
     index: int = Field(ge=0, description="position in the sequence, from 0")
     id: str | None = None
@@ -60,6 +69,20 @@ class TaskReport(_Report):
     truth_hole_position_error_m: float | None = Field(
         None, ge=0.0, description="simulation: drilled hole against the planned one"
     )
+    tolerance: Residual | None = Field(
+        None, description="a verification's tolerance: a_p and a_r of the final state"
+    )
+    truth_verified: Residual | None = Field(
+        None,
+        description="simulation: the true errors of the verified final state (a released "
+        "module's capto, the worst hole), against the same reference",
+    )
+    verified: list[VerifiedItem] = Field(
+        default_factory=list, description="a verification's items: each hole, or the module"
+    )
+    uncertainty_k2: Residual | None = Field(
+        None, description="a calibration's expanded uncertainty (k = 2) of what it saved"
+    )
     saved: list[str] = Field(default_factory=list, description="calibrations/locations saved")
     error: str | None = Field(None, description="why the task failed or was aborted")
 
@@ -71,8 +94,15 @@ class CalibrationUsed(_Report):
     calibration_id: int
     created_at: datetime
     run_id: str | None = Field(None, description="the run that measured it")
+    method: str | None = None
     pose: PoseModel
     residual_rms: Residual | None = None
+    uncertainty_k2: Residual | None = Field(
+        None, description="expanded uncertainty (k = 2) of the relation, as its task stated it"
+    )
+    valid_for: dict[str, str | float] = Field(
+        default_factory=dict, description="what it holds for: the reflector's mount, a depth"
+    )
 
     @classmethod
     def from_saved(cls, saved: SavedPose) -> CalibrationUsed:
@@ -81,14 +111,27 @@ class CalibrationUsed(_Report):
             residual = Residual(
                 position_m=saved.residual_position_m, rotation_rad=saved.residual_rotation_rad
             )
+        detail = saved.detail
+        uncertainty = detail.get("uncertainty_k2")
         return cls(
             name=saved.name,
             calibration_id=saved.id,
             created_at=saved.created_at,
             run_id=saved.run_id,
+            method=detail.get("method"),
             pose=PoseModel.from_pose(saved.pose),
             residual_rms=residual,
+            uncertainty_k2=Residual.model_validate(uncertainty) if uncertainty else None,
+            valid_for={k: detail[k] for k in ("mount", "depth_m", "frame") if k in detail},
         )
+
+
+class NominalRelation(_Report):
+    """A relation the run used without a calibration of it (``--allow-nominal``)."""
+
+    name: str
+    source: str = Field(description="where its value came from")
+    calibrated_by: str = Field(description="the task type that calibrates it")
 
 
 class RunReport(_Report):
@@ -103,7 +146,14 @@ class RunReport(_Report):
     finished_at: datetime
     duration_s: float = Field(ge=0.0)
     tasks: list[TaskReport]
-    calibrations: list[CalibrationUsed] = Field(default_factory=list)
+    calibrations: list[CalibrationUsed] = Field(
+        default_factory=list, description="every calibrated relation the run used"
+    )
+    nominal_relations: list[NominalRelation] = Field(
+        default_factory=list,
+        description="every relation a calibration measures that the run used nominal",
+    )
+    allow_nominal: bool = Field(False, description="run with --allow-nominal")
     error: str | None = Field(None, description="why the run failed or was aborted")
 
 

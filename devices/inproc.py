@@ -42,8 +42,10 @@ from cell.protocol import (
 )
 from devices.sim.plc import InterlockError
 from devices.sim.robot import RobotBusyError
+from devices.sim.smr import SmrSite
 from devices.sim.tracker import TrackerReading
-from devices.sim.world import ROBOT_TICK_S, SimWorld
+from devices.sim.truth import SimWorldError
+from devices.sim.world import REFLECTOR, ROBOT_TICK_S, SMR, SimWorld
 
 REST_TIMEOUT_S = 30.0
 
@@ -80,16 +82,28 @@ class Faults:
 _STATUS = {"ok", "beam_broken", "out_of_angle", "out_of_range", "stopped"}
 
 
-def _sample(reading: TrackerReading, seq: int) -> TrackerSample:
-    ok = reading.ok and reading.pose is not None
+def _sample(reading: TrackerReading, seq: int, target: str) -> TrackerSample:
     status = reading.status.value if reading.status.value in _STATUS else "beam_broken"
+    if target == SMR:
+        p = reading.position_m if reading.ok else None
+        return TrackerSample(
+            seq=seq,
+            t_s=reading.t_s,
+            target=SMR,
+            mode="3dof",
+            status="ok" if p is not None else status,
+            position_m=None if p is None else (float(p[0]), float(p[1]), float(p[2])),
+            reason=reading.reason,
+        )
+    ok = reading.ok and reading.pose is not None
     return TrackerSample(
         seq=seq,
         t_s=reading.t_s,
-        target="reflector",
+        target=REFLECTOR,
         mode="6dof",
         status="ok" if ok else status,
         T_world_reflector=PoseModel.from_pose(reading.pose) if ok and reading.pose else None,
+        reason=reading.reason,
     )
 
 
@@ -105,7 +119,10 @@ class Tracker:
         if reading is None:
             return None
         self._seq = max(self._seq, round(reading.t_s * 1000))
-        return _sample(reading, self._seq)
+        return _sample(reading, self._seq, self._target(reading))
+
+    def _target(self, reading: TrackerReading) -> str:
+        return SMR if reading.target == SMR else REFLECTOR
 
     def measure(
         self,
@@ -120,7 +137,7 @@ class Tracker:
         world.take_readings()  # only samples taken after the request
         world.step(window_s if window_s is not None else (samples or 1) / 100.0)
         readings = world.take_readings()
-        batch = [_sample(r, i) for i, r in enumerate(readings)]
+        batch = [_sample(r, i, self._target(r)) for i, r in enumerate(readings)]
         if not batch:
             raise DeviceDeadline(self.device, "deadline", "no samples in the window")
         result = TrackerMeasurement.from_samples(batch)
@@ -132,9 +149,11 @@ class Tracker:
     def wait_ok(self, timeout_s: float) -> TrackerSample:
         self._cell.faults.raise_for(self.device)
         world = self._cell.world
+        start = world.t_s
 
-        def locked(w: SimWorld) -> bool:
-            return w.latest_reading is not None and w.latest_reading.ok
+        def locked(w: SimWorld) -> bool:  # a sample taken from now on, as the agent's
+            reading = w.latest_reading
+            return reading is not None and reading.ok and reading.t_s > start
 
         if world.run_until(locked, timeout_s):
             sample = self.latest()
@@ -143,6 +162,15 @@ class Tracker:
         reading = world.latest_reading
         reason = reading.reason if reading is not None else "no sample"
         raise BeamBroken(self.device, "beam_broken", f"not re-acquired: {reason}")
+
+    def select_target(self, target: str, timeout_s: float = 5.0) -> None:
+        """Track the reflector or the ball (``smr``); the tracker re-acquires (`wait_ok`)."""
+        self._cell.faults.raise_for(self.device)
+        if target not in (REFLECTOR, SMR):
+            raise DeviceRefused(
+                self.device, "no_target", f"no target {target!r}; targets: {REFLECTOR}, {SMR}"
+            )
+        self._cell.world.select_target(target)
 
 
 class Robot:
@@ -322,9 +350,31 @@ class SimOperator:
         self._cell = cell
         self.actions: list[tuple[str, str | None]] = []
 
-    def mount_reflector(self, target: str, body: str, timeout_s: float = 5.0) -> None:
+    def mount_reflector(
+        self, target: str, body: str | None, timeout_s: float = 5.0, index: int = 0
+    ) -> None:
         self.actions.append(("mount_reflector", body))
-        self._cell.world.mount_reflector(body)
+        try:
+            self._cell.world.mount_reflector(body, index=index)
+        except SimWorldError as exc:
+            raise DeviceRefused("sim/operator", "invalid", f"mount_reflector: {exc}") from exc
+
+    def place_smr(
+        self,
+        body: str | None,
+        feature: str = "",
+        u: float = 0.0,
+        v: float = 0.0,
+        hole: str | None = None,
+        timeout_s: float = 5.0,
+    ) -> None:
+        """The operator puts the ball on ``feature`` of ``body`` at (u, v); None takes it off."""
+        self.actions.append(("place_smr", None if body is None else f"{body}.{feature}"))
+        site = None if body is None else SmrSite(body, feature, u, v, hole)
+        try:
+            self._cell.world.place_smr(site)
+        except SimWorldError as exc:
+            raise DeviceRefused("sim/operator", "invalid", f"place_smr: {exc}") from exc
 
     def mount_tool(self, tool: str | None, timeout_s: float = 5.0) -> None:
         self.actions.append(("mount_tool", tool))
@@ -399,6 +449,8 @@ class SimTruth:
             return poses["robot/base"]
         if body == "reflector":
             return poses["reflector"]
+        if f"frame/{body}" in poses:
+            return poses[f"frame/{body}"]
         return poses[f"robot/{body}"]
 
     def holes(self) -> list[object]:

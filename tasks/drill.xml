@@ -2,7 +2,9 @@
 <!-- Drill the holes of drill frame frame-1 (thesis 2.4, 6.3, 8.3): 6 mm holes in a 3 mm
      aluminium plate. The frame is located by probing its capto (eq. 6.14). Frame z points
      into the plate, along the drilling direction; each hole is turned -90° about it so that
-     the reflector on c2 faces the tracker while the drill is at the hole. -->
+     the reflector on c2 faces the tracker while the drill is at the hole. The frame's and
+     the bushing's relations are those tasks/calibrate.xml measured (run that first). The
+     holes are verified at the end with the ball prism against the plate's own faces. -->
 <tasks xmlns="urn:cell:tasks:1" version="1" name="frame-1 holes"
        length-unit="mm" angle-unit="rad">
   <references>
@@ -53,5 +55,6 @@
       <text>Remove the drill from the robot chuck.</text>
       <simulate action="unmount-tool"/>
     </message>
+    <verify id="verify-holes" frame="frame-1" holes="h1 h2 h3 h4" position-tolerance="0.1"/>
   </sequence>
 </tasks>

@@ -1,10 +1,13 @@
 <?xml version="1.0" encoding="UTF-8"?>
-<!-- Reconfigure hexapod-1 to its CAD reference, as thesis fig. 8.6 (a)-(f).
-     Coordinates are in the tracker (world) frame of the default cell. -->
+<!-- Reconfigure hexapod-1 to its CAD reference, as thesis fig. 8.6 (a)-(f), and verify the
+     released module. Coordinates are in the tracker (world) frame of the default cell. It
+     uses the calibrations of tasks/calibrate.xml (run that first: without them the run is
+     refused, unless cell execute is given allow-nominal). -->
 <tasks xmlns="urn:cell:tasks:1" version="1" name="hexapod-1 reconfiguration"
        length-unit="mm" angle-unit="rad">
   <description>Probe hexapod-1, dock with it, move it to its reference within ±50 µm and
-    ±0.0005 rad, lock it and release it (thesis 8.2, fig. 8.6).</description>
+    ±0.0005 rad, lock it and release it (thesis 8.2, fig. 8.6), then measure the released
+    module against its reference.</description>
   <references>
     <location id="hexapod-1.ref" module="hexapod-1">
       <position x="4003.000" y="352.500" z="-288.000"/>
@@ -31,5 +34,12 @@
     <!-- (f) locked and released -->
     <lock id="lock-hexapod" module="hexapod-1"/>
     <undock id="undock-hexapod" module="hexapod-1" retreat="50"/>
+    <!-- the final state: the released module, measured through its own Capto -->
+    <message id="reflector-to-released">
+      <text>Move the 6DOF reflector from c2 to the capto of the released hexapod-1.</text>
+      <simulate action="mount-reflector" body="hexapod-1"/>
+    </message>
+    <verify id="verify-hexapod" module="hexapod-1" against="hexapod-1.ref"
+            position-tolerance="0.05" rotation-tolerance="0.0005"/>
   </sequence>
 </tasks>

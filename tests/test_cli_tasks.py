@@ -34,7 +34,7 @@ def test_validate_a_good_file_prints_a_summary(tmp_path: Path) -> None:
     assert code == 0, err
     lines = out.splitlines()
     assert lines[0].startswith(
-        'tasks/hexapod.xml: valid "hexapod-1 reconfiguration", 8 tasks, '
+        'tasks/hexapod.xml: valid "hexapod-1 reconfiguration", 10 tasks, '
         "lengths in mm, angles in rad, cell 'lab'"
     )
     assert "adjust" in lines[6]

@@ -31,6 +31,7 @@ from cell.tasks import (
     TaskRegistry,
     UndockTask,
     UnlockTask,
+    VerifyTask,
 )
 from cell.tasks.fields import xml_name
 
@@ -86,14 +87,17 @@ def test_every_shipped_task_file_is_valid() -> None:
 def test_hexapod_file_follows_the_thesis_dock_and_adjust_sequence() -> None:
     sequence = taskxml.load(ROOT / "tasks" / "hexapod.xml", environment=environment())
     motions = [type(t) for t in sequence.tasks if not isinstance(t, MessageTask)]
-    # thesis fig. 8.6: probe, dock, docked + unlocked, move/adjust, locked + released
-    assert motions == [ProbeTask, DockTask, UnlockTask, AdjustTask, LockTask, UndockTask]
+    # thesis fig. 8.6: probe, dock, docked + unlocked, move/adjust, locked + released; then
+    # the released module is verified
+    assert motions == [
+        ProbeTask, DockTask, UnlockTask, AdjustTask, LockTask, UndockTask, VerifyTask
+    ]  # fmt: skip
     adjust = next(t for t in sequence.tasks if isinstance(t, AdjustTask))
     assert adjust.position_tolerance_m == pytest.approx(50e-6)
     assert adjust.rotation_tolerance_rad == pytest.approx(5e-4)
     assert adjust.timeout_s == 10.0
     reflector = [a.body for t in sequence.tasks if isinstance(t, MessageTask) for a in t.simulate]
-    assert reflector == ["hexapod-1", "c2"]
+    assert reflector == ["hexapod-1", "c2", "hexapod-1"]
 
 
 def test_full_cell_calibrates_reconfigures_both_modules_and_drills() -> None:
@@ -109,7 +113,7 @@ def test_sequence_records_source_hash_units_and_lines() -> None:
     sequence = taskxml.load(path, environment=environment())
     assert sequence.sha256 == hashlib.sha256(path.read_bytes()).hexdigest()
     assert (sequence.length_unit, sequence.angle_unit) == ("mm", "rad")
-    tags = re.compile(r"^\s*<(message|probe|dock|unlock|adjust|lock|undock)[\s>/]")
+    tags = re.compile(r"^\s*<(message|probe|dock|unlock|adjust|lock|undock|verify)[\s>/]")
     text = path.read_text(encoding="utf-8").splitlines()
     lines = [number for number, line in enumerate(text, start=1) if tags.match(line)]
     assert [t.sourceline for t in sequence.tasks] == lines  # the start tag's line

@@ -50,7 +50,39 @@ from cell.calibration.fit import (
 )
 from cell.geometry import Pose
 
-__all__ = ["AdapterFit", "fit_reflector_adapter", "index_rotation"]
+__all__ = ["CAPTO_C6", "AdapterFit", "CaptoGeometry", "fit_reflector_adapter", "index_rotation"]
+
+
+@dataclass(frozen=True)
+class CaptoGeometry:
+    """A male Capto's surfaces in its own frame (z out of the face, origin on the axis in
+    the face): the face to ``face_radius_m``, and the tri-lobe polygon's three flats at
+    ``flat_distance_m`` from the axis, outward normals at ``flat_angles_rad`` in the
+    xy-plane, ``flat_half_length_m`` either side of their middle, up to ``flat_height_m``
+    above the face."""
+
+    face_radius_m: float
+    flat_distance_m: float
+    flat_angles_rad: tuple[float, float, float]
+    flat_half_length_m: float
+    flat_height_m: float
+
+    def flat_axes(self, j: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The outward normal and the direction along flat ``j``."""
+        a = self.flat_angles_rad[j]
+        normal = np.array([math.cos(a), math.sin(a), 0.0])
+        return normal, np.array([-math.sin(a), math.cos(a), 0.0])
+
+
+CAPTO_C6 = CaptoGeometry(
+    face_radius_m=31.5e-3,
+    flat_distance_m=22e-3,
+    flat_angles_rad=(math.pi / 2, math.pi / 2 + 2 * math.pi / 3, math.pi / 2 + 4 * math.pi / 3),
+    flat_half_length_m=14e-3,
+    flat_height_m=25e-3,
+)
+"""The cell's Capto (C6, Ø63 mm): the dimensions the adapter fit and the simulation share
+(an assumption of this product: a real Capto's polygon is lobed, its flats here are flat)."""
 
 PARAMETERS = (
     "capto.x",
@@ -107,12 +139,7 @@ def fit_reflector_adapter(
     *,
     initial_adapter: Pose,
     indexes: int = 3,
-    flat_distance_m: float = 0.022,
-    flat_angles_rad: Sequence[float] = (
-        math.pi / 2,
-        math.pi / 2 + 2 * math.pi / 3,
-        math.pi / 2 + 4 * math.pi / 3,
-    ),
+    capto: CaptoGeometry = CAPTO_C6,
     sigma_position_m: float = 20e-6,
     sigma_rotation_rad: float = 1.7e-4,
     sigma_point_m: float = 20e-6,
@@ -140,9 +167,9 @@ def fit_reflector_adapter(
         for j, points in (flat_points or {}).items()
     }
     for j in flats:
-        if not 0 <= j < len(flat_angles_rad):
+        if not 0 <= j < len(capto.flat_angles_rad):
             raise CalibrationError(
-                f"adapter fit: no flat {j}; the Capto has {len(flat_angles_rad)}"
+                f"adapter fit: no flat {j}; the Capto has {len(capto.flat_angles_rad)}"
             )
     for name, sigma in (
         ("sigma_position_m", sigma_position_m),
@@ -157,10 +184,7 @@ def fit_reflector_adapter(
     C0 = W0.matrix @ np.linalg.inv(index_rotation(k0, indexes) @ A0)
     turns = [index_rotation(k, indexes) for k, _ in reflector_poses]
     measured = [W.matrix for _, W in reflector_poses]
-    normals = {
-        j: np.array([math.cos(flat_angles_rad[j]), math.sin(flat_angles_rad[j]), 0.0])
-        for j in flats
-    }
+    normals = {j: capto.flat_axes(j)[0] for j in flats}
 
     def unpack(x: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         return C0 @ _transform(x[:6]), _transform(x[6:]) @ A0
@@ -181,7 +205,8 @@ def fit_reflector_adapter(
     def point_residuals(C: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         face_r = in_capto(C, face)[:, 2] - r if len(face) else np.empty(0)
         flat_r = [
-            in_capto(C, points) @ normals[j] - (flat_distance_m + r) for j, points in flats.items()
+            in_capto(C, points) @ normals[j] - (capto.flat_distance_m + r)
+            for j, points in flats.items()
         ]
         return face_r, np.concatenate(flat_r) if flat_r else np.empty(0)
 

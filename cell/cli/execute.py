@@ -16,7 +16,8 @@ HELP = (
     "Without --connect it uses the agents at the router of deploy/controller.json5, and if "
     "none answer (and --no-sim is not given) starts the simulated cell itself. Exit 0 when "
     "the run completed, 1 when it failed or was aborted, 2 when an input is invalid "
-    "(nothing moved; every problem as file:line: ...)."
+    "(nothing moved; every problem as file:line: ...), which includes a task that would "
+    "use a relation no calibration measured (unless --allow-nominal)."
 )
 
 
@@ -64,6 +65,14 @@ def execute_command(
     no_recording: Annotated[
         bool, typer.Option("--no-recording", help="do not record runs/<run>/recording.rrd")
     ] = False,
+    allow_nominal: Annotated[
+        bool,
+        typer.Option(
+            "--allow-nominal",
+            help="run even where a relation a calibration measures is only nominal (the "
+            "report and the summary list each); without it such a run is refused",
+        ),
+    ] = False,
 ) -> None:
     """``cell execute``: see `HELP` and docs/controller.md."""
     from cell.controller.session import ExecuteOptions, execute
@@ -81,6 +90,7 @@ def execute_command(
             seed=seed,
             rerun=rerun,
             no_recording=no_recording,
+            allow_nominal=allow_nominal,
         )
     )
     raise typer.Exit(status)

@@ -74,6 +74,8 @@ class PlantState:
     """"unknown" until a message mounts or removes the tool (the operator may have left one)."""
     docked: str | None = None
     unlocked: set[str] = field(default_factory=set)
+    tracking: str = "reflector"
+    """The tracker's target: the 6DOF ``reflector`` or the ball prism ``smr``."""
 
 
 @dataclass

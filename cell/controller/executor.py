@@ -17,7 +17,7 @@ from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Any
 
 from cell.clients import DeviceError
-from cell.controller.chain import Relations
+from cell.controller.chain import CALIBRATED_BY, Need, Relations
 from cell.controller.context import ControllerContext, ControllerSettings, PlantState
 from cell.controller.errors import ControllerError
 from cell.controller.events import Events
@@ -33,7 +33,7 @@ from cell.protocol import (
     TaskFinished,
     TaskStarted,
 )
-from cell.report import CalibrationUsed, RunReport, TaskReport, write_report
+from cell.report import CalibrationUsed, NominalRelation, RunReport, TaskReport, write_report
 from cell.store import new_run_id
 from cell.tasks import TaskHandler, TaskRegistry, TaskStatus
 from cell.tasks.core import DockTask, LockTask, MessageTask, UndockTask, UnlockTask
@@ -55,6 +55,16 @@ class SetupError(ControllerError):
     """A task cannot run on this cell as described; found before anything moves."""
 
     code = "setup"
+
+
+class NominalRefusedError(SetupError):
+    """The run would use a relation nominal that a calibration task measures."""
+
+    code = "nominal"
+
+
+CALIBRATION_FILE = "tasks/calibrate.xml"
+"""The shipped task file that runs every calibration, named in the refusal."""
 
 
 @dataclass
@@ -81,8 +91,10 @@ class Executor:
         watchdog: Watchdog,
         truth: TruthMonitor | None = None,
         settings: ControllerSettings | None = None,
+        allow_nominal: bool = False,
     ) -> None:
         self.sequence = sequence
+        self.allow_nominal = allow_nominal
         self.cell = cell
         self.store = store
         self.clients = clients
@@ -152,15 +164,50 @@ class Executor:
             self.first = self._first_unfinished(record.run_id)
             self.context.plant = _plant_after(self.sequence, self.first)
         self.handlers = []
-        for index, task in enumerate(self.sequence.tasks):
-            handler = self.registry.handler_for(task, index)
-            if index >= self.first:
-                try:
-                    handler.setup(self.context)
-                except (ControllerError, ValueError) as exc:
-                    where = self.sequence.where(task)
-                    raise SetupError(f"{where}: {task.label}: {exc}") from exc
-            self.handlers.append(handler)
+        with self.context.relations.quiet():  # checks, not uses
+            for index, task in enumerate(self.sequence.tasks):
+                handler = self.registry.handler_for(task, index)
+                if index >= self.first:
+                    try:
+                        handler.setup(self.context)
+                    except (ControllerError, ValueError) as exc:
+                        where = self.sequence.where(task)
+                        raise SetupError(f"{where}: {task.label}: {exc}") from exc
+                self.handlers.append(handler)
+        if not self.allow_nominal:
+            self._refuse_nominal()
+
+    def _refuse_nominal(self) -> None:
+        """Refuse a run whose tasks would rest on a relation no calibration measured.
+
+        A relation counts as calibrated when the store holds a calibration of it that fits
+        the task (the reflector's mount, the hole's depth) or an earlier task of this
+        sequence calibrates it.
+        """
+        relations, problems = self.context.relations, []
+        calibrated_here: list[Need] = []
+        reported: set[str] = set()  # one line per relation, at its first use
+        for index in range(self.first, len(self.sequence.tasks)):
+            handler = self.handlers[index]
+            if not isinstance(handler, ControllerHandler):
+                continue
+            task = handler.task
+            plant = _plant_after(self.sequence, index)
+            for need in handler.needs(plant):
+                if any(_serves(done, need) for done in calibrated_here):
+                    continue
+                why = relations.missing(need)
+                if why is None or need.name in reported:
+                    continue
+                reported.add(need.name)
+                problems.append(
+                    f"{self.sequence.where(task)}: {task.label} would use {need.name} "
+                    f"nominal ({why}): calibrate it first with <{CALIBRATED_BY[need.name]}> "
+                    f"({CALIBRATION_FILE} runs every calibration), or pass --allow-nominal"
+                )
+            calibrated_here += handler.calibrates(plant)
+        if problems:
+            raise NominalRefusedError("\n".join(problems))
 
     def _first_unfinished(self, run_id: str) -> int:
         first = self.store.first_unfinished_task(run_id)
@@ -282,12 +329,13 @@ class Executor:
     def _publish_start(self) -> None:
         context = self.context
         relations = context.relations
-        base = relations.find("T_world_base")
         mount = context.plant.reflector_on if context.plant.reflector_on in ("c1", "c2") else "c2"
-        try:
-            flange_reflector = relations.flange_reflector(mount)
-        except ControllerError:
-            flange_reflector = None
+        with relations.quiet():  # what is known at the start, not a use
+            base = relations.find("T_world_base")
+            try:
+                flange_reflector = relations.flange_reflector(mount)
+            except ControllerError:
+                flange_reflector = None
         saved = [s for r in (base, flange_reflector) if r is not None for s in r.saved]
         calibration = ", ".join(f"{s.name} #{s.id}" for s in saved) or (
             "nominal" if base is not None else "unknown"
@@ -368,6 +416,13 @@ class Executor:
             duration_s=max(0.0, (finished - run.started_at).total_seconds()),
             tasks=tasks,
             calibrations=[CalibrationUsed.from_saved(s) for s in context.relations.used],
+            nominal_relations=[
+                NominalRelation(
+                    name=r.name, source=r.source, calibrated_by=CALIBRATED_BY.get(r.name, "")
+                )
+                for r in context.relations.nominal
+            ],
+            allow_nominal=self.allow_nominal,
             error=error,
         )
 
@@ -395,6 +450,10 @@ def _task_report(record: TaskRecord) -> TaskReport:
         "truth_residual",
         "truth_loop_residual",
         "truth_hole_position_error_m",
+        "tolerance",
+        "truth_verified",
+        "verified",
+        "uncertainty_k2",
     ):
         if name in result:
             fields[name] = result[name]
@@ -402,6 +461,18 @@ def _task_report(record: TaskRecord) -> TaskReport:
     if fields["duration_s"] is not None and not math.isfinite(fields["duration_s"]):
         fields["duration_s"] = None
     return TaskReport.model_validate(fields)
+
+
+def _serves(done: Need, need: Need) -> bool:
+    """Whether a calibration of ``done`` earlier in the sequence serves ``need``."""
+    if done.name != need.name:
+        return False
+    for value, wanted in ((done.mount, need.mount), (done.frame, need.frame)):
+        if wanted is not None and value is not None and value != wanted:
+            return False
+    if need.depth_m is not None and done.depth_m is not None:
+        return abs(done.depth_m - need.depth_m) <= 1e-5
+    return True
 
 
 def _subject(task: TaskModel) -> str | None:

@@ -16,12 +16,16 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import numpy as np
+from numpy.typing import NDArray
+
 from cell.clients import BeamBroken, DeviceDeadline
 from cell.controller.errors import MeasurementError
 from cell.geometry import Pose
 
 if TYPE_CHECKING:
     from cell.controller.context import ControllerContext
+    from cell.protocol import TrackerMeasurement
 
 MIN_SAMPLE_RATE_HZ = 10.0
 """A window must hold at least this many ok samples per second (the LTD800 gives 100)."""
@@ -47,10 +51,49 @@ def min_samples(window_s: float) -> int:
     return max(3, math.floor(window_s * MIN_SAMPLE_RATE_HZ))
 
 
+@dataclass(frozen=True)
+class PointMeasurement:
+    """The mean position of the ball prism (SMR) over one window, with its spread."""
+
+    position_m: NDArray[np.float64]
+    n: int
+    std_position_m: float
+    beam_breaks: int = 0
+
+
 def measure_reflector(
     context: ControllerContext, task_index: int, *, settle_s: float, window_s: float
 ) -> Measurement:
     """Settle, then the mean of one window of ok samples; waits out beam breaks (bounded)."""
+    result, breaks, paused_s = _window(context, task_index, settle_s, window_s)
+    return Measurement(
+        result.pose(),
+        result.n,
+        result.std_position_m,
+        result.std_rotation_rad,
+        breaks,
+        paused_s,
+    )
+
+
+def measure_point(
+    context: ControllerContext, task_index: int, *, settle_s: float, window_s: float
+) -> PointMeasurement:
+    """The ball prism's centre: settle, then the mean of one window (3DOF), as above."""
+    result, breaks, _ = _window(context, task_index, settle_s, window_s)
+    if result.position_m is None:
+        raise MeasurementError(
+            f"the tracker measured {result.target!r} in {result.mode}, not the ball's position",
+            code="measurement",
+        )
+    return PointMeasurement(
+        np.array(result.position_m, dtype=float), result.n, result.std_position_m, breaks
+    )
+
+
+def _window(
+    context: ControllerContext, task_index: int, settle_s: float, window_s: float
+) -> tuple[TrackerMeasurement, int, float]:
     tracker, settings = context.clients.tracker, context.settings
     breaks, paused_s = 0, 0.0
     context.sleep(settle_s)
@@ -73,14 +116,7 @@ def measure_reflector(
             context.fault(exc, task_index)
             broken = exc.reason
         if broken is None:
-            return Measurement(
-                result.pose(),
-                result.n,
-                result.std_position_m,
-                result.std_rotation_rad,
-                breaks,
-                paused_s,
-            )
+            return result, breaks, paused_s
         breaks += 1
         if breaks > MAX_BEAM_BREAKS:
             raise MeasurementError(

@@ -212,7 +212,10 @@ class Progress:
         table.add_column("", no_wrap=True, min_width=1)
         for column in numbers:
             table.add_column(column, justify="right", no_wrap=True, min_width=len(column))
-        table.caption = "s: seconds; it: corrections; εp in µm, εr in µrad (the last measured)"
+        table.caption = (
+            "s: seconds; it: corrections; εp in µm, εr in µrad (the last measured; of a "
+            "verify: the final state)"
+        )
         table.caption_justify = "left"
         for task in report.tasks:
             mark, style = _MARK.get(task.status, ("?", ""))
@@ -229,6 +232,8 @@ class Progress:
                 truth = _residual(task.truth_residual)
                 if task.truth_hole_position_error_m is not None:
                     truth = (f"hole {task.truth_hole_position_error_m * 1e6:.0f}", "")
+                if task.truth_verified is not None:
+                    truth = _verified(task.truth_verified, task.tolerance)
                 row += truth
             table.add_row(*row)
         self.console.print(table)
@@ -238,10 +243,37 @@ class Progress:
             self.console.print(
                 Text(f"{mark} {task.index + 1} line {task.sourceline}: {task.error}", style=style)
             )
+        for relation in report.nominal_relations:
+            self.console.print(
+                Text(
+                    f"nominal {relation.name} (calibrate it with {relation.calibrated_by}): "
+                    f"{relation.source}",
+                    style="yellow",
+                )
+            )
         if report.simulation:
             self.console.print(
-                Text("true: simulation ground truth, never seen by the controller", style="dim")
+                Text(
+                    "true: simulation ground truth, never seen by the controller; "
+                    "✗ a true figure out of the task's tolerance",
+                    style="dim",
+                )
             )
+
+
+def _verified(truth: Residual, tolerance: Residual | None) -> tuple[Text | str, Text | str]:
+    """The true figures of a verified final state, each marked ✗ beyond its tolerance."""
+    p, r = _residual(truth)
+    if tolerance is None:
+        return p, r
+    out_p = truth.position_m > tolerance.position_m
+    out_r = tolerance.rotation_rad > 0.0 and truth.rotation_rad > tolerance.rotation_rad
+    if tolerance.rotation_rad == 0.0:
+        r = ""  # holes: a position only
+    return (
+        Text(f"{p} ✗", style="bold red") if out_p else p,
+        Text(f"{r} ✗", style="bold red") if out_r else r,
+    )
 
 
 def _residual(residual: Residual | None) -> tuple[str, str]:

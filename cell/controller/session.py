@@ -63,6 +63,7 @@ class ExecuteOptions:
     seed: int | None = None
     rerun: str | None = None
     no_recording: bool = False
+    allow_nominal: bool = False
     settings: ControllerSettings = field(default_factory=ControllerSettings)
 
 
@@ -266,6 +267,7 @@ def _run(
         connected=connected,
         sinks=[progress],
         settings=options.settings,
+        allow_nominal=options.allow_nominal,
     )
     watchdog = executor.watchdog
     from cell.operator import TerminalOperator
@@ -278,7 +280,7 @@ def _run(
             for line in executor.rebuild_simulation():
                 console.print(f"new simulated cell, done again: {line}", markup=False)
     except SetupError as exc:
-        raise InvalidInput([str(exc)]) from exc
+        raise InvalidInput(str(exc).splitlines()) from exc
     run_dir = store.run_dir(executor.run_id)
     recorder, line = start_recording(
         recording,
@@ -320,6 +322,7 @@ def make_executor(
     connected: ConnectedCell,
     sinks: list[EventSink],
     settings: ControllerSettings | None = None,
+    allow_nominal: bool = False,
 ) -> Executor:
     """An executor on a connected cell: its watchdog hears the clients' faults, its events
     go to ``sinks`` and to the bus."""
@@ -341,6 +344,7 @@ def make_executor(
         watchdog=watchdog,
         truth=connected.truth,
         settings=settings,
+        allow_nominal=allow_nominal,
     )
 
 

@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
+from cell.tasks.calibrations import (
+    CALIBRATION_TASKS,
+    CalibrateAdapterTask,
+    CalibrateBushingTask,
+    CalibrateChuckTask,
+    CalibrateFrameTask,
+)
 from cell.tasks.checks import Environment, ModuleCondition, Problem, SequenceState, check_sequence
 from cell.tasks.core import (
     CORE_TASKS,
@@ -22,12 +29,18 @@ from cell.tasks.model import CORE_NAMESPACE, CompensatedTask, ControlPoint, Task
 from cell.tasks.references import DrillFrame, Hole, Location, Offset, References
 from cell.tasks.registry import ENTRY_POINT_GROUP, TaskRegistry, TaskType, TaskTypeError
 from cell.tasks.sequence import TaskSequence
+from cell.tasks.verify import VerifyTask
 
 __all__ = [
+    "CALIBRATION_TASKS",
     "CORE_NAMESPACE",
     "CORE_TASKS",
     "ENTRY_POINT_GROUP",
     "AdjustTask",
+    "CalibrateAdapterTask",
+    "CalibrateBushingTask",
+    "CalibrateChuckTask",
+    "CalibrateFrameTask",
     "CalibrateTask",
     "CompensatedTask",
     "ControlPoint",
@@ -57,5 +70,6 @@ __all__ = [
     "TaskTypeError",
     "UndockTask",
     "UnlockTask",
+    "VerifyTask",
     "check_sequence",
 ]

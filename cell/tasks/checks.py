@@ -456,17 +456,22 @@ class SequenceState:
             return None
         if located_by is None:
             return frame.T_world_hole(hole)
-        if frame.capto is None:
+        calibrated = self.environment.offsets.get("T_capto_frame")  # eq. 6.14, calibrated
+        if frame.capto is None and calibrated is None:
             self.error(
                 task,
                 f"{task.label} locates frame {frame_id!r} by {located_by!r}, but its "
-                f"<drill-frame> (line {frame.sourceline}) has no <capto>: add T_frame_capto",
+                f"<drill-frame> (line {frame.sourceline}) has no <capto> and the store no "
+                "calibration of T_capto_frame: add T_frame_capto or run calibrate-frame",
             )
             return None
         T_world_capto = self.location_pose(located_by)
         if T_world_capto is None:
             return None
-        return frame.T_world_hole(hole, T_world_capto @ frame.capto.to_pose().inv())
+        if calibrated is None:
+            assert frame.capto is not None
+            calibrated = frame.capto.to_pose().inv()
+        return frame.T_world_hole(hole, T_world_capto @ calibrated)
 
     # -- reach ---------------------------------------------------------------------
     def T_flange(self, point: str) -> Pose | None:

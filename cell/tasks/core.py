@@ -331,6 +331,9 @@ class DrillTask(CompensatedTask):
         return f"{self.frame} hole {self.hole}, {press}"
 
 
+from cell.tasks.calibrations import CALIBRATION_TASKS  # noqa: E402 (they use this module)
+from cell.tasks.verify import VerifyTask  # noqa: E402
+
 CORE_TASKS: tuple[type[TaskModel], ...] = (
     CalibrateTask,
     MessageTask,
@@ -342,4 +345,7 @@ CORE_TASKS: tuple[type[TaskModel], ...] = (
     LockTask,
     UndockTask,
     DrillTask,
+    *CALIBRATION_TASKS,
+    VerifyTask,
 )
+"""Every task type of the core namespace: thesis 8.4's, the calibrations of ch. 6, verify."""

@@ -9,7 +9,7 @@ from datetime import UTC, datetime
 from enum import StrEnum
 from typing import TYPE_CHECKING, Generic, Protocol, TypeVar
 
-from cell.report import Residual, TaskReport
+from cell.report import Residual, TaskReport, VerifiedItem
 from cell.tasks.model import TaskModel
 
 if TYPE_CHECKING:
@@ -88,6 +88,10 @@ class TaskHandler(ABC, Generic[T]):
         self.truth_residual: Residual | None = None
         self.truth_loop_residual: Residual | None = None
         self.truth_hole_position_error_m: float | None = None
+        self.tolerance: Residual | None = None
+        self.truth_verified: Residual | None = None
+        self.verified: list[VerifiedItem] = []
+        self.uncertainty_k2: Residual | None = None
         self.saved: list[str] = []
         self._context: TaskContext | None = None
         self._started_at: datetime | None = None
@@ -187,6 +191,10 @@ class TaskHandler(ABC, Generic[T]):
             truth_residual=self.truth_residual,
             truth_loop_residual=self.truth_loop_residual,
             truth_hole_position_error_m=self.truth_hole_position_error_m,
+            tolerance=self.tolerance,
+            truth_verified=self.truth_verified,
+            verified=list(self.verified),
+            uncertainty_k2=self.uncertainty_k2,
             saved=list(self.saved),
             error=self.error,
         )

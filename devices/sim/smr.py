@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from cell.calibration.adapter import CAPTO_C6, CaptoGeometry
 from cell.celldesc import CellDescription
 from devices.sim.truth import SimWorldError
 
@@ -70,16 +71,8 @@ class SmrGeometry:
     bushing_face_radius_m: float = 12e-3
     bushing_sleeve_radius_m: float = 10e-3
     bushing_sleeve_z_m: tuple[float, float] = (-0.06, -0.005)
-    # A male Capto C6: the face (z = 0) to 31.5 mm, a tri-lobe polygon of three flats.
-    capto_face_radius_m: float = 31.5e-3
-    capto_flat_distance_m: float = 22e-3
-    capto_flat_half_length_m: float = 14e-3
-    capto_flat_height_m: tuple[float, float] = (0.0, 0.025)
-    capto_flat_angles_rad: tuple[float, float, float] = (
-        math.pi / 2,
-        math.pi / 2 + 2 * math.pi / 3,
-        math.pi / 2 + 4 * math.pi / 3,
-    )  # the outward normals in the capto's xy-plane: +y first, then every 120°
+    # A male Capto C6 (`cell.calibration.adapter.CAPTO_C6`): the face, three flats.
+    capto: CaptoGeometry = CAPTO_C6
 
     @property
     def bushing_sink_m(self) -> float:
@@ -89,8 +82,7 @@ class SmrGeometry:
 
     def flat_axes(self, j: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The outward normal and the direction along flat ``j``, in the capto's frame."""
-        a = self.capto_flat_angles_rad[j]
-        return np.array([math.cos(a), math.sin(a), 0.0]), np.array([-math.sin(a), math.cos(a), 0.0])
+        return self.capto.flat_axes(j)
 
 
 GEOMETRY = SmrGeometry()
@@ -194,17 +186,18 @@ def site_refusal(
             return f"the robot's chuck is docked on the Capto of {capto}"
         if site.feature == "face":
             rho = math.hypot(site.u, site.v)
-            if rho > g.capto_face_radius_m:
+            if rho > g.capto.face_radius_m:
                 return (
                     f"Capto face point {rho * 1e3:.1f} mm from the axis: the face ends at "
-                    f"{g.capto_face_radius_m * 1e3:.1f} mm"
+                    f"{g.capto.face_radius_m * 1e3:.1f} mm"
                 )
-        elif abs(site.u) > g.capto_flat_half_length_m or not _in(site.v, *g.capto_flat_height_m):
+        elif abs(site.u) > g.capto.flat_half_length_m or not _in(
+            site.v, 0.0, g.capto.flat_height_m
+        ):
             return (
                 f"Capto {site.feature} point ({site.u * 1e3:.1f}, {site.v * 1e3:.1f}) mm is "
-                f"off the flat (±{g.capto_flat_half_length_m * 1e3:.0f} mm along it, "
-                f"{g.capto_flat_height_m[0] * 1e3:.0f}-{g.capto_flat_height_m[1] * 1e3:.0f} "
-                "mm high)"
+                f"off the flat (±{g.capto.flat_half_length_m * 1e3:.0f} mm along it, "
+                f"0-{g.capto.flat_height_m * 1e3:.0f} mm high)"
             )
         return None
     assert frame is not None
@@ -253,7 +246,7 @@ def ball_centre(
         local = np.array([u, v, r])
     elif feature.startswith("flat"):
         normal, along = g.flat_axes(int(feature[4:]))
-        local = (g.capto_flat_distance_m + r) * normal + u * along + np.array([0.0, 0.0, v])
+        local = (g.capto.flat_distance_m + r) * normal + u * along + np.array([0.0, 0.0, v])
     elif feature == "top":
         local = np.array([u, v, -r])
     elif feature == "front":

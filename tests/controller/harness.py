@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -24,6 +25,21 @@ from devices.inproc import SimCellClients, SimClock, SimTruth
 
 ROOT = Path(__file__).resolve().parents[2]
 TASKS = ROOT / "tasks"
+
+
+def without_verify(path: Path) -> str:
+    """A shipped task file without its closing verification (the message before it, and
+    the verify): for tests of faults and stops on an uncalibrated cell."""
+    text = path.read_text(encoding="utf-8")
+    start = text.index("    <!-- the final state")
+    return text[:start] + text[text.index("  </sequence>") :]
+
+
+def calibrated_copy(template: Path, runs_dir: Path) -> Path:
+    """``runs_dir`` holding a copy of the store of ``template``, where calibrate.xml ran."""
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(template / "cell.sqlite", runs_dir / "cell.sqlite")
+    return runs_dir
 
 
 def start_until(
@@ -101,7 +117,11 @@ class Cell:
         *,
         registry: TaskRegistry | None = None,
         settings: ControllerSettings | None = None,
+        allow_nominal: bool = True,
     ) -> Executor:
+        """An executor on this cell; ``allow_nominal`` as ``cell execute --allow-nominal``
+        (most tests run a few tasks on an uncalibrated cell; those of the calibrations and
+        of the refusal say otherwise)."""
         clients = self.clients
         watchdog = Watchdog(clients.robot.stop)
         clients.faults.listeners.clear()
@@ -118,6 +138,7 @@ class Cell:
             watchdog=watchdog,
             truth=SimTruth(clients.world),  # type: ignore[arg-type]
             settings=settings,
+            allow_nominal=allow_nominal,
         )
 
     def run(self, sequence: TaskSequence, resume: str | None = None, **kw: object) -> RunResult:

@@ -10,7 +10,7 @@ from numpy.testing import assert_allclose
 from pytransform3d import transformations as pt
 
 from cell.celldesc import load_cell
-from cell.controller.chain import PointChain, Relations
+from cell.controller.chain import Need, PointChain, Relations
 from cell.controller.errors import MissingRelationError
 from cell.geometry import Pose
 from cell.pose_model import PoseModel
@@ -43,7 +43,7 @@ def test_a_calibration_outranks_the_task_file_which_outranks_the_cell(store: Sto
     assert relations.get("T_flange_c1").pose.isclose(CELL.robot.mounts["c1"].to_pose())
     assert "nominal" in relations.get("T_flange_c1").source
     assert relations.get("T_flange_c2").pose.isclose(file_offset)
-    assert relations.get("T_flange_c2").source == "task file line 7"
+    assert relations.get("T_flange_c2").source == "nominal: task file line 7"
     assert not file_offset.isclose(nominal)
     calibrated = Pose.from_translation([0.001, -0.1, 0.05])
     saved = store.save_calibration("T_flange_c2", calibrated)
@@ -135,3 +135,56 @@ def test_a_relative_motion_moves_P_in_its_own_frame() -> None:
     after = chain.reported(chain.moved(T_base_flange, motion))
     assert after.isclose(before @ motion, atol_m=1e-12, atol_rad=1e-12)
     assert_allclose(np.linalg.norm(after.position - before.position), 0.05, atol=1e-12)
+
+
+def test_every_relation_a_calibration_measures_is_recorded_calibrated_or_nominal(
+    store: Store,
+) -> None:
+    relations = Relations(CELL, References(), store)
+    with relations.quiet():  # a calibration's start is not a use
+        relations.chain("capto", "c2")
+    assert relations.nominal == []
+    relations.chain("capto", "c2")
+    assert [r.name for r in relations.nominal] == [
+        "T_c2_capto", "T_capto_reflector", "T_flange_reflector", "T_world_base"
+    ]  # fmt: skip
+    assert relations.nominal[0].source.startswith("nominal: T_flange_reflector⁻¹")
+    saved = store.save_calibration("T_c2_capto", Pose.identity())
+    fresh = Relations(CELL, References(), store)
+    fresh.reflector_capto("c2")
+    assert fresh.nominal == []
+    assert [s.id for s in fresh.used] == [saved.id]
+
+
+def test_a_bushing_calibration_holds_for_its_depth_and_mount_only(store: Store) -> None:
+    relations = Relations(CELL, References(), store)
+    need = Need("T_reflector_bushing", mount="c2", depth_m=3e-3)
+    assert relations.missing(need) == f"no calibration of it in {store.path}"
+    store.save_calibration(
+        "T_reflector_bushing", Pose.identity(), detail={"mount": "c2", "depth_m": 5e-3}
+    )
+    why = relations.missing(need)
+    assert why is not None
+    assert "holes of 5 mm, this one is 3 mm deep" in why
+    assert not relations.reflector_bushing("c2", 3e-3).calibrated
+    assert (
+        "nominal (calibration #1 does not apply" in relations.reflector_bushing("c2", 3e-3).source
+    )
+    assert relations.reflector_bushing("c2", 5e-3).calibrated
+    assert relations.missing(Need("T_reflector_bushing", mount="c2", depth_m=5e-3)) is None
+    assert relations.missing(Need("T_reflector_bushing", mount="c1", depth_m=5e-3)) is not None
+
+
+def test_the_frames_capto_relation_is_calibrated_else_cads_inverted(store: Store) -> None:
+    relations = Relations(CELL, References(), store)
+    cad = PoseModel.from_pose(Pose.from_translation([0.1, 0.0, 0.0]))
+    nominal = relations.capto_frame("frame-1", cad)
+    assert nominal is not None
+    assert nominal.pose.isclose(Pose.from_translation([-0.1, 0.0, 0.0]))
+    assert not nominal.calibrated
+    measured = Pose.from_translation([0.05, -0.08, -0.02])
+    store.save_calibration("T_capto_frame", measured, detail={"frame": "frame-1"})
+    calibrated = relations.capto_frame("frame-1", cad)
+    assert calibrated is not None
+    assert calibrated.calibrated
+    assert calibrated.pose.isclose(measured)

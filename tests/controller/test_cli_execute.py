@@ -72,16 +72,24 @@ def cell(
     )
 
 
-def only_report(runs: Path) -> Path:
-    (report,) = runs.glob("*/report.json")
+def only_report(runs: Path, task_file: str = "") -> Path:
+    (report,) = runs.glob(f"*{task_file}*/report.json")
     return report
 
 
 @pytest.fixture(scope="module")
-def hexapod_run(
-    tmp_path_factory: pytest.TempPathFactory,
-) -> tuple[Path, subprocess.CompletedProcess[str]]:
+def calibrated_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A user's folder where ``cell execute tasks/calibrate.xml --yes`` ran (the README's
+    first command)."""
     where = tmp_path_factory.mktemp("user")
+    result = cell("execute", str(ROOT / "tasks" / "calibrate.xml"), "--yes", cwd=where)
+    assert result.returncode == 0, result.stderr + result.stdout
+    return where
+
+
+@pytest.fixture(scope="module")
+def hexapod_run(calibrated_folder: Path) -> tuple[Path, subprocess.CompletedProcess[str]]:
+    where = calibrated_folder
     result = cell("execute", str(HEXAPOD), "--yes", "--report", "copy/report.json", cwd=where)
     return where, result
 
@@ -91,7 +99,7 @@ def test_the_hexapod_file_runs_to_completed_from_any_folder(
 ) -> None:
     where, result = hexapod_run
     assert result.returncode == 0, result.stderr + result.stdout
-    path = only_report(where / "runs")  # the runs folder is where the user is
+    path = only_report(where / "runs", "hexapod")  # the runs folder is where the user is
     report = read_report(path)
     assert report.status == "completed"
     assert report.simulation
@@ -106,6 +114,43 @@ def test_the_hexapod_file_runs_to_completed_from_any_folder(
     assert "adjust" in result.stdout
     assert "iteration" in result.stdout
     assert f"run {report.run_id}: completed" in result.stdout
+    verify = report.tasks[-1]
+    assert verify.type == "verify"
+    assert verify.residual is not None
+    assert verify.truth_verified is not None
+    assert "verify" in result.stdout
+    assert {c.name for c in report.calibrations} == {
+        "T_world_base", "T_flange_reflector", "T_capto_reflector", "T_c2_capto"
+    }  # fmt: skip
+    assert report.nominal_relations == []
+
+
+def test_a_run_on_nominal_relations_is_refused_unless_allowed(tmp_path: Path) -> None:
+    refused = cell("execute", str(HEXAPOD), "--yes", cwd=tmp_path)
+    assert refused.returncode == 2, refused.stderr + refused.stdout
+    assert (
+        f"{HEXAPOD}:23: probe 'probe-hexapod' would use T_capto_reflector nominal" in refused.stderr
+    )
+    assert "calibrate it first with <calibrate-adapter>" in refused.stderr
+    assert "would use T_c2_capto nominal" in refused.stderr
+    assert "<calibrate-chuck>" in refused.stderr
+    assert "--allow-nominal" in refused.stderr
+    assert not list((tmp_path / "runs").glob("*/report.json"))
+    allowed = cell("execute", str(HEXAPOD), "--yes", "--allow-nominal", cwd=tmp_path)
+    report = read_report(only_report(tmp_path / "runs"))
+    assert report.allow_nominal
+    names = {r.name for r in report.nominal_relations}
+    assert names >= {"T_world_base", "T_flange_reflector", "T_capto_reflector", "T_c2_capto"}
+    assert all(r.calibrated_by for r in report.nominal_relations)
+    assert "nominal T_c2_capto (calibrate it with calibrate-chuck)" in allowed.stdout
+    # The docking's push is in the uncalibrated T_c2_capto: the released module is off.
+    assert allowed.returncode == 1, allowed.stderr + allowed.stdout
+    assert report.status == "failed"
+    verify = report.tasks[-1]
+    assert verify.status == "failed"
+    assert "measured out of tolerance" in verify.error
+    assert "(tolerance 50 µm / 500 µrad)" in verify.error
+    assert "✗" in allowed.stdout
 
 
 def test_runs_show_reads_the_run_back(
@@ -175,7 +220,14 @@ def test_a_device_lost_mid_run_fails_it_stops_the_robot_and_resume_finishes(
 ) -> None:
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
-    failed = cell("execute", str(path), "--yes", cwd=tmp_path, CELL_TEST_FAULT="lose:tracker/t1:2")
+    failed = cell(
+        "execute",
+        str(path),
+        "--yes",
+        "--allow-nominal",
+        cwd=tmp_path,
+        CELL_TEST_FAULT="lose:tracker/t1:2",
+    )
     assert failed.returncode == 1, failed.stderr
     assert "robot/r1: stopped" in failed.stderr
     report = read_report(only_report(tmp_path / "runs"))
@@ -190,10 +242,14 @@ def test_a_device_lost_mid_run_fails_it_stops_the_robot_and_resume_finishes(
     # a changed file is refused, the same file resumes at the task that failed
     changed = tmp_path / "changed.xml"
     changed.write_text(MOVES.replace('x="4040"', 'x="4041"'))
-    refused = cell("execute", str(changed), "--yes", "--resume", report.run_id, cwd=tmp_path)
+    refused = cell(
+        "execute", str(changed), "--yes", "--allow-nominal", "--resume", report.run_id, cwd=tmp_path
+    )
     assert refused.returncode == 2
     assert "it changed; start a new run instead" in refused.stderr
-    resumed = cell("execute", str(path), "--yes", "--resume", report.run_id, cwd=tmp_path)
+    resumed = cell(
+        "execute", str(path), "--yes", "--allow-nominal", "--resume", report.run_id, cwd=tmp_path
+    )
     assert resumed.returncode == 0, resumed.stderr + resumed.stdout
     again = read_report(only_report(tmp_path / "runs"))
     assert again.run_id == report.run_id
@@ -207,7 +263,7 @@ def test_a_kill_9_leaves_a_consistent_journal_that_resumes(tmp_path: Path) -> No
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
     process = start_until(
-        [sys.executable, str(SIM_CLI), "execute", str(path), "--yes"],
+        [sys.executable, str(SIM_CLI), "execute", str(path), "--yes", "--allow-nominal"],
         cwd=tmp_path,
         env=env(),
         marker="iteration 0",
@@ -224,7 +280,9 @@ def test_a_kill_9_leaves_a_consistent_journal_that_resumes(tmp_path: Path) -> No
         assert all(s in ("completed", "running") for _, s in rows)
     shown = cell("runs", cwd=tmp_path, sim=False)
     assert "interrupted" in shown.stdout
-    resumed = cell("execute", str(path), "--yes", "--resume", run_id, cwd=tmp_path)
+    resumed = cell(
+        "execute", str(path), "--yes", "--allow-nominal", "--resume", run_id, cwd=tmp_path
+    )
     assert resumed.returncode == 0, resumed.stderr + resumed.stdout
     report = read_report(tmp_path / "runs" / run_id / "report.json")
     assert report.status == "completed"
@@ -234,7 +292,7 @@ def test_ctrl_c_stops_the_robot_and_aborts_the_run_cleanly(tmp_path: Path) -> No
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
     process = start_until(
-        [sys.executable, str(SIM_CLI), "execute", str(path), "--yes"],
+        [sys.executable, str(SIM_CLI), "execute", str(path), "--yes", "--allow-nominal"],
         cwd=tmp_path,
         env=env(),
         marker="to-b",
@@ -302,39 +360,27 @@ def test_a_plug_in_task_type_runs_through_its_entry_point(tmp_path: Path) -> Non
     assert data["tasks"][0]["status"] == "completed"
 
 
-def test_calibrate_then_drill_run_through_the_command_line(tmp_path: Path) -> None:
-    """The task types the hexapod file lacks, as a user runs them: the calibration is saved
-    and used by the drilling, which reports the true error of its hole; the robot goes
-    home before the drill is mounted, as a tool change needs."""
+def test_calibrate_then_drill_run_through_the_command_line(calibrated_folder: Path) -> None:
+    """After tasks/calibrate.xml, a hole of tasks/drill.xml, as a user runs it: the bushing's
+    and the frame's calibrations are used, the hole is drilled and verified with the ball."""
     drill = (ROOT / "tasks" / "drill.xml").read_text(encoding="utf-8")
     start, end = (
         drill.index('    <drill id="drill-h2"'),
         drill.index('    <message id="remove-drill">'),
     )
-    drill = drill[:start] + drill[end:]
-    drill = drill.replace(
-        "  <sequence>\n",
-        '  <sequence>\n    <message id="prepare"><text>Mount the reflector on c2.</text>\n'
-        '      <simulate action="mount-reflector" body="c2"/></message>\n'
-        '    <calibrate id="calibrate" around="calibration-centre" mount="c2" poses="6"/>\n'
-        '    <move id="home" to="home" speed="250"/>\n',
-    )
-    drill = drill.replace(
-        "  <references>\n",
-        '  <references>\n    <location id="calibration-centre">'
-        '<position x="4000" y="-100" z="-250"/>\n'
-        '      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>\n'
-        '    <location id="home"><position x="4100" y="0" z="100"/>'
-        '<quaternion q0="0" q1="0" q2="1" q3="0"/></location>\n',
-    )
-    path = tmp_path / "calibrate-and-drill.xml"
+    drill = (drill[:start] + drill[end:]).replace('holes="h1 h2 h3 h4"', 'holes="h1"')
+    path = calibrated_folder / "one-hole.xml"
     path.write_text(drill)
-    result = cell("execute", str(path), "--yes", cwd=tmp_path)
+    result = cell("execute", str(path), "--yes", cwd=calibrated_folder)
     assert result.returncode == 0, result.stderr + result.stdout
-    report = read_report(only_report(tmp_path / "runs"))
+    report = read_report(only_report(calibrated_folder / "runs", "one-hole"))
     kinds = {t.type: t for t in report.tasks}
-    assert kinds["calibrate"].saved == ["T_world_base", "T_flange_reflector"]
     assert kinds["drill"].status == "completed"
     assert kinds["drill"].truth_hole_position_error_m is not None
     assert kinds["drill"].residual.position_m <= A_P
-    assert {c.name for c in report.calibrations} >= {"T_world_base", "T_flange_reflector"}
+    assert kinds["verify"].verified[0].name == "h1"
+    names = {c.name for c in report.calibrations}
+    assert names >= {"T_reflector_bushing", "T_capto_frame", "T_capto_reflector"}
+    bushing = next(c for c in report.calibrations if c.name == "T_reflector_bushing")
+    assert bushing.valid_for == {"mount": "c2", "depth_m": 0.003}
+    assert bushing.uncertainty_k2 is not None

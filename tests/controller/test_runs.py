@@ -31,16 +31,25 @@ from cell.protocol import (
 from cell.report import read_report
 from cell.tasks import TaskRegistry, TaskType, UnlockTask
 from cell.tasks.sequence import TaskSequence
-from tests.controller.harness import TASKS, Cell
+from tests.controller.harness import TASKS, Cell, calibrated_copy, without_verify
 
 HEXAPOD = TASKS / "hexapod.xml"
 A_P, A_R = 5e-5, 5e-4
 
 
+def hexapod_core(tmp_path: Path) -> Path:
+    """tasks/hexapod.xml up to the undock, without its verification."""
+    path = tmp_path / "hexapod-core.xml"
+    path.write_text(without_verify(HEXAPOD), encoding="utf-8")
+    return path
+
+
 @pytest.fixture(scope="module")
-def hexapod(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Cell, RunResult]]:
-    cell = Cell(tmp_path_factory.mktemp("hexapod") / "runs")
-    result = cell.run(cell.load(HEXAPOD))
+def hexapod(
+    tmp_path_factory: pytest.TempPathFactory, calibrated_store: Path
+) -> Iterator[tuple[Cell, RunResult]]:
+    cell = Cell(calibrated_copy(calibrated_store, tmp_path_factory.mktemp("hexapod") / "runs"))
+    result = cell.run(cell.load(HEXAPOD), allow_nominal=False)
     yield cell, result
     cell.close()
 
@@ -50,7 +59,8 @@ def test_the_hexapod_sequence_completes_within_tolerance(hexapod: tuple[Cell, Ru
     report = result.report
     assert report.status == "completed", report.error
     assert [t.type for t in report.tasks] == [
-        "message", "probe", "message", "dock", "unlock", "adjust", "lock", "undock"
+        "message", "probe", "message", "dock", "unlock", "adjust", "lock", "undock",
+        "message", "verify",
     ]  # fmt: skip
     assert all(t.status == "completed" for t in report.tasks)
     for task in report.tasks:
@@ -61,7 +71,17 @@ def test_the_hexapod_sequence_completes_within_tolerance(hexapod: tuple[Cell, Ru
             assert task.residual.rotation_rad <= A_R
             assert task.truth_residual is not None
     assert report.tasks[1].saved == ["hexapod-1.as-found"]
-    assert report.tasks[3].saved == ["T_c2_capto"]
+    assert report.tasks[3].saved == ["T_c2_capto.docking"]  # a check: the calibration stays
+    verify = report.tasks[9]
+    assert verify.residual is not None
+    assert verify.residual.position_m <= A_P
+    assert verify.tolerance is not None
+    assert verify.truth_verified is not None
+    assert [c.name for c in report.calibrations] == [
+        "T_world_base", "T_flange_reflector", "T_capto_reflector", "T_c2_capto"
+    ]  # fmt: skip
+    assert report.nominal_relations == []
+    assert all(c.uncertainty_k2 is not None for c in report.calibrations[2:])
     assert read_report(result.report_path) == report
 
 
@@ -93,7 +113,7 @@ def test_the_journal_holds_every_iteration_as_the_events_show_it(
         report = result.report.tasks[task_index]
         assert report.iterations == len(rows) - 1
     tasks = cell.store.tasks(run_id)
-    assert [t.status for t in tasks] == ["completed"] * 8
+    assert [t.status for t in tasks] == ["completed"] * 10
     assert cell.store.run(run_id).status == "completed"
 
 
@@ -106,17 +126,17 @@ def test_the_events_tell_the_whole_run_in_order(hexapod: tuple[Cell, RunResult])
     assert events[-1].status == "completed"
     started = [e.task_index for e in events if isinstance(e, TaskStarted)]
     finished = [e.task_index for e in events if isinstance(e, TaskFinished)]
-    assert started == finished == list(range(8))
+    assert started == finished == list(range(10))
     start = events[0]
     assert [t.kind for t in start.tasks][5] == "adjust"
     assert start.tasks[5].subject == "hexapod-1"
-    assert start.tasks[5].sourceline == 29
-    assert start.calibration == "nominal"
+    assert start.tasks[5].sourceline == 32
+    assert start.calibration.startswith("T_world_base #")
     assert start.simulated
     saved = [e for e in events if isinstance(e, PoseSaved)]
     assert [(e.kind, e.name, e.subject) for e in saved] == [
         ("location", "hexapod-1.as-found", "hexapod-1"),
-        ("calibration", "T_c2_capto", "hexapod-1"),
+        ("calibration", "T_c2_capto.docking", "hexapod-1"),
     ]
     assert events[-1].report == str(result.report_path)
     for event in events:  # every event survives the wire
@@ -184,7 +204,8 @@ def test_a_device_lost_mid_adjust_fails_the_run_and_stops_the_robot(tmp_path: Pa
     cell = Cell(tmp_path / "runs")
     _lose_on(cell, "tracker/t1", task_index=5)
     stops_before = cell.clients.robot.stops
-    result = cell.run(cell.load(HEXAPOD))
+    core = hexapod_core(tmp_path)
+    result = cell.run(cell.load(core))
     report = result.report
     assert report.status == "failed"
     adjust = report.tasks[5]
@@ -202,7 +223,7 @@ def test_a_device_lost_mid_adjust_fails_the_run_and_stops_the_robot(tmp_path: Pa
     # The run resumes at the adjust once the tracker is back.
     cell.clients.faults.lost.clear()
     cell.recorder.hooks.clear()
-    resumed = cell.run(cell.load(HEXAPOD), resume=run_id)
+    resumed = cell.run(cell.load(core), resume=run_id)
     assert resumed.report.status == "completed", resumed.report.error
     assert resumed.report.run_id == run_id
     assert [t.status for t in resumed.report.tasks] == ["completed"] * 8
@@ -214,7 +235,7 @@ def test_a_device_lost_mid_adjust_fails_the_run_and_stops_the_robot(tmp_path: Pa
 
 def test_the_operator_abort_stops_the_robot_and_ends_the_run_aborted(tmp_path: Path) -> None:
     cell = Cell(tmp_path / "runs")
-    executor = cell.executor(cell.load(HEXAPOD))
+    executor = cell.executor(cell.load(hexapod_core(tmp_path)))
 
     def hook(event: Message) -> None:
         if isinstance(event, CompensationIteration) and event.task_index == 3:
@@ -240,7 +261,7 @@ def test_the_e_stop_aborts_the_run(tmp_path: Path) -> None:
             cell.clients.press_estop("light curtain")
 
     cell.recorder.hooks.append(hook)
-    result = cell.run(cell.load(HEXAPOD))
+    result = cell.run(cell.load(hexapod_core(tmp_path)))
     assert result.report.status == "aborted"
     assert "light curtain" in result.report.tasks[3].error
 
@@ -256,7 +277,7 @@ def test_a_broken_beam_mid_adjust_pauses_the_loop_and_converges(tmp_path: Path) 
                 cell.clients.world.tracker.break_beam(1.0)
 
     cell.recorder.hooks.append(hook)
-    result = cell.run(cell.load(HEXAPOD))
+    result = cell.run(cell.load(hexapod_core(tmp_path)))
     assert result.report.status == "completed", result.report.error
     adjust = result.report.tasks[5]
     assert adjust.residual.position_m <= A_P
@@ -287,14 +308,20 @@ def test_a_task_that_cannot_run_on_this_cell_is_refused_before_anything_moves(
     assert cell.store.runs() == []
 
 
-def test_the_drill_presses_feeds_and_watches_the_bushing(tmp_path: Path) -> None:
-    cell = Cell(tmp_path / "runs")
+def test_the_drill_presses_feeds_and_watches_the_bushing(
+    tmp_path: Path, calibrated_store: Path
+) -> None:
+    cell = Cell(calibrated_copy(calibrated_store, tmp_path / "runs"))
     text = (TASKS / "drill.xml").read_text(encoding="utf-8")
     start = text.index('    <drill id="drill-h2"')
     end = text.index('    <message id="remove-drill">')
-    one_hole = text[:start] + text[end:]
-    result = cell.run(cell.load(one_hole, tmp_path / "one-hole.xml"))
+    one_hole = (text[:start] + text[end:]).replace('holes="h1 h2 h3 h4"', 'holes="h1"')
+    result = cell.run(cell.load(one_hole, tmp_path / "one-hole.xml"), allow_nominal=False)
     assert result.report.status == "completed", result.report.error
+    verify = result.report.tasks[-1]
+    assert [item.name for item in verify.verified] == ["h1"]
+    assert verify.verified[0].measured.position_m <= 1e-4
+    assert verify.verified[0].truth is not None
     drill = result.report.tasks[3]
     assert drill.type == "drill"
     assert drill.residual.position_m <= A_P
@@ -316,8 +343,8 @@ def test_the_drill_presses_feeds_and_watches_the_bushing(tmp_path: Path) -> None
 
 def test_a_calibration_is_saved_and_used_by_the_next_run(tmp_path: Path) -> None:
     cell = Cell(tmp_path / "runs")
-    text = (TASKS / "calibrate.xml").read_text(encoding="utf-8").replace('poses="24"', 'poses="8"')
-    result = cell.run(cell.load(text, tmp_path / "calibrate.xml"))
+    text = (TASKS / "calibrate.xml").read_text(encoding="utf-8").replace('poses="20"', 'poses="8"')
+    result = cell.run(cell.load(text, tmp_path / "calibrate.xml"), allow_nominal=False)
     assert result.report.status == "completed", result.report.error
     calibrate = result.report.tasks[1]
     assert calibrate.saved == ["T_world_base", "T_flange_reflector"]
@@ -331,7 +358,7 @@ def test_a_calibration_is_saved_and_used_by_the_next_run(tmp_path: Path) -> None
     nominal = cell.description.robot.base.to_pose()
     # closer to the truth than the nominal floor layout
     assert pose_error(saved.pose, truth).position_m < pose_error(nominal, truth).position_m
-    again = cell.run(cell.load(HEXAPOD))
+    again = cell.run(cell.load(hexapod_core(tmp_path)), allow_nominal=False)
     assert again.report.status == "completed", again.report.error
     assert "T_world_base" in [c.name for c in again.report.calibrations]
     assert "T_world_base #" in cell.recorder.of(RunStarted)[-1].calibration

@@ -54,7 +54,7 @@ def test_capto_sites_lie_one_ball_radius_off_its_face_and_flats() -> None:
         p = local(C, place(world, SmrSite("hexapod-1", f"flat{j}", 0.01, 0.012)))
         normal, along = GEOMETRY.flat_axes(j)
         # the flat is the plane n·x = w: the centre is r outside it
-        assert normal @ p - GEOMETRY.capto_flat_distance_m == pytest.approx(R, abs=1e-12)
+        assert normal @ p - GEOMETRY.capto.flat_distance_m == pytest.approx(R, abs=1e-12)
         assert along @ p == pytest.approx(0.01, abs=1e-12)
         assert p[2] == pytest.approx(0.012, abs=1e-12)
     normals = [GEOMETRY.flat_axes(j)[0] for j in range(3)]

@@ -7,6 +7,12 @@ from typing import Any
 from cell.controller.handlers.adjust import AdjustHandler
 from cell.controller.handlers.base import ControllerHandler
 from cell.controller.handlers.calibrate import CalibrateHandler
+from cell.controller.handlers.calibrations import (
+    CalibrateAdapterHandler,
+    CalibrateBushingHandler,
+    CalibrateChuckHandler,
+    CalibrateFrameHandler,
+)
 from cell.controller.handlers.dock import DockHandler
 from cell.controller.handlers.drill import DrillHandler
 from cell.controller.handlers.lock import LockHandler, UnlockHandler
@@ -14,8 +20,13 @@ from cell.controller.handlers.message import ControllerMessageHandler
 from cell.controller.handlers.move import MoveHandler
 from cell.controller.handlers.probe import ProbeHandler
 from cell.controller.handlers.undock import UndockHandler
+from cell.controller.handlers.verify import VerifyHandler
 from cell.tasks import (
     AdjustTask,
+    CalibrateAdapterTask,
+    CalibrateBushingTask,
+    CalibrateChuckTask,
+    CalibrateFrameTask,
     CalibrateTask,
     DockTask,
     DrillTask,
@@ -28,6 +39,7 @@ from cell.tasks import (
     TaskRegistry,
     UndockTask,
     UnlockTask,
+    VerifyTask,
 )
 
 CORE_HANDLERS: dict[type[TaskModel], type[TaskHandler[Any]]] = {
@@ -41,6 +53,11 @@ CORE_HANDLERS: dict[type[TaskModel], type[TaskHandler[Any]]] = {
     LockTask: LockHandler,
     UndockTask: UndockHandler,
     DrillTask: DrillHandler,
+    CalibrateAdapterTask: CalibrateAdapterHandler,
+    CalibrateFrameTask: CalibrateFrameHandler,
+    CalibrateBushingTask: CalibrateBushingHandler,
+    CalibrateChuckTask: CalibrateChuckHandler,
+    VerifyTask: VerifyHandler,
 }
 
 

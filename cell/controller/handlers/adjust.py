@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
-from cell.controller.context import truth_body
+from cell.controller.chain import Need
+from cell.controller.context import PlantState, truth_body
 from cell.controller.errors import ControllerError
-from cell.controller.handlers.base import ControllerHandler
+from cell.controller.handlers.base import ControllerHandler, robot_needs
 from cell.controller.handlers.compensated import compensated
 from cell.tasks.core import AdjustTask
 
@@ -18,6 +19,9 @@ class AdjustHandler(ControllerHandler[AdjustTask]):
 
     def prepare(self) -> None:
         self.ctx.relations.world_base()
+
+    def needs(self, plant: PlantState) -> list[Need]:
+        return robot_needs(plant, self.task.point)
 
     def steps(self) -> Iterator[None]:
         task, ctx = self.task, self.ctx

@@ -8,7 +8,8 @@ from collections.abc import Iterator
 from typing import TypeVar, cast
 
 from cell.clients import DeviceError, EStopActive
-from cell.controller.context import ControllerContext
+from cell.controller.chain import REFLECTOR_MOUNTS, Need
+from cell.controller.context import ControllerContext, PlantState
 from cell.controller.errors import AbortError, ControllerError
 from cell.report import Residual
 from cell.tasks.handler import TaskContext, TaskHandler, TaskStatus
@@ -45,6 +46,15 @@ class ControllerHandler(TaskHandler[T]):
 
     def prepare(self) -> None:
         """Check before the run that what the task needs exists; raise with the reason."""
+
+    def needs(self, plant: PlantState) -> list[Need]:
+        """The calibrated relations the task's result rests on, with the plant as the tasks
+        before it leave it; the run is refused before it starts if one is nominal."""
+        return []
+
+    def calibrates(self, plant: PlantState) -> list[Need]:
+        """The relations this task calibrates, for the tasks after it."""
+        return []
 
     @abstractmethod
     def steps(self) -> Iterator[None]:
@@ -113,3 +123,20 @@ class ControllerHandler(TaskHandler[T]):
 
 def residual_of(position_m: float, rotation_rad: float) -> Residual:
     return Residual(position_m=position_m, rotation_rad=rotation_rad)
+
+
+def mount_of(plant: PlantState) -> str:
+    """The robot mount the reflector is on (c2 when it is elsewhere: the task then fails)."""
+    return plant.reflector_on if plant.reflector_on in REFLECTOR_MOUNTS else "c2"
+
+
+def robot_needs(plant: PlantState, point: str | None = None) -> list[Need]:
+    """What a motion measured through the reflector on the robot rests on: T_world_base,
+    T_flange_reflector and, for a clamped capto, the chuck's relation (eq. 6.19)."""
+    mount = mount_of(plant)
+    needs = [Need("T_world_base"), Need("T_flange_reflector", mount=mount)]
+    if point == "capto":
+        needs.append(Need(f"T_{mount}_capto"))
+    elif point == "bushing":
+        needs.append(Need("T_reflector_bushing", mount=mount))
+    return needs

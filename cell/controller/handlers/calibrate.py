@@ -15,6 +15,8 @@ from collections.abc import Iterator
 
 from cell.calibration import CalibrationError, co_optimise
 from cell.controller.calibration_poses import CalibrationPoseError, calibration_poses
+from cell.controller.chain import Need
+from cell.controller.context import PlantState
 from cell.controller.errors import ControllerError
 from cell.controller.handlers.base import ControllerHandler, residual_of
 from cell.controller.measure import measure_reflector
@@ -38,6 +40,9 @@ class CalibrateHandler(ControllerHandler[CalibrateTask]):
         relations.world_base()
         relations.flange_reflector(self.task.mount)
 
+    def calibrates(self, plant: PlantState) -> list[Need]:
+        return [Need("T_world_base"), Need("T_flange_reflector", mount=self.task.mount)]
+
     def steps(self) -> Iterator[None]:
         task, ctx = self.task, self.ctx
         if ctx.plant.reflector_on != task.mount:
@@ -52,9 +57,10 @@ class CalibrateHandler(ControllerHandler[CalibrateTask]):
             assert task.around is not None  # the task checks made sure
             centre, _ = ctx.location(task.around)
         relations = ctx.relations
-        world_base = relations.world_base()
-        flange_reflector = relations.flange_reflector(task.mount)
-        flange_mount = relations.get(f"T_flange_{task.mount}")
+        with relations.quiet():  # the start of the co-optimisation (thesis 6.1.1: x0)
+            world_base = relations.world_base()
+            flange_reflector = relations.flange_reflector(task.mount)
+            flange_mount = relations.get(f"T_flange_{task.mount}")
         arm = irb4400()
         try:
             poses = calibration_poses(

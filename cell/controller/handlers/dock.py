@@ -1,19 +1,58 @@
 """``dock``: stand-off, compensated alignment, straight in along the capto axis, clamp, and the
-chuck's relation measured by eq. 6.19 (fig. 8.6b-c)."""
+chuck's relation measured by eq. 6.19 as a check (fig. 8.6b-c)."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterator
+from typing import Any
 
-from cell.controller.chain import reflector_capto_name
-from cell.controller.context import truth_body
-from cell.controller.handlers.base import ControllerHandler
+from cell.controller.chain import Need, PointChain, reflector_capto_name
+from cell.controller.context import PlantState, truth_body
+from cell.controller.handlers.base import ControllerHandler, robot_needs
 from cell.controller.handlers.compensated import compensated
 from cell.controller.measure import measure_reflector
 from cell.controller.motion import move_point_by
 from cell.geometry import Pose, pose_error
+from cell.tasks.calibrations import CalibrateChuckTask
 from cell.tasks.core import DockTask
+
+
+def dock_and_clamp(
+    handler: ControllerHandler[Any],
+    task: DockTask | CalibrateChuckTask,
+    T_world_capto: Pose,
+    chain: PointChain,
+    *,
+    soft: bool,
+) -> Iterator[None]:
+    """Open the chuck, align its capto at the stand-off with the loop, go straight in along
+    the axis, and clamp (under soft servo if ``soft``; the caller turns it off): the PLC's
+    sensors must confirm the module docked and the chuck clamped."""
+    ctx = handler.ctx
+    plc, settings = ctx.clients.plc, ctx.settings
+    standoff = T_world_capto @ Pose.from_translation([0.0, 0.0, task.standoff_m])
+    plc.release_chuck()
+    ctx.sleep(settings.chuck_open_s)
+    yield
+    back = Pose.from_translation([0.0, 0.0, settings.approach_clearance_m])
+    yield from compensated(
+        handler, standoff, chain, speed_mps=task.speed_mps, truth=truth_body("capto"), via=back
+    )
+    move_point_by(
+        ctx,
+        chain,
+        Pose.from_translation([0.0, 0.0, -task.standoff_m]),
+        speed_mps=task.approach_speed_mps,
+    )
+    yield
+    if soft:
+        ctx.clients.robot.soft_servo(True)
+    plc.clamp_chuck()
+    plc.wait_input(f"docked.{task.module}", True, timeout_s=settings.plant_timeout_s)
+    plc.wait_input("chuck_clamped", True, timeout_s=settings.plant_timeout_s)
+    ctx.plant.docked = task.module
+    yield
 
 
 class DockHandler(ControllerHandler[DockTask]):
@@ -26,73 +65,71 @@ class DockHandler(ControllerHandler[DockTask]):
     3. A straight MoveL along the axis brings it onto the module's capto (a relative
        motion, which the robot makes accurately); the chuck clamps, and the PLC's sensors
        must confirm the module docked and the chuck clamped.
-    4. Eq. 6.19: with the reflector on c2 measured now and the module's capto as probed,
-       T_c2_capto = T_world_c2⁻¹ · T_world_capto, saved with its spread and its difference
-       from the chain it replaces. Every later task that controls the clamped capto (an
-       adjust, the drill's bushing) uses it.
+    4. Eq. 6.19 with the reflector on c2 measured now and the module's capto as probed:
+       T_c2_capto = T_world_c2⁻¹ · T_world_capto. The chuck clamps a locked module, so a
+       misaligned docking pushes the module, and this figure carries the push; it is only
+       a check. With ``calibrate-chuck``'s T_c2_capto in the store (measured with the module
+       unmoved, thesis 6.4) the dock aligns with it, keeps it, and saves its own figure as
+       ``T_c2_capto.docking`` beside it. Without one (``--allow-nominal``), the later tasks
+       of this run use the figure, reported as nominal.
     """
 
     def prepare(self) -> None:
         self.ctx.relations.world_base()
 
+    def needs(self, plant: PlantState) -> list[Need]:
+        return robot_needs(plant, "capto")
+
     def steps(self) -> Iterator[None]:
         task, ctx = self.task, self.ctx
-        plc, settings = ctx.clients.plc, ctx.settings
         T_world_capto, where = ctx.location(task.at)
         chain = ctx.chain("capto", task.label)
-        standoff = T_world_capto @ Pose.from_translation([0.0, 0.0, task.standoff_m])
-        plc.release_chuck()
-        ctx.sleep(settings.chuck_open_s)
-        yield
-        back = Pose.from_translation([0.0, 0.0, settings.approach_clearance_m])
-        yield from compensated(
-            self, standoff, chain, speed_mps=task.speed_mps, truth=truth_body("capto"), via=back
-        )
-        move_point_by(
-            ctx,
-            chain,
-            Pose.from_translation([0.0, 0.0, -task.standoff_m]),
-            speed_mps=task.approach_speed_mps,
-        )
-        yield
-        robot, soft = ctx.clients.robot, settings.soft_servo_docking
-        if soft:
-            robot.soft_servo(True)
+        soft = ctx.settings.soft_servo_docking
         try:
-            plc.clamp_chuck()
-            plc.wait_input(f"docked.{task.module}", True, timeout_s=settings.plant_timeout_s)
-            plc.wait_input("chuck_clamped", True, timeout_s=settings.plant_timeout_s)
-            ctx.plant.docked = task.module
-            yield
+            yield from dock_and_clamp(self, task, T_world_capto, chain, soft=soft)
             measurement = measure_reflector(
                 ctx, self.index, settle_s=task.settle_s, window_s=task.window_s
             )
         finally:
             if soft:
-                robot.soft_servo(False)
+                ctx.clients.robot.soft_servo(False)
         T_c2_capto = measurement.T_world_reflector.inv() @ T_world_capto  # thesis eq. 6.19
-        replaced = pose_error(chain.T_reflector_P, T_c2_capto)
+        difference = pose_error(chain.T_reflector_P, T_c2_capto)
         probe = ctx.store.latest_location(task.at)
         probe_p = probe.residual_position_m if probe and probe.residual_position_m else 0.0
         probe_r = probe.residual_rotation_rad if probe and probe.residual_rotation_rad else 0.0
         name = reflector_capto_name(chain.mount)
+        calibrated = ctx.store.latest_calibration(name)
+        check = f"{name}.docking"
         saved = ctx.store.save_calibration(
-            name,
+            check,
             T_c2_capto,
             residual_position_m=math.hypot(measurement.std_position_m, probe_p),
             residual_rotation_rad=math.hypot(measurement.std_rotation_rad, probe_r),
             run_id=ctx.run_id,
             task_index=self.index,
             detail={
-                "method": "thesis eq. 6.19",
+                "method": "thesis eq. 6.19 at a docking, against the probe (a check, not used)",
                 "module": task.module,
                 "mount": chain.mount,
                 "capto": f"{task.at} ({where})",
                 "n": measurement.n,
-                "replaced": chain.sources.get(name, ""),
-                "change_position_m": replaced.position_m,
-                "change_rotation_rad": replaced.rotation_rad,
+                "against": chain.sources.get(name, ""),
+                "difference_position_m": difference.position_m,
+                "difference_rotation_rad": difference.rotation_rad,
             },
         )
         ctx.saved(self.index, saved, subject=task.module)
-        self.saved.append(name)
+        self.saved.append(check)
+        against = "the calibration" if calibrated is not None else "the nominal chain"
+        self.feedback_message = (
+            f"eq. 6.19 at docking {difference.position_m * 1e6:.0f} µm / "
+            f"{difference.rotation_rad * 1e6:.0f} µrad from {against}"
+        )
+        if calibrated is None:
+            ctx.relations.measure_for_run(
+                name,
+                T_c2_capto,
+                f"measured by eq. 6.19 at {task.label} of this run against the probe "
+                f"{task.at} (not calibrated: the docking's push is in it)",
+            )

@@ -9,9 +9,10 @@ from collections.abc import Iterator
 import numpy as np
 
 from cell.clients import DeviceError
-from cell.controller.chain import PointChain
+from cell.controller.chain import Need, PointChain
+from cell.controller.context import PlantState
 from cell.controller.errors import ControllerError, MeasurementError, PlantError
-from cell.controller.handlers.base import ControllerHandler
+from cell.controller.handlers.base import ControllerHandler, mount_of, robot_needs
 from cell.controller.handlers.compensated import compensated
 from cell.controller.measure import measure_reflector
 from cell.controller.motion import move_point_by
@@ -43,7 +44,10 @@ class DrillHandler(ControllerHandler[DrillTask]):
     """Drills one hole of a drill frame.
 
     The target is T_world_hole = T_world_frame · T_frame_hole, with the frame relocated by
-    a probe of its capto when ``located-by`` is given (eq. 6.14). The loop brings the
+    a probe of its capto when ``located-by`` is given: T_world_frame = T_world_capto ·
+    T_capto_frame, the drill frame's calibration (eq. 6.14, ``calibrate-frame``), or CAD's
+    ``<capto>``. The bushing is T_reflector_bushing calibrated for the hole's depth (eq.
+    6.9, ``calibrate-bushing``: thesis 6.2, the sleeve is set for the depth). The loop brings the
     bushing to the stand-off on the hole's axis, arriving along that axis from
     ``approach_clearance_m`` further back. With pre-pressure, straight MoveLs along
     the axis then search the plate: quickly to `SEARCH_M` before its nominal surface, then
@@ -71,6 +75,21 @@ class DrillHandler(ControllerHandler[DrillTask]):
         if relations.find("T_reflector_bushing") is None:
             relations.get("T_capto_bushing")
 
+    def _hole(self):  # type: ignore[no-untyped-def]
+        frame = self.ctx.sequence.references.drill_frame(self.task.frame)
+        assert frame is not None
+        hole = frame.hole(self.task.hole)
+        assert hole is not None
+        return frame, hole
+
+    def needs(self, plant: PlantState) -> list[Need]:
+        _, hole = self._hole()
+        needs = robot_needs(plant)
+        needs.append(Need("T_reflector_bushing", mount=mount_of(plant), depth_m=hole.depth_m))
+        if self.task.located_by is not None:
+            needs.append(Need("T_capto_frame", frame=self.task.frame))
+        return needs
+
     def hole_pose(self) -> Pose:
         task, ctx = self.task, self.ctx
         frame = ctx.sequence.references.drill_frame(task.frame)
@@ -79,9 +98,16 @@ class DrillHandler(ControllerHandler[DrillTask]):
         assert hole is not None
         T_world_frame = None
         if task.located_by is not None:
-            assert frame.capto is not None  # the task checks made sure
             T_world_capto, _ = ctx.location(task.located_by)
-            T_world_frame = T_world_capto @ frame.capto.to_pose().inv()  # thesis eq. 6.14
+            capto_frame = ctx.relations.capto_frame(task.frame, frame.capto)
+            if capto_frame is None:
+                raise ControllerError(
+                    f"{task.label} locates frame {task.frame!r} by {task.located_by!r}, but "
+                    "T_capto_frame is unknown: calibrate it (calibrate-frame) or give CAD's "
+                    "<capto> in the <drill-frame>",
+                    code="missing_relation",
+                )
+            T_world_frame = T_world_capto @ capto_frame.pose  # thesis eq. 6.14
         return frame.T_world_hole(hole, T_world_frame)
 
     def steps(self) -> Iterator[None]:
@@ -94,7 +120,10 @@ class DrillHandler(ControllerHandler[DrillTask]):
                 code="tool",
             )
         T_world_hole = self.hole_pose()
-        chain = ctx.chain("bushing", task.label)
+        _, hole = self._hole()
+        chain = ctx.relations.chain(
+            "bushing", ctx.reflector_mount(task.label), depth_m=hole.depth_m
+        )
         standoff = T_world_hole @ Pose.from_translation([0.0, 0.0, -task.standoff_m])
         back = Pose.from_translation([0.0, 0.0, -settings.approach_clearance_m])
         yield from compensated(

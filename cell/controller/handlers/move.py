@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
-from cell.controller.chain import REFLECTOR_MOUNTS
-from cell.controller.context import truth_body
-from cell.controller.handlers.base import ControllerHandler
+from cell.controller.chain import REFLECTOR_MOUNTS, Need
+from cell.controller.context import PlantState, truth_body
+from cell.controller.handlers.base import ControllerHandler, robot_needs
 from cell.controller.handlers.compensated import compensated
 from cell.controller.motion import move_point
 from cell.tasks.core import MoveTask
@@ -18,6 +18,11 @@ class MoveHandler(ControllerHandler[MoveTask]):
 
     def prepare(self) -> None:
         self.ctx.relations.world_base()
+
+    def needs(self, plant: PlantState) -> list[Need]:
+        if self.task.compensated:
+            return robot_needs(plant, self.task.point)
+        return [Need("T_world_base")]
 
     def steps(self) -> Iterator[None]:
         task, ctx = self.task, self.ctx

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
-from cell.controller.context import truth_body
+from cell.controller.chain import Need
+from cell.controller.context import PlantState, truth_body
 from cell.controller.errors import ControllerError
 from cell.controller.handlers.base import ControllerHandler
 from cell.controller.measure import measure_reflector
@@ -21,6 +22,9 @@ class ProbeHandler(ControllerHandler[ProbeTask]):
 
     def prepare(self) -> None:
         self.ctx.relations.get("T_capto_reflector")
+
+    def needs(self, plant: PlantState) -> list[Need]:
+        return [Need("T_capto_reflector")]
 
     def steps(self) -> Iterator[None]:
         task, ctx = self.task, self.ctx
