@@ -15,12 +15,13 @@ are given here as counts and the controller spreads them over the nominal surfac
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, ClassVar, Literal
+from typing import ClassVar, Literal
 
 from pydantic import Field, model_validator
 
 from cell.geometry import Pose
 from cell.pose_model import PoseModel
+from cell.tasks.checks import SequenceState
 from cell.tasks.fields import (
     Duration,
     FixtureId,
@@ -31,9 +32,6 @@ from cell.tasks.fields import (
     Speed,
 )
 from cell.tasks.model import CompensatedTask, TaskModel
-
-if TYPE_CHECKING:
-    from cell.tasks.checks import SequenceState
 
 __all__ = [
     "CALIBRATION_TASKS",

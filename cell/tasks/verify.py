@@ -18,16 +18,12 @@ figure and the tolerance. In simulation the report adds the truth of the same fi
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from pydantic import Field, field_validator, model_validator
 
 from cell.tasks.calibrations import _Probing
-from cell.tasks.core import ROBOT_MOUNTS
+from cell.tasks.checks import ModuleCondition, SequenceState
 from cell.tasks.fields import Angle, FrameId, Length, LocationName, ModuleId
-
-if TYPE_CHECKING:
-    from cell.tasks.checks import SequenceState
+from cell.tasks.plant import ROBOT_MOUNTS
 
 __all__ = ["VerifyTask"]
 
@@ -69,8 +65,6 @@ class VerifyTask(_Probing):
         return self
 
     def check(self, state: SequenceState) -> None:
-        from cell.tasks.checks import ModuleCondition  # checks imports the task types
-
         if self.module is not None:
             assert self.against is not None
             state.target_pose(self, self.against, None, "against")
