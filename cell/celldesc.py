@@ -123,6 +123,15 @@ class SimErrors(_Strict):
     frame: Spread = Spread(position_m=0.2e-3, rotation_rad=0.9e-3)  # plate in its frame
     bushing: Spread = Spread(position_m=0.3e-3, rotation_rad=1.7e-3)  # sleeve screwed by hand
     capto_repeatability: Spread = Spread(position_m=2e-6, rotation_rad=10e-6)  # per clamping
+    tracker_bias: float = Field(
+        1.0,
+        ge=0.0,
+        description="scale of the tracker's session bias (direction field, distance-meter "
+        "offset, orientation bias): 1 the specification, 0 none (an experiment)",
+    )
+    tracker_noise: float = Field(
+        1.0, ge=0.0, description="scale of the tracker's vibration, white and dynamic noise"
+    )
 
 
 class SimTruth(_Strict):

@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!-- Calibrate the cell (thesis ch. 6), in the order each relation needs the ones before it:
-     1. co-optimise T_world_base and T_flange_c2 (6.1.1) from 20 poses of the reflector on c2;
+     1. co-optimise T_world_base and T_flange_c2 (6.1.1) from 10 poses of the reflector on c2;
      2. the reflector's Capto adapter T_capto_reflector, on the drill frame's Capto;
      3. the drill frame T_capto_frame (6.3), through the adapter;
      4. the chuck T_c2_capto (6.4, eq. 6.19), with the reflector in the chuck;
@@ -32,9 +32,9 @@
       <text>Mount the 6DOF reflector on the robot's c2 mount and clear the work zone.</text>
       <simulate action="mount-reflector" body="c2"/>
     </message>
-    <calibrate id="calibrate" around="calibration-centre" mount="c2" poses="20"
+    <calibrate id="calibrate" around="calibration-centre" mount="c2" poses="10"
                spread="250" tilt="17"/>
-    <calibrate-adapter id="adapter" target="frame-1"/>
+    <calibrate-adapter id="adapter" target="frame-1" flat-points="6"/>
     <calibrate-frame id="frame" frame="frame-1"/>
     <message id="reflector-to-robot">
       <text>Move the 6DOF reflector from the drill frame's capto to the robot's c2 mount.</text>

@@ -1,309 +1,177 @@
-"""``cell bench adjust``: the hexapod adjustment over many seeded simulated cells (thesis 8.2).
+"""``cell bench adjust``: calibrate, then reconfigure hexapod-1, judged by the released module.
 
-Each run is a new simulated cell (a new seed: new true robot, base, mounts, module, tracker
-noise) and a fresh store, so no calibration carries over; the controller runs
-``tasks/hexapod.xml`` (probe, dock, unlock, adjust, lock, undock) as ``cell execute`` does,
-and the adjust is measured:
+Per seed, ``tasks/calibrate.xml`` then ``tasks/hexapod.xml`` on one new simulated cell
+(`cell.bench.seeded`): probe, dock, unlock, adjust (thesis 8.2: ±50 µm / ±0.0005 rad within
+10 s), lock, undock, and the verification of the released module through its own Capto.
+The table holds p50 / p95 / max over the seeds of
 
-- corrections commanded after the approach (the thesis: a few, within 10 s);
-- the adjust's wall time, approach included;
-- the last measured ε_p and ε_r (the loop's own view, within a_p and a_r when it converged);
-- the true ε_p and ε_r of the module's capto (simulation ground truth, which the controller
-  never sees);
-- the true ε_p and ε_r of the point the loop steered: the true reflector through the
-  controller's own T_reflector_P. That is what the tracker and the loop leave, without the
-  errors of the relations the chain assumes (the adapter, eq. 6.19 at docking), and is held
-  against the tracker's own uncertainty at that range;
-- the controller's own time per iteration: frames and law (compute), and that plus the
-  journal's commit and the event's publication (total); no motion, settling or window.
+- the adjust's corrections after the approach and its simulated duration;
+- the measured ε_p and ε_r when the adjust ended (what the loop saw), and the true ones of
+  the capto then (simulation truth, which the controller never sees);
+- the verification's measured ε_p and ε_r of the released module, and their truth: the
+  figures the product is judged by (goal: true p95 ≤ 50 µm and ≤ 500 µrad);
+- the true errors of the calibrations the chain rests on (the adapter, the chuck);
+- the controller's own time per iteration, and the wall time per seed.
 
-The simulated cell's ``reset`` command gives each run its seed without restarting the
-processes when the agents offer it; otherwise the cell is started anew for each run.
-``--dashboard`` runs every seed twice, without and with the dashboard's recorder
-subscribed, and prints the ratio (the recorder's cost to the controller).
+``--cell`` takes a cell description, e.g. one whose ``[sim.truth]`` gives a relation its
+nominal value, or whose ``[sim.errors]`` scales the tracker's bias or noise, to find out
+which error is left.
 """
 
 from __future__ import annotations
 
-import math
-import tempfile
-from collections.abc import Callable, Iterator
-from contextlib import AbstractContextManager, ExitStack, contextmanager
-from dataclasses import dataclass, field
+import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
-import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from cell.celldesc import CellDescription, load_cell
-from cell.controller.connection import ConnectedCell, connect_cell
-from cell.controller.handlers import bind_core_handlers
+from cell.bench.seeded import CALIBRATE, TASKS, SeedRun, header, run_seeds, stats, tasks_of
+from cell.celldesc import load_cell
 from cell.controller.progress import terminal_console
-from cell.controller.session import Connector, make_executor
-from cell.operator import AutoOperator
-from cell.store import Store
-from cell.tasks import TaskRegistry
 
-TRACKER_POSITION_2SIGMA_M = 40e-6
-"""LTD800 at 4 m: ±10 ppm 2σ per coordinate is ±40 µm (thesis 5.2, table 5.5)."""
-TRACKER_ROTATION_2SIGMA_RAD = math.radians(0.02)
-"""LTD800 orientation, ±0.02° 2σ (table 5.5); at the lever to P it adds to the position."""
+HEXAPOD = TASKS / "hexapod.xml"
+GOAL_POSITION_M, GOAL_ROTATION_RAD = 50e-6, 5e-4
+"""Issue goal for the released hexapod: its true error within the tolerance itself."""
 
-DEFAULT_TASK_FILE = Path(__file__).resolve().parents[2] / "tasks" / "hexapod.xml"
+Stats = tuple[float, float, float]
+Row = tuple[str, str, Stats]
+ADAPTER, CHUCK = "calibrate-adapter", "calibrate-chuck"
 
 
-@dataclass
-class AdjustRun:
-    seed: int
-    status: str
-    error: str | None = None
-    corrections: int | None = None
-    wall_s: float | None = None
-    eps_p_m: float | None = None
-    eps_r_rad: float | None = None
-    true_p_m: float | None = None
-    true_r_rad: float | None = None
-    loop_p_m: float | None = None
-    loop_r_rad: float | None = None
-    lever_m: float | None = None
-    compute_s: list[float] = field(default_factory=list)
-    total_s: list[float] = field(default_factory=list)
+def _of(runs: Sequence[SeedRun], kind: str, field: str, part: str, scale: float) -> list[float]:
+    values = []
+    for run in runs:
+        for task in tasks_of(run.last, kind):
+            value = getattr(task, field)
+            if value is not None:
+                values.append(getattr(value, part) * scale if part else value * scale)
+    return values
 
 
-@dataclass
-class Series:
-    name: str
-    runs: list[AdjustRun]
+def _calibration_truth(runs: Sequence[SeedRun], kind: str, part: str, scale: float) -> list[float]:
+    values = []
+    for run in runs:
+        for task in tasks_of(run.reports[0] if run.reports else None, kind):
+            if task.truth_residual is not None:
+                values.append(getattr(task.truth_residual, part) * scale)
+    return values
 
 
-def _sequence(task_file: Path, cell: CellDescription, store: Store, registry: TaskRegistry) -> Any:
-    from cell import taskxml
-    from cell.reachability import default_inverse_kinematics
-    from cell.tasks import Environment
+def rows(runs: Sequence[SeedRun]) -> list[Row]:
+    """(quantity, unit, (p50, p95, max)) over the seeds' completed tasks."""
+    adjust_s = [
+        run.sim_s[(len(run.reports) - 1, task.index)]
+        for run in runs
+        for task in tasks_of(run.last, "adjust")
+        if (len(run.reports) - 1, task.index) in run.sim_s
+    ]
+    compute = [c * 1e3 for run in runs for c, _ in _timings(run)]
+    total = [t * 1e3 for run in runs for _, t in _timings(run)]
 
-    environment = Environment.for_cell(cell, store, default_inverse_kinematics())
-    return taskxml.load(task_file, environment=environment, registry=registry)
+    def task(kind: str, field: str, part: str = "", scale: float = 1.0) -> Stats:
+        return stats(_of(runs, kind, field, part, scale))
 
+    def calibration(kind: str, part: str, scale: float) -> Stats:
+        return stats(_calibration_truth(runs, kind, part, scale))
 
-def one_run(
-    connected: ConnectedCell, cell: CellDescription, task_file: Path, seed: int
-) -> AdjustRun:
-    """Run the task file once on a connected cell with a fresh store; measure its adjust."""
-    registry = bind_core_handlers(TaskRegistry.default())
-    with tempfile.TemporaryDirectory(prefix="bench-adjust-") as folder, Store.open(folder) as store:
-        sequence = _sequence(task_file, cell, store, registry)
-        executor = make_executor(
-            sequence=sequence,
-            cell=cell,
-            store=store,
-            registry=registry,
-            operator=_QuietOperator(),
-            connected=connected,
-            sinks=[],
-        )
-        executor.prepare()
-        result = executor.run()
-        report = result.report
-        adjusts = [t for t in report.tasks if t.type == "adjust"]
-        run = AdjustRun(seed=seed, status=report.status, error=report.error)
-        if not adjusts:
-            return run
-        adjust = adjusts[0]
-        run.corrections = adjust.iterations
-        run.wall_s = adjust.duration_s
-        if adjust.residual is not None:
-            run.eps_p_m, run.eps_r_rad = adjust.residual.position_m, adjust.residual.rotation_rad
-        if adjust.truth_residual is not None:
-            run.true_p_m = adjust.truth_residual.position_m
-            run.true_r_rad = adjust.truth_residual.rotation_rad
-        if adjust.truth_loop_residual is not None:
-            run.loop_p_m = adjust.truth_loop_residual.position_m
-            run.loop_r_rad = adjust.truth_loop_residual.rotation_rad
-        chain = result.context.relations.chain("capto", "c2")
-        run.lever_m = float(np.linalg.norm(chain.T_reflector_P.position))
-        run.compute_s, run.total_s = result.context.timings.of(adjust.index)
-        return run
-
-
-class _QuietOperator(AutoOperator):
-    def acknowledge(self, text: str, timeout_s: float | None = None) -> Any:
-        from cell.operator import Acknowledgement
-
-        return Acknowledgement(True, "auto")
-
-
-@contextmanager
-def _recorder(connected: ConnectedCell, cell: CellDescription, folder: Path) -> Iterator[None]:
-    from cell.dashboard import start_recorder  # type: ignore[attr-defined]
-
-    recorder = start_recorder(
-        connected.endpoints, cell.id, save=folder / "bench.rrd", serve=False, spawn=False
-    )
-    recorder.wait_ready(15.0, bus=connected.bus)
-    try:
-        yield
-    finally:
-        recorder.finish(30.0)
-
-
-def run_bench(
-    *,
-    runs: int,
-    seed0: int,
-    cell: CellDescription,
-    task_file: Path,
-    connect: list[str] | None,
-    dashboard: bool,
-    connector: Connector | None = None,
-    progress: Callable[[str], None] = print,
-) -> list[Series]:
-    """Every run, in series: without, and with ``dashboard``, the dashboard recording."""
-    connector = connector or connect_cell
-    modes = [False, True] if dashboard else [False]
-    series = [Series("dashboard recording" if m else "no dashboard", []) for m in modes]
-    with tempfile.TemporaryDirectory(prefix="bench-adjust-") as scratch, ExitStack() as stack:
-        folder = Path(scratch)
-
-        def open_cell(seed: int) -> AbstractContextManager[ConnectedCell]:
-            return connector(
-                cell, connect=connect, no_sim=False, seed=seed, runs_dir=folder, say=_silent
-            )
-
-        shared = stack.enter_context(open_cell(seed0))
-        reset = getattr(shared.clients.sim, "reset", None)
-        for k in range(runs):
-            seed = seed0 + k
-            for recording, target in zip(modes, series, strict=True):
-                with ExitStack() as run_stack:
-                    if reset is not None:
-                        reset(seed)
-                        connected = shared
-                    elif k == 0 and not recording:
-                        connected = shared
-                    else:  # no reset: the simulated cell is started anew with the seed
-                        connected = run_stack.enter_context(open_cell(seed))
-                    if recording:
-                        run_stack.enter_context(_recorder(connected, cell, folder))
-                    run = one_run(connected, cell, task_file, seed)
-                target.runs.append(run)
-                progress(_line(k, runs, target.name, run))
-    return series
-
-
-def _silent(_: str) -> None:
-    return None
-
-
-def _line(k: int, runs: int, name: str, run: AdjustRun) -> str:
-    if run.status != "completed":
-        return f"run {k + 1}/{runs} (seed {run.seed}, {name}): {run.status}: {run.error}"
-    return (
-        f"run {k + 1}/{runs} (seed {run.seed}, {name}): {run.corrections} corrections, "
-        f"{run.wall_s:.1f} s, ε_p {run.eps_p_m * 1e6:.1f} µm, true ε_p {run.true_p_m * 1e6:.1f} µm"
-        if run.true_p_m is not None and run.eps_p_m is not None and run.wall_s is not None
-        else f"run {k + 1}/{runs} (seed {run.seed}, {name}): completed"
-    )
-
-
-def _stats(values: list[float]) -> tuple[float, float, float]:
-    a = np.asarray(values, dtype=float)
-    if a.size == 0:
-        return math.nan, math.nan, math.nan
-    return float(np.percentile(a, 50)), float(np.percentile(a, 95)), float(a.max())
-
-
-def rows(series: Series) -> list[tuple[str, str, tuple[float, float, float]]]:
-    """(quantity, unit, (p50, p95, max)) of one series' completed runs."""
-    done = [r for r in series.runs if r.status == "completed"]
-
-    def of(name: str, scale: float = 1.0) -> list[float]:
-        return [getattr(r, name) * scale for r in done if getattr(r, name) is not None]
-
-    compute = [c * 1e3 for r in done for c in r.compute_s]
-    total = [t * 1e3 for r in done for t in r.total_s]
+    p, r = "position_m", "rotation_rad"
     return [
-        ("corrections after the approach", "", _stats(of("corrections"))),
-        ("adjust wall time", "s", _stats(of("wall_s"))),
-        ("measured ε_p", "µm", _stats(of("eps_p_m", 1e6))),
-        ("measured ε_r", "µrad", _stats(of("eps_r_rad", 1e6))),
-        ("true ε_p (simulation truth)", "µm", _stats(of("true_p_m", 1e6))),
-        ("true ε_r (simulation truth)", "µrad", _stats(of("true_r_rad", 1e6))),
-        ("true ε_p of the steered point", "µm", _stats(of("loop_p_m", 1e6))),
-        ("true ε_r of the steered point", "µrad", _stats(of("loop_r_rad", 1e6))),
-        ("controller / iteration: frames + law", "ms", _stats(compute)),
-        ("controller / iteration: + journal + event", "ms", _stats(total)),
+        ("adjust: corrections after the approach", "", task("adjust", "iterations")),
+        ("adjust: simulated time, approach included", "s", stats(adjust_s)),
+        ("adjust: measured ε_p", "µm", task("adjust", "residual", p, 1e6)),
+        ("adjust: measured ε_r", "µrad", task("adjust", "residual", r, 1e6)),
+        ("adjust: true ε_p of the capto", "µm", task("adjust", "truth_residual", p, 1e6)),
+        ("adjust: true ε_r of the capto", "µrad", task("adjust", "truth_residual", r, 1e6)),
+        ("released: measured ε_p (verify)", "µm", task("verify", "residual", p, 1e6)),
+        ("released: measured ε_r (verify)", "µrad", task("verify", "residual", r, 1e6)),
+        ("released: true ε_p", "µm", task("verify", "truth_verified", p, 1e6)),
+        ("released: true ε_r", "µrad", task("verify", "truth_verified", r, 1e6)),
+        ("calibration: T_capto_reflector true error", "µm", calibration(ADAPTER, p, 1e6)),
+        ("calibration: T_capto_reflector true error", "µrad", calibration(ADAPTER, r, 1e6)),
+        ("calibration: T_c2_capto true error", "µm", calibration(CHUCK, p, 1e6)),
+        ("calibration: T_c2_capto true error", "µrad", calibration(CHUCK, r, 1e6)),
+        ("controller / iteration: frames + law", "ms", stats(compute)),
+        ("controller / iteration: + journal + event", "ms", stats(total)),
+        ("wall time per seed (calibrate + hexapod)", "s", stats([r.wall_s for r in runs])),
+        ("CPU time per seed (calibrate + hexapod)", "s", stats([r.cpu_s for r in runs])),
     ]
 
 
-def print_tables(series: list[Series], console: Console | None = None) -> None:
-    console = console or terminal_console()
-    for one in series:
-        done = [r for r in one.runs if r.status == "completed"]
-        table = Table(
-            title=f"adjust of hexapod-1, {len(one.runs)} seeded cells, {one.name}: "
-            f"{len(done)} completed",
-            title_justify="left",
-        )
-        for column in ("quantity", "unit", "p50", "p95", "max"):
-            table.add_column(column, justify="left" if column == "quantity" else "right")
-        for name, unit, (p50, p95, worst) in rows(one):
-            table.add_row(name, unit, f"{p50:.3g}", f"{p95:.3g}", f"{worst:.3g}")
-        console.print(table)
-        for run in one.runs:
-            if run.status != "completed":
-                console.print(f"  seed {run.seed}: {run.status}: {run.error}", markup=False)
-    levers = [r.lever_m for s in series for r in s.runs if r.lever_m is not None]
-    if levers:
-        lever = float(np.median(levers))
-        bound_p = TRACKER_POSITION_2SIGMA_M + TRACKER_ROTATION_2SIGMA_RAD * lever
-        console.print(
-            f"anchor: thesis 8.2, ±50 µm / ±500 µrad within 10 s. Tracker uncertainty at 4 m "
-            f"(LTD800, 2σ): ±{TRACKER_POSITION_2SIGMA_M * 1e6:.0f} µm + ±0.02° at the "
-            f"{lever * 1e3:.0f} mm lever from the reflector to the capto = ±{bound_p * 1e6:.0f} "
-            f"µm and ±{TRACKER_ROTATION_2SIGMA_RAD * 1e6:.0f} µrad",
-            markup=False,
-        )
-        for one in series:
-            loop = [
-                (r.loop_p_m, r.loop_r_rad)
-                for r in one.runs
-                if r.loop_p_m is not None and r.loop_r_rad is not None
-            ]
-            inside = sum(p <= bound_p and r <= TRACKER_ROTATION_2SIGMA_RAD for p, r in loop)
-            console.print(
-                f"{one.name}: the steered point is within that uncertainty in {inside} of "
-                f"{len(loop)} runs",
-                markup=False,
-            )
-    if len(series) == 2:
-        base, other = rows(series[0]), rows(series[1])
-        for (name, unit, a), (_, _, b) in zip(base, other, strict=True):
-            if name.startswith("controller") or "wall" in name:
-                ratio = b[0] / a[0] if a[0] and math.isfinite(a[0]) else math.nan
-                console.print(
-                    f"dashboard/none, p50 of {name}: {b[0]:.3g} / {a[0]:.3g} {unit} = {ratio:.2f}",
-                    markup=False,
-                )
+def _timings(run: SeedRun) -> list[tuple[float, float]]:
+    out = []
+    for task in tasks_of(run.last, "adjust"):
+        compute, total = run.timings.get(task.index, ([], []))
+        out += list(zip(compute, total, strict=True))
+    return out
 
 
-def main(
-    *,
-    runs: int,
-    seed0: int,
-    cell_file: Path | None,
-    task_file: Path | None,
-    connect: list[str] | None,
-    dashboard: bool,
-) -> None:
-    cell = load_cell(cell_file)
-    series = run_bench(
-        runs=runs,
-        seed0=seed0,
-        cell=cell,
-        task_file=task_file or DEFAULT_TASK_FILE,
-        connect=connect,
-        dashboard=dashboard,
+def verdict(runs: Sequence[SeedRun]) -> list[str]:
+    """How many seeds completed, verified, and truly ended within the tolerance."""
+    done = [r for r in runs if r.status == "completed"]
+    truths = [
+        task.truth_verified
+        for run in runs
+        for task in tasks_of(run.last, "verify")
+        if task.truth_verified is not None
+    ]
+    inside = sum(
+        t.position_m <= GOAL_POSITION_M and t.rotation_rad <= GOAL_ROTATION_RAD for t in truths
     )
-    print_tables(series)
+    p95 = stats([t.position_m for t in truths])[1], stats([t.rotation_rad for t in truths])[1]
+    met = p95[0] <= GOAL_POSITION_M and p95[1] <= GOAL_ROTATION_RAD
+    return [
+        f"{len(done)} of {len(runs)} seeds completed (the verification within ±50 µm / "
+        f"±500 µrad as measured); the released module truly within it in {inside} of "
+        f"{len(truths)}",
+        f"goal, released module true p95 ≤ 50 µm and ≤ 500 µrad: p95 {p95[0] * 1e6:.0f} µm, "
+        f"{p95[1] * 1e6:.0f} µrad: {'met' if met else 'missed'}",
+    ]
+
+
+def print_report(runs: Sequence[SeedRun], jobs: int, wall_s: float, console: Console) -> None:
+    for line in header("calibrate.xml then hexapod.xml", runs, jobs, wall_s):
+        console.print(line, markup=False, soft_wrap=True)
+    table = Table(title="hexapod-1, judged by the released module", title_justify="left")
+    for column in ("quantity", "unit", "p50", "p95", "max"):
+        table.add_column(column, justify="left" if column == "quantity" else "right")
+    for name, unit, (p50, p95, worst) in rows(runs):
+        table.add_row(name, unit, f"{p50:.3g}", f"{p95:.3g}", f"{worst:.3g}")
+    console.print(table)
+    for line in verdict(runs):
+        console.print(line, markup=False, soft_wrap=True)
+    for run in runs:
+        if run.status != "completed":
+            console.print(
+                f"  seed {run.seed}: {run.status}: {run.error}", markup=False, soft_wrap=True
+            )
+    console.print(
+        "true: simulation ground truth, never seen by the controller", markup=False, style="dim"
+    )
+
+
+def main(*, runs: int, seed0: int, cell_file: Path | None, jobs: int) -> None:
+    console = terminal_console()
+    cell = load_cell(cell_file)
+    started = time.perf_counter()
+
+    def progress(run: SeedRun) -> None:
+        verify = next(tasks_of(run.last, "verify"), None)
+        truth = verify.truth_verified if verify is not None else None
+        figure = (
+            f", released {truth.position_m * 1e6:.0f} µm / {truth.rotation_rad * 1e6:.0f} µrad "
+            "(true)"
+            if truth is not None
+            else ""
+        )
+        console.print(
+            f"seed {run.seed}: {run.status}{figure}, {run.wall_s:.1f} s",
+            markup=False,
+            soft_wrap=True,
+        )
+
+    results = run_seeds(
+        range(seed0, seed0 + runs), cell, [CALIBRATE, HEXAPOD], jobs=jobs, progress=progress
+    )
+    print_report(results, jobs, time.perf_counter() - started, console)

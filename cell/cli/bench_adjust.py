@@ -1,4 +1,5 @@
-"""``cell bench adjust``: the hexapod adjustment over seeded simulated cells, as a table."""
+"""``cell bench adjust``: calibrate then the hexapod over seeded simulated cells, judged by the
+released module; ``--agents`` the controller's own cost on the agents instead."""
 
 from __future__ import annotations
 
@@ -9,34 +10,70 @@ import typer
 
 from cell.cli import bench_app
 
+QUICK_RUNS = 10
+
 
 @bench_app.command("adjust")
 def adjust(
-    runs: Annotated[int, typer.Option(min=1, help="seeded simulated cells to run")] = 100,
+    runs: Annotated[
+        int, typer.Option(min=1, help="seeded simulated cells (100 for the full table)")
+    ] = QUICK_RUNS,
     seed: Annotated[int, typer.Option(min=0, help="seed of the first cell")] = 0,
     cell_file: Annotated[
-        Path | None, typer.Option("--cell", help="cell description (TOML)")
+        Path | None, typer.Option("--cell", help="cell description (TOML), e.g. with [sim.truth]")
     ] = None,
+    jobs: Annotated[int, typer.Option(min=1, help="seeds run in parallel processes")] = 2,
+    agents: Annotated[
+        bool,
+        typer.Option(
+            "--agents", help="the hexapod alone on agent processes: the controller's own cost"
+        ),
+    ] = False,
     task_file: Annotated[
-        Path | None, typer.Option("--tasks", help="task file (default tasks/hexapod.xml)")
+        Path | None, typer.Option("--tasks", help="--agents: task file (default tasks/hexapod.xml)")
     ] = None,
     connect: Annotated[
         list[str] | None,
-        typer.Option("--connect", metavar="EP", help="a simulated cell already running there"),
+        typer.Option("--connect", metavar="EP", help="--agents: a simulated cell running there"),
     ] = None,
     dashboard: Annotated[
-        bool, typer.Option(help="run every seed also with the dashboard recording; the ratio")
+        bool, typer.Option(help="--agents: every seed also with the dashboard recording; the ratio")
     ] = False,
 ) -> None:
-    """Iterations, wall time, measured and true residual and the controller's own time per
-    iteration of the hexapod adjustment (thesis 8.2), as p50 / p95 / max."""
+    """Calibrate (tasks/calibrate.xml), then reconfigure hexapod-1 (tasks/hexapod.xml) on each
+    seeded cell, in this process in simulated time: p50 / p95 / max of the adjust's measured
+    residual and iterations, and of the released module's measured and true error."""
+    if agents:
+        from cell.bench.adjust_agents import main as agents_main
+
+        agents_main(
+            runs=runs,
+            seed0=seed,
+            cell_file=cell_file,
+            task_file=task_file,
+            connect=connect,
+            dashboard=dashboard,
+        )
+        return
     from cell.bench.adjust import main
 
-    main(
-        runs=runs,
-        seed0=seed,
-        cell_file=cell_file,
-        task_file=task_file,
-        connect=connect,
-        dashboard=dashboard,
-    )
+    main(runs=runs, seed0=seed, cell_file=cell_file, jobs=jobs)
+
+
+@bench_app.command("drill")
+def drill(
+    runs: Annotated[
+        int, typer.Option(min=1, help="seeded simulated cells (100 for the full table)")
+    ] = QUICK_RUNS,
+    seed: Annotated[int, typer.Option(min=0, help="seed of the first cell")] = 0,
+    cell_file: Annotated[
+        Path | None, typer.Option("--cell", help="cell description (TOML), e.g. with [sim.truth]")
+    ] = None,
+    jobs: Annotated[int, typer.Option(min=1, help="seeds run in parallel processes")] = 2,
+) -> None:
+    """Calibrate (tasks/calibrate.xml), then drill frame-1's holes (tasks/drill.xml) on each
+    seeded cell, in this process in simulated time: p50 / p95 / max of each hole's true and
+    measured position error, the drill loop's residual and iterations."""
+    from cell.bench.drill import main
+
+    main(runs=runs, seed0=seed, cell_file=cell_file, jobs=jobs)

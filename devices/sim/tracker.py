@@ -232,7 +232,22 @@ class SimTracker:
     break it re-acquires ``spec.reacquire_s`` after the target is back in view and steady.
     """
 
-    def __init__(self, spec: TrackerSpec = LTD800, seed: int = 0) -> None:
+    def __init__(
+        self,
+        spec: TrackerSpec = LTD800,
+        seed: int = 0,
+        *,
+        bias_scale: float = 1.0,
+        noise_scale: float = 1.0,
+    ) -> None:
+        """``bias_scale`` scales the session bias (the direction field, the distance meter's
+        offset, the orientation bias) and ``noise_scale`` the rest (vibration, white,
+        dynamic): 1 is the specification, 0 removes them (`[sim.errors]`, for experiments)."""
+        if min(bias_scale, noise_scale) < 0.0:
+            raise ValueError(
+                f"bias_scale and noise_scale must be ≥ 0, got {bias_scale}, {noise_scale}"
+            )
+        self._noise_scale = noise_scale
         self.spec = spec
         self._rng_white = rng_for(seed, "tracker", "white")
         self._rng_adm = rng_for(seed, "tracker", "adm")
@@ -247,8 +262,9 @@ class SimTracker:
             6,
             rng_for(seed, "tracker", "vibration"),
         )
-        self._position_weights = np.sqrt(spec.position_split)  # σ multipliers: bias, vib, white
-        self._orientation_weights = np.sqrt(spec.orientation_split)
+        scales = np.array([bias_scale, noise_scale, noise_scale])
+        self._position_weights = np.sqrt(spec.position_split) * scales  # bias, vibration, white
+        self._orientation_weights = np.sqrt(spec.orientation_split) * scales
         self._factors = {
             SpeedClass.STATIC: 1.0,
             SpeedClass.SLOW: spec.slow_sigma_factor,
@@ -447,7 +463,8 @@ class SimTracker:
         speed_class = spec.speed_class(speed)
         factor = self._factors[speed_class]
         w_bias, w_vibration, w_white = self._position_weights
-        w_random = math.sqrt(w_white * w_white + factor * factor - 1.0)  # white + dynamic
+        dynamic = self._noise_scale**2 * (factor * factor - 1.0)
+        w_random = math.sqrt(w_white * w_white + dynamic)  # white + dynamic
         white = self._rng_white.standard_normal(6)
 
         sigma_radial, sigma_lateral = spec.sigma_m(distance)
@@ -484,7 +501,7 @@ class SimTracker:
         rotation_error = spec.orientation_sigma_rad * (
             o_bias * self._orientation_bias
             + o_vibration * vibration[3:]
-            + math.sqrt(o_white * o_white + factor * factor - 1.0) * white[3:]
+            + math.sqrt(o_white * o_white + dynamic) * white[3:]
         )
         m = np.eye(4)
         m[:3, :3] = T_world_reflector.rotation_matrix @ exp_rotation(rotation_error)

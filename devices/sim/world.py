@@ -149,7 +149,13 @@ class SimWorld:
             )
         self._cycles_per_tick = round(ticks)
         self.plc = SimPlc([m.id for m in cell.modules], cycle_s, seed)
-        self.tracker = SimTracker(tracker_spec(cell.tracker.model), seed)
+        errors = cell.sim.errors
+        self.tracker = SimTracker(
+            tracker_spec(cell.tracker.model),
+            seed,
+            bias_scale=errors.tracker_bias,
+            noise_scale=errors.tracker_noise,
+        )
         self.modules = {
             m.id: SimModule(m.id, m.kind, self.truth.T_world_module_capto[m.id], seed)
             for m in cell.modules

@@ -69,7 +69,10 @@ class SimTrackerDriver:
     def _build(self, seed: int) -> None:
         cell = with_seed(self.cell, seed)
         self._T_capto_reflector = resolve_truth(cell).T_capto_reflector.matrix
-        self.tracker = SimTracker(self.spec, seed)
+        errors = cell.sim.errors
+        self.tracker = SimTracker(
+            self.spec, seed, bias_scale=errors.tracker_bias, noise_scale=errors.tracker_noise
+        )
         self._rng = rng_for(seed, "tracker", "repeatability")
         self._line_of_sight = LineOfSight(cell.sim.occluders)
         self._reflectors = {REFLECTOR: ReflectorMount(self._T_capto_reflector)}

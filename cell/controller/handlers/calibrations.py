@@ -85,6 +85,18 @@ def _spread(count: int, low: float, high: float) -> list[float]:
     return [float(x) for x in np.linspace(low, high, count)]
 
 
+def _opposite_pairs(count: int) -> list[float]:
+    """Angles around a ring, each followed by the one opposite: the tracker's slow drift
+    (its floor vibration, most of it below 1 Hz) then shifts both ends of a diameter alike
+    instead of tilting the plane the points fit."""
+    half = math.ceil(count / 2)
+    angles = []
+    for k in range(half):
+        a = math.pi * k / half
+        angles += [a, a + math.pi]
+    return angles[:count]
+
+
 def plate_points(
     frame_id: str, size: tuple[float, float], thickness: float, top: int, front: int, upper: int
 ) -> tuple[list[BallPoint], list[BallPoint], list[BallPoint]]:
@@ -188,14 +200,14 @@ class CalibrateAdapterHandler(_Calibration):
         with ctx.relations.quiet():  # the start of the fit
             start = ctx.relations.get("T_capto_reflector")
         capto = CAPTO_C6
-        angles = np.linspace(0.0, 2.0 * math.pi, task.face_points, endpoint=False)
+        angles = _opposite_pairs(task.face_points)
         face = [
             BallPoint(
                 target, "face", task.face_radius_m * math.cos(a), task.face_radius_m * math.sin(a)
             )
             for a in angles
         ]
-        along = 0.7 * capto.flat_half_length_m
+        along = 0.9 * capto.flat_half_length_m  # the turn about the axis: from the ends
         height = 0.5 * capto.flat_height_m
         timing = {"settle_s": task.point_settle_s, "window_s": task.point_window_s}
         face_xyz = probe_points(ctx, self.index, f"the face of {target}'s Capto", face, **timing)
@@ -376,7 +388,7 @@ class CalibrateBushingHandler(_Calibration):
                 count, facing - BUSHING_SLEEVE_SPREAD_RAD, facing + BUSHING_SLEEVE_SPREAD_RAD
             )
         ]
-        ring = np.linspace(0.0, 2.0 * math.pi, task.front_points, endpoint=False)
+        ring = _opposite_pairs(task.front_points)
         front = [
             BallPoint(
                 "bushing",
