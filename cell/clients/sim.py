@@ -17,6 +17,7 @@ from cell.protocol import (
     Message,
     MountReflector,
     MountTool,
+    PlaceSmr,
     SimBeamBreak,
     SimReset,
     parse_key,
@@ -65,12 +66,30 @@ class SimOperator:
         assert isinstance(reply, Ack)
         return reply
 
-    def mount_reflector(self, target: str, body: str | None, timeout_s: float = 5.0) -> None:
-        """Move reflector ``target`` onto ``body`` (c1, c2, chuck, a module, the drill frame).
+    def mount_reflector(
+        self, target: str, body: str | None, timeout_s: float = 5.0, index: int = 0
+    ) -> None:
+        """Move reflector ``target`` onto ``body`` (c1, c2, chuck, a module, the drill frame),
+        its adapter in the Capto's orientation ``index``.
 
         The beam breaks while it is carried; wait for the tracker (`Tracker.wait_ok`).
         """
-        self._command("mount_reflector", MountReflector(target=target, body=body), timeout_s)
+        request = MountReflector(target=target, body=body, index=index)
+        self._command("mount_reflector", request, timeout_s)
+
+    def place_smr(
+        self,
+        body: str | None,
+        feature: str = "",
+        u: float = 0.0,
+        v: float = 0.0,
+        hole: str | None = None,
+        timeout_s: float = 5.0,
+    ) -> None:
+        """Put the ball prism on ``feature`` of ``body`` at (u, v) (`cell.protocol.PlaceSmr`);
+        None takes it away. The tracker keeps its lock while the ball is carried."""
+        request = PlaceSmr(body=body, feature=feature, u=u, v=v, hole=hole)
+        self._command("place_smr", request, timeout_s)
 
     def mount_tool(self, tool: str | None, timeout_s: float = 5.0) -> None:
         """Put the drill in the robot's (closed, empty) chuck, or take it out (None)."""

@@ -11,6 +11,7 @@ from cell.protocol.robot import MotionResult, MoveRequest, RobotState, SetTool, 
 from cell.protocol.sim import (
     MountReflector,
     MountTool,
+    PlaceSmr,
     SimBeamBreak,
     SimModuleTruth,
     SimPlcTruth,
@@ -52,6 +53,7 @@ COMMANDS: dict[tuple[str, str], Command] = {
 
 SIM_COMMANDS: dict[str, tuple[type[Message], type[Message]]] = {
     "mount_reflector": (MountReflector, Ack),  # the tracker agent
+    "place_smr": (PlaceSmr, Ack),  # the tracker agent
     "break_beam": (SimBeamBreak, Ack),  # the tracker agent
     "mount_tool": (MountTool, Ack),  # the robot agent
     "reset": (SimReset, Ack),  # every sim agent

@@ -18,6 +18,7 @@ __all__ = [
     "DrilledHole",
     "MountReflector",
     "MountTool",
+    "PlaceSmr",
     "SimBeamBreak",
     "SimModuleTruth",
     "SimPlcTruth",
@@ -124,6 +125,7 @@ class SimTrackerTruth(SimTruth):
 
     reflectors: dict[str, str | None] = Field(default_factory=dict)
     selected: str
+    smr: str | None = Field(None, description="where the ball prism rests (1.4)")
 
 
 class SimPlcTruth(SimTruth):
@@ -146,6 +148,25 @@ class MountReflector(Message):
         description="where it goes: c1, c2, chuck, a module id, the drill frame id; None "
         "takes it away"
     )
+    index: int = Field(
+        0, ge=0, le=2, description="the Capto's indexed orientation of the adapter (1.4)"
+    )
+
+
+class PlaceSmr(Message):
+    """Sim command ``place_smr`` (1.4): the operator puts the 1.5-inch ball prism on a site.
+
+    ``feature`` of ``body`` at (``u``, ``v``) in the body's own frame (m; an angle in rad
+    for a sleeve), ``hole`` a drilled hole's id for the feature ``hole``; the sites are
+    those of `devices.sim.smr`. The simulation puts the ball on the true surface; ``body``
+    None takes it away.
+    """
+
+    body: str | None = Field(description="a module, the drill frame, bushing, c1 or c2")
+    feature: str = Field("", description="face, flat0-2, top, front, upper, hole, tip, sleeve")
+    u: float = 0.0
+    v: float = 0.0
+    hole: str | None = None
 
 
 class MountTool(Message):

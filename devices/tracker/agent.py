@@ -102,8 +102,9 @@ class TrackerAgent(Agent):
     def _sample(self, reading: Reading) -> TrackerSample:
         seq, self._seq = self._seq, self._seq + 1
         fields: dict[str, object] = {}
+        mode = reading.mode or self.driver.mode
         if reading.status == "ok":
-            if self.driver.mode == "6dof" and reading.T_world_reflector is not None:
+            if mode == "6dof" and reading.T_world_reflector is not None:
                 fields["T_world_reflector"] = pose_model(reading.T_world_reflector)
             elif reading.position_m is not None:
                 p = reading.position_m
@@ -114,7 +115,7 @@ class TrackerAgent(Agent):
             seq=seq,
             t_s=reading.t_s,
             target=reading.target,
-            mode=self.driver.mode,
+            mode=mode,
             status=reading.status,
             reason=reading.reason,
             **fields,

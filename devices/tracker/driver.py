@@ -35,6 +35,9 @@ class Reading:
     sigma_position_m: float | None = None
     sigma_rotation_rad: float | None = None
     reason: str = ""
+    mode: TrackerMode | None = None
+    """The reading's own mode when it differs from the tracker's: a ball prism (SMR) on a
+    6DOF tracker is measured in 3DOF."""
 
 
 class TrackerDriver(Protocol):

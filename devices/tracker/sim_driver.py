@@ -3,8 +3,11 @@
 The tracker agent owns the reflectors of the simulated cell (docs/simulation.md): where
 each sits (on c1, c2, the chuck, a module's or the drill frame's Capto) and its true pose,
 ``sim/body/reflector``, which it composes from the true pose of the body carrying it (as
-that body's owner publishes it) and the Capto adapter. It serves the operator's
-``mount_reflector`` and ``break_beam``. Samples come from `devices.sim.tracker.SimTracker`
+that body's owner publishes it) and the Capto adapter (in the Capto orientation the
+operator chose). It owns the ball prism too: ``place_smr`` puts it on a site of a body
+(`devices.sim.smr`), whose centre it composes from that body's true pose; selected, the
+ball is measured in 3DOF. It serves the operator's ``mount_reflector``, ``place_smr`` and
+``break_beam``. Samples come from `devices.sim.tracker.SimTracker`
 (noise, ranges, line of sight through the cell's occluders, beam breaks, re-acquisition),
 on the tracker's own clock at its sample rate.
 """
@@ -21,19 +24,23 @@ from numpy.typing import NDArray
 from cell.bus import Bus, CommandContext
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
-from cell.protocol import Ack, DeviceId, ErrorCode, MountReflector, SimBeamBreak
+from cell.protocol import Ack, DeviceId, ErrorCode, MountReflector, PlaceSmr, SimBeamBreak
 from devices.agent import DriverError, driver_thread
 from devices.sim.reflector import LineOfSight, ReflectorMount, carrier_body, mount_refusal
 from devices.sim.seeding import rng_for
+from devices.sim.smr import CAPTO_FEATURES, SmrSite, ball_centre, site_body, site_refusal
 from devices.sim.tracker import SimTracker, SpeedClass, TrackerReading, tracker_spec
-from devices.sim.truth import capto_clamping, resolve_truth, with_seed
+from devices.sim.truth import SimWorldError, capto_clamping, resolve_truth, with_seed
 from devices.simlink import SimLink
 from devices.tracker.driver import Reading
 
 __all__ = ["REFLECTOR", "SimTrackerDriver"]
 
 REFLECTOR = "reflector"
-"""The name of the cell's 6DOF reflector (or SMR), as samples and the operator name it."""
+"""The name of the cell's 6DOF reflector, as samples and the operator name it."""
+
+SMR = "smr"
+"""The name of the 1.5-inch ball prism, a 3DOF target."""
 
 STOPPED_PERIOD_S = 0.1  # a stopped tracker still says so ten times a second
 _FACTOR = {SpeedClass.STATIC: 1.0, SpeedClass.SLOW: 2.0, SpeedClass.FAST: 4.0}
@@ -63,6 +70,7 @@ class SimTrackerDriver:
         self._truth = link.truth()
         self._build(cell.sim.seed)
         link.serve("mount_reflector", self._mount_reflector)
+        link.serve("place_smr", self._place_smr)
         link.serve("break_beam", self._break_beam)
         link.serve_reset(self.reset)
 
@@ -78,6 +86,7 @@ class SimTrackerDriver:
         self._reflectors = {REFLECTOR: ReflectorMount(self._T_capto_reflector)}
         if cell.sim.reflector_on is not None:
             self._reflectors[REFLECTOR].mount(cell.sim.reflector_on, self._repeatability())
+        self._smr: SmrSite | None = None
         self._selected = REFLECTOR
         self._t0 = time.monotonic()
         self._index = 0
@@ -138,6 +147,8 @@ class SimTrackerDriver:
                 return None
             return Reading(t_s, target, "stopped", reason="measurement stopped (stop command)")
         self._drop_from_an_open_chuck()
+        if target == SMR:
+            return self._sample_smr(t_s)
         mount = self._reflectors[target]
         T = self._reflector_matrix(target)
         if T is None and mount.on is not None:
@@ -157,6 +168,49 @@ class SimTrackerDriver:
             self._reflector_body.publish(T)
         return self._reading(t_s, target, reading)
 
+    def _sample_smr(self, t_s: float) -> Reading:
+        site = self._smr
+        if site is None:
+            return Reading(t_s, SMR, "no_target", reason="no ball is placed", mode="3dof")
+        centre = self._smr_centre(site)
+        if centre is None:
+            why = f"the true pose of the body under the ball ({site.body}) is not known yet"
+            return Reading(t_s, SMR, "no_target", reason=why, mode="3dof")
+        reading = self.tracker.sample(
+            self._index / self.rate_hz,
+            Pose.from_translation(centre),
+            target=SMR,
+            line_of_sight=self._line_of_sight.clear(centre),
+            smr=True,
+        )
+        return self._reading(t_s, SMR, reading)
+
+    def _smr_centre(self, site: SmrSite) -> NDArray[np.float64] | None:
+        """The ball's centre from the true pose of the body it rests on (from its owner)."""
+        body = site_body(site, self.cell)
+        if body == "frame":
+            assert self.cell.drill_frame is not None
+            body = self.cell.drill_frame.id
+        T_world_body = self.link.body_matrix(body)
+        if T_world_body is None:
+            return None
+        hole_xy, diameter = None, 6e-3
+        if site.feature == "hole":
+            hole_xy = self._drilled().get(site.hole or "")
+            if hole_xy is None:
+                return None
+            assert self.cell.drill_frame is not None
+            spec = next(h for h in self.cell.drill_frame.holes if h.id == site.hole)
+            diameter = spec.diameter_m
+        return ball_centre(site, T_world_body, hole_xy_m=hole_xy, hole_diameter_m=diameter)
+
+    def _drilled(self) -> dict[str, tuple[float, float]]:
+        """Each drilled hole's true entry (frame x, y), the last drilled of an id winning."""
+        robot = self.link.current(self._robot_truth)
+        if robot is None:
+            return {}
+        return {h.hole_id: h.entry_xy_m for h in robot.holes if h.hole_id is not None}
+
     def _reflector_matrix(self, target: str) -> NDArray[np.float64] | None:
         mount = self._reflectors[target]
         if mount.on is None:
@@ -166,15 +220,21 @@ class SimTrackerDriver:
 
     def _reading(self, t_s: float, target: str, reading: TrackerReading) -> Reading:
         status = str(reading.status)
+        mode = "3dof" if target == SMR else None
         if not reading.ok:
-            return Reading(t_s, target, status, reason=reading.reason)  # type: ignore[arg-type]
+            return Reading(t_s, target, status, reason=reading.reason, mode=mode)  # type: ignore[arg-type]
         assert reading.position_m is not None
         distance = float(np.linalg.norm(reading.position_m))
         factor = _FACTOR[reading.speed_class or SpeedClass.STATIC]
         sigma_position = max(self.spec.sigma_m(distance)) * factor
         if reading.pose is None:
             return Reading(
-                t_s, target, "ok", position_m=reading.position_m, sigma_position_m=sigma_position
+                t_s,
+                target,
+                "ok",
+                position_m=reading.position_m,
+                sigma_position_m=sigma_position,
+                mode=mode,
             )
         return Reading(
             t_s,
@@ -203,19 +263,20 @@ class SimTrackerDriver:
             force,
             reflectors={name: mount.on for name, mount in self._reflectors.items()},
             selected=self._selected,
+            smr=None if self._smr is None else self._smr.label(),
         )
 
     # -- commands -------------------------------------------------------------------------------
     def targets(self) -> tuple[str, ...]:
         with self._lock:
-            return tuple(self._reflectors)
+            return (*self._reflectors, SMR)
 
     def select_target(self, target: str) -> None:
         with self._lock:
-            if target not in self._reflectors:
+            if target not in self._reflectors and target != SMR:
+                targets = ", ".join((*self._reflectors, SMR))
                 raise DriverError(
-                    ErrorCode.NO_TARGET,
-                    f"no reflector {target!r}; reflectors: {', '.join(self._reflectors)}",
+                    ErrorCode.NO_TARGET, f"no reflector {target!r}; targets: {targets}"
                 )
             if target != self._selected:
                 self._selected = target
@@ -257,12 +318,44 @@ class SimTrackerDriver:
             mount = self._reflectors.get(request.target)
             if mount is None:
                 mount = self._reflectors[request.target] = ReflectorMount(self._T_capto_reflector)
-            mount.mount(request.body, self._repeatability())
+            try:
+                mount.mount(request.body, self._repeatability(), request.index)
+            except SimWorldError as exc:
+                raise DriverError(ErrorCode.INVALID, str(exc)) from exc
+            site = self._smr
+            if site is not None and site.body == request.body and site.feature in CAPTO_FEATURES:
+                self._smr = None  # the adapter goes where the ball was: the ball comes off
             if request.target == self._selected:
                 self.tracker.break_beam()  # carried by hand: the beam breaks, then re-locks
             self._publish_truth(force=True)
         where = request.body or "nothing (taken away)"
         return Ack(detail=f"{request.target} mounted on {where}")
+
+    def _place_smr(self, request: PlaceSmr, context: CommandContext) -> Ack:
+        with self._lock:
+            site = None
+            if request.body is not None:
+                site = SmrSite(request.body, request.feature, request.u, request.v, request.hole)
+                robot = self.link.current(self._robot_truth)
+                docked = [
+                    module
+                    for module, latest in self._module_truth.items()
+                    if (truth := self.link.current(latest)) is not None and truth.docked
+                ]
+                refusal = site_refusal(
+                    site,
+                    self.cell,
+                    reflector_on=self._reflectors[REFLECTOR].on,
+                    docked=docked,
+                    tool=robot.tool if robot is not None else None,
+                    drilled=list(self._drilled()),
+                )
+                if refusal is not None:
+                    raise DriverError(ErrorCode.INVALID, refusal)
+            self._smr = site  # carried with the beam on it: the tracker keeps its lock
+            self._publish_truth(force=True)
+        where = site.label() if site is not None else "nothing (taken away)"
+        return Ack(detail=f"ball placed on {where}")
 
     def _break_beam(self, request: SimBeamBreak, context: CommandContext) -> Ack:
         with self._lock:

@@ -119,7 +119,7 @@ def test_a_stopped_tracker_says_so_and_measures_nothing(fresh: CellClients) -> N
 
 
 def test_an_unknown_target_is_refused_naming_the_known_ones(fresh: CellClients) -> None:
-    with pytest.raises(DeviceRefused, match=r"no reflector 'smr-9'; reflectors: reflector") as no:
+    with pytest.raises(DeviceRefused, match=r"no reflector 'smr-9'; targets: reflector, smr") as no:
         fresh.tracker.select_target("smr-9")
     assert no.value.code == "no_target"
 

@@ -19,7 +19,7 @@ import pytest
 
 from cell.report import RunReport, read_report
 from cell.store import Store
-from tests.controller.harness import start_until
+from tests.controller.harness import start_until, without_verify
 
 ROOT = Path(__file__).resolve().parents[2]
 HEXAPOD = ROOT / "tasks" / "hexapod.xml"
@@ -48,15 +48,57 @@ def only_report(runs: Path) -> Path:
     return report
 
 
+CALIBRATION = """<?xml version="1.0" encoding="UTF-8"?>
+<tasks xmlns="urn:cell:tasks:1" version="1" name="short calibration">
+  <sequence>
+    <message id="prepare"><text>Mount the reflector on c2.</text>
+      <simulate action="mount-reflector" body="c2"/></message>
+    <calibrate-adapter id="adapter" target="frame-1" face-points="4" flat-points="2"
+                       point-window="0.5" window="1"/>
+    <message id="back"><text>Move the reflector back to c2.</text>
+      <simulate action="mount-reflector" body="c2"/></message>
+    <calibrate-chuck id="chuck" method="chuck" probe-window="1"/>
+  </sequence>
+</tasks>
+"""
+"""tasks/calibrate.xml's adapter and chuck calibrations, with few points (the full file runs
+some two minutes of the cell's time on the agents, in real time)."""
+
+
 @pytest.mark.slow
-def test_a_fresh_clone_runs_the_hexapod_file_on_a_simulated_cell_it_starts(
+def test_a_fresh_clone_calibrates_with_the_ball_and_runs_the_hexapod_on_the_agents(
     tmp_path: Path,
 ) -> None:
-    result = execute(str(HEXAPOD), "--yes", cwd=tmp_path)
-    assert result.returncode == 0, result.stdout + result.stderr
-    assert "starting the simulated cell here" in result.stdout
+    """The ball prism and the calibrations across processes (the tracker agent places the
+    ball and measures it in 3DOF, the robot agent publishes the bodies it rests on), on a
+    simulated cell that ``cell execute`` starts itself; then the hexapod uses them."""
+    calibration = tmp_path / "calibrate.xml"
+    calibration.write_text(CALIBRATION)
+    calibrated = execute(str(calibration), "--yes", "--no-recording", cwd=tmp_path)
+    assert calibrated.returncode == 0, calibrated.stdout + calibrated.stderr
+    assert "starting the simulated cell here" in calibrated.stdout
     report = read_report(only_report(tmp_path / "runs"))
+    adapter, chuck = report.tasks[1], report.tasks[3]
+    assert adapter.saved == ["T_capto_reflector"]
+    assert chuck.saved == ["T_c2_capto"]
+    for task in (adapter, chuck):
+        assert task.uncertainty_k2 is not None
+        assert task.truth_residual is not None
+        assert task.truth_residual.position_m < 100e-6  # the nominal adapter is off 0.1 mm
+    with Store.open(tmp_path / "runs") as store:
+        assert store.faults(report.run_id) == []  # every re-acquisition waited for
+        saved = store.latest_calibration("T_capto_reflector")
+        assert saved is not None
+        assert saved.detail["points"] == 4 + 3 * 2
+    core = tmp_path / "hexapod-core.xml"
+    core.write_text(without_verify(HEXAPOD))
+    result = execute(str(core), "--yes", "--allow-nominal", cwd=tmp_path)
+    assert result.returncode == 0, result.stdout + result.stderr
+    (path,) = (tmp_path / "runs").glob("*hexapod-core*/report.json")
+    report = read_report(path)
     assert report.status == "completed"
+    assert {c.name for c in report.calibrations} == {"T_capto_reflector", "T_c2_capto"}
+    assert {r.name for r in report.nominal_relations} == {"T_world_base", "T_flange_reflector"}
     for task in report.tasks:
         assert task.status == "completed"
         if task.type in ("dock", "adjust"):
@@ -65,8 +107,6 @@ def test_a_fresh_clone_runs_the_hexapod_file_on_a_simulated_cell_it_starts(
             assert task.residual.rotation_rad <= A_R
             assert task.truth_residual is not None
             assert task.truth_loop_residual is not None
-    with Store.open(tmp_path / "runs") as store:  # the tracker re-locking is waited for
-        assert store.faults(report.run_id) == []
     _the_recording_shows_the_report(tmp_path / "runs", report)
 
 
