@@ -43,13 +43,13 @@
     <!-- eq. 6.19 with the reflector's own Capto in the chuck: nothing is docked, so nothing
          is pushed. The thesis's docking (method="dock" module="hexapod-1" at="<a probe>")
          needs the clamp under soft servo to leave the module unmoved (docs/calibration.md) -->
-    <calibrate-chuck id="chuck" method="chuck"/>
+    <calibrate-chuck id="chuck" method="chuck" probe-window="4"/>
     <message id="drill-and-reflector">
       <text>Mount the drill in the robot chuck and move the reflector to c2.</text>
       <simulate action="mount-tool" tool="drill"/>
       <simulate action="mount-reflector" body="c2"/>
     </message>
-    <calibrate-bushing id="bushing" depth="3" at="bushing-presented"/>
+    <calibrate-bushing id="bushing" depth="3" at="bushing-presented" window="6"/>
     <message id="remove-drill">
       <text>Remove the drill from the robot chuck.</text>
       <simulate action="unmount-tool"/>

@@ -119,7 +119,9 @@ def print_report(runs: Sequence[SeedRun], jobs: int, wall_s: float, console: Con
     )
 
 
-def main(*, runs: int, seed0: int, cell_file: Path | None, jobs: int) -> None:
+def main(
+    *, runs: int, seed0: int, cell_file: Path | None, jobs: int, task_file: Path | None = None
+) -> None:
     console = terminal_console()
     cell = load_cell(cell_file)
     started = time.perf_counter()
@@ -138,6 +140,10 @@ def main(*, runs: int, seed0: int, cell_file: Path | None, jobs: int) -> None:
         )
 
     results = run_seeds(
-        range(seed0, seed0 + runs), cell, [CALIBRATE, DRILL], jobs=jobs, progress=progress
+        range(seed0, seed0 + runs),
+        cell,
+        [CALIBRATE, task_file or DRILL],
+        jobs=jobs,
+        progress=progress,
     )
     print_report(results, jobs, time.perf_counter() - started, console)

@@ -30,7 +30,10 @@ def adjust(
         ),
     ] = False,
     task_file: Annotated[
-        Path | None, typer.Option("--tasks", help="--agents: task file (default tasks/hexapod.xml)")
+        Path | None,
+        typer.Option(
+            "--tasks", help="the process file after calibrate (default tasks/hexapod.xml)"
+        ),
     ] = None,
     connect: Annotated[
         list[str] | None,
@@ -57,7 +60,7 @@ def adjust(
         return
     from cell.bench.adjust import main
 
-    main(runs=runs, seed0=seed, cell_file=cell_file, jobs=jobs)
+    main(runs=runs, seed0=seed, cell_file=cell_file, jobs=jobs, task_file=task_file)
 
 
 @bench_app.command("drill")
@@ -70,10 +73,14 @@ def drill(
         Path | None, typer.Option("--cell", help="cell description (TOML), e.g. with [sim.truth]")
     ] = None,
     jobs: Annotated[int, typer.Option(min=1, help="seeds run in parallel processes")] = 2,
+    task_file: Annotated[
+        Path | None,
+        typer.Option("--tasks", help="the process file after calibrate (default tasks/drill.xml)"),
+    ] = None,
 ) -> None:
     """Calibrate (tasks/calibrate.xml), then drill frame-1's holes (tasks/drill.xml) on each
     seeded cell, in this process in simulated time: p50 / p95 / max of each hole's true and
     measured position error, the drill loop's residual and iterations."""
     from cell.bench.drill import main
 
-    main(runs=runs, seed0=seed, cell_file=cell_file, jobs=jobs)
+    main(runs=runs, seed0=seed, cell_file=cell_file, jobs=jobs, task_file=task_file)

@@ -53,6 +53,7 @@ __all__ = [
     "probe_points",
     "reflector_on",
     "track",
+    "window_sigmas",
 ]
 
 REFLECTOR, SMR = "reflector", "smr"
@@ -74,6 +75,17 @@ ADM_SIGMA_M = 12.5e-6
 def point_sigma_m(position_m: NDArray[np.float64] | Sequence[float]) -> float:
     """`POINT_SIGMA_PPM` at the range of ``position_m`` (the tracker is at the world origin)."""
     return POINT_SIGMA_PPM * max(float(np.linalg.norm(position_m)), 1.0)
+
+
+def window_sigmas(
+    position_m: NDArray[np.float64] | Sequence[float], lever_m: float
+) -> tuple[list[float], list[float]]:
+    """The 1σ parts one 6DOF window adds to a relation that reaches ``lever_m`` from the
+    reflector: its position per axis, its turn per axis, and that turn moving the
+    relation's far end across the lever (two axes)."""
+    sigma = point_sigma_m(position_m)
+    turn = ROTATION_SIGMA_RAD
+    return [sigma] * 3 + [turn * lever_m] * 2, [turn] * 3
 
 
 def expanded(position_sigmas_m: Sequence[float], rotation_sigmas_rad: Sequence[float]) -> Residual:

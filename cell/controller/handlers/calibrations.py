@@ -35,6 +35,7 @@ from cell.controller.probing import (
     point_sigma_m,
     probe_points,
     reflector_on,
+    window_sigmas,
 )
 from cell.geometry import Pose, pose_error
 from cell.report import Residual
@@ -321,9 +322,11 @@ class CalibrateFrameHandler(_Calibration):
         T_capto_frame = T_world_capto.inv() @ fit.T_world_frame  # thesis eq. 6.14
         std = fit.statistics.parameter_std
         adapter_p, adapter_r = relation_sigma(adapter.saved)
+        lever = float(np.linalg.norm(fit.T_world_frame.position - T_world_capto.position))
+        window_p, window_r = window_sigmas(T_world_capto.position, lever)
         uncertainty = expanded(
-            [std["x"], std["y"], std["z"], adapter_p, TWO_ACQUISITIONS_M],
-            [std["rx"], std["ry"], std["rz"], adapter_r, ROTATION_SIGMA_RAD],
+            [std["x"], std["y"], std["z"], adapter_p, TWO_ACQUISITIONS_M, *window_p],
+            [std["rx"], std["ry"], std["rz"], adapter_r, *window_r],
         )
         self.save(
             "T_capto_frame",
@@ -418,9 +421,11 @@ class CalibrateBushingHandler(_Calibration):
         self.check_rms(fit.statistics.rms_position_m, task.max_rms_m, "bushing")
         T_reflector_bushing = measurement.T_world_reflector.inv() @ fit.T_world_bushing  # 6.9
         std = fit.statistics.parameter_std
+        lever = float(np.linalg.norm(T_reflector_bushing.position))
+        window_p, window_r = window_sigmas(measurement.T_world_reflector.position, lever)
         uncertainty = expanded(
-            [std["origin.x"], std["origin.y"], std["origin.z"], TWO_ACQUISITIONS_M],
-            [std["tilt.x"], std["tilt.y"], ROTATION_SIGMA_RAD],
+            [std["origin.x"], std["origin.y"], std["origin.z"], TWO_ACQUISITIONS_M, *window_p],
+            [std["tilt.x"], std["tilt.y"], *window_r[:2]],  # the turn about the axis is kept
         )
         self.save(
             "T_reflector_bushing",
@@ -524,8 +529,11 @@ class CalibrateChuckHandler(_Calibration):
         adapter_p, adapter_r = relation_sigma(adapter.saved)
         spread = [first.std_position_m, second.std_position_m]
         turns = [first.std_rotation_rad, second.std_rotation_rad]
+        lever = float(np.linalg.norm(T_c2_capto.position))
+        window_p, window_r = window_sigmas(first.T_world_reflector.position, lever)
         uncertainty = expanded(
-            [*spread, adapter_p, TWO_ACQUISITIONS_M], [*turns, adapter_r, ROTATION_SIGMA_RAD]
+            [*window_p, *window_p, adapter_p, TWO_ACQUISITIONS_M],
+            [*window_r, *window_r, adapter_r],
         )
         self.save(
             reflector_capto_name(mount),
