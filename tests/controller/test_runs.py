@@ -343,7 +343,7 @@ def test_the_drill_presses_feeds_and_watches_the_bushing(
 
 def test_a_calibration_is_saved_and_used_by_the_next_run(tmp_path: Path) -> None:
     cell = Cell(tmp_path / "runs")
-    text = (TASKS / "calibrate.xml").read_text(encoding="utf-8").replace('poses="20"', 'poses="8"')
+    text = (TASKS / "calibrate.xml").read_text(encoding="utf-8").replace('poses="10"', 'poses="8"')
     result = cell.run(cell.load(text, tmp_path / "calibrate.xml"), allow_nominal=False)
     assert result.report.status == "completed", result.report.error
     calibrate = result.report.tasks[1]
