@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="UTF-8"?>
-<!-- The whole cell in one run: calibrate, reconfigure hexapod-1 and pogo-1 to their CAD
-     references, then drill the holes of frame-1 (thesis 8.1-8.4). World = tracker frame. -->
+<!-- The whole cell in one run: calibrate (thesis ch. 6), reconfigure hexapod-1 and pogo-1 to
+     their CAD references and verify them released, then drill the holes of frame-1 and verify
+     them (thesis 8.1-8.4). World = tracker frame. -->
 <tasks xmlns="urn:cell:tasks:1" version="1" name="full cell" length-unit="mm" angle-unit="rad">
   <description>Calibration, reconfiguration of two modules and drilling, with the operator
     moving the reflector between the modules, the drill frame and the robot.</description>
@@ -31,6 +32,10 @@
         <position x="100" y="40" z="0"/><euler-zyx alpha="-1.5707963" beta="0" gamma="0"/>
       </hole>
     </drill-frame>
+    <location id="bushing-presented">
+      <position x="4090.000" y="-20.000" z="-320.000"/>
+      <quaternion q0="0" q1="0" q2="1" q3="0"/>
+    </location>
     <offset from="capto" to="bushing">
       <position x="30" y="0" z="-280"/>
       <quaternion q0="0" q1="1" q2="0" q3="0"/>
@@ -42,7 +47,14 @@
       <text>Mount the 6DOF reflector on the robot's c2 mount and clear the work zone.</text>
       <simulate action="mount-reflector" body="c2"/>
     </message>
-    <calibrate id="calibrate" around="calibration-centre" mount="c2" poses="24" spread="250"/>
+    <calibrate id="calibrate" around="calibration-centre" mount="c2" poses="10" spread="250"/>
+    <calibrate-adapter id="adapter" target="frame-1" flat-points="6"/>
+    <calibrate-frame id="frame" frame="frame-1"/>
+    <message id="reflector-back-to-robot">
+      <text>Move the 6DOF reflector from the drill frame's capto to the robot's c2 mount.</text>
+      <simulate action="mount-reflector" body="c2"/>
+    </message>
+    <calibrate-chuck id="chuck" method="chuck" probe-window="4"/>
 
     <!-- hexapod-1, fig. 8.6 -->
     <message id="reflector-to-hexapod">
@@ -59,6 +71,11 @@
     <adjust id="adjust-hexapod" module="hexapod-1" to="hexapod-1.ref"/>
     <lock id="lock-hexapod" module="hexapod-1"/>
     <undock id="undock-hexapod" module="hexapod-1"/>
+    <message id="reflector-to-released-hexapod">
+      <text>Move the 6DOF reflector from c2 to the capto of the released hexapod-1.</text>
+      <simulate action="mount-reflector" body="hexapod-1"/>
+    </message>
+    <verify id="verify-hexapod" module="hexapod-1" against="hexapod-1.ref"/>
 
     <!-- pogo-1, the same steps -->
     <message id="reflector-to-pogo">
@@ -75,6 +92,11 @@
     <adjust id="adjust-pogo" module="pogo-1" to="pogo-1.ref"/>
     <lock id="lock-pogo" module="pogo-1"/>
     <undock id="undock-pogo" module="pogo-1"/>
+    <message id="reflector-to-released-pogo">
+      <text>Move the 6DOF reflector from c2 to the capto of the released pogo-1.</text>
+      <simulate action="mount-reflector" body="pogo-1"/>
+    </message>
+    <verify id="verify-pogo" module="pogo-1" against="pogo-1.ref"/>
 
     <!-- drilling, thesis 8.3 -->
     <message id="reflector-to-frame">
@@ -87,11 +109,13 @@
       <simulate action="mount-tool" tool="drill"/>
       <simulate action="mount-reflector" body="c2"/>
     </message>
+    <calibrate-bushing id="bushing" depth="3" at="bushing-presented" window="6"/>
     <drill id="drill-h1" frame="frame-1" hole="h1" located-by="frame-1.as-found"/>
     <drill id="drill-h2" frame="frame-1" hole="h2" located-by="frame-1.as-found"/>
     <message id="remove-drill">
       <text>Remove the drill from the robot chuck.</text>
       <simulate action="unmount-tool"/>
     </message>
+    <verify id="verify-holes" frame="frame-1" holes="h1 h2" position-tolerance="0.1"/>
   </sequence>
 </tasks>

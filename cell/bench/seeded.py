@@ -48,6 +48,8 @@ class SeedRun:
     wall_s: float = 0.0
     cpu_s: float = 0.0
     """CPU time of the process that ran it: what the run costs on a host shared with others."""
+    cell_s: float = 0.0
+    """The simulated cell's time at the end: how long the files took the cell."""
     sim_s: dict[tuple[int, int], float] = field(default_factory=dict)
     """(file index, task index) → simulated seconds the task took."""
     timings: dict[int, tuple[list[float], list[float]]] = field(default_factory=dict)
@@ -143,6 +145,7 @@ def run_seed(seed: int, cell: CellDescription, files: Sequence[Path]) -> SeedRun
             }
             if result.report.status != "completed":
                 break
+        run.cell_s = clock.now()
     run.wall_s = time.perf_counter() - started
     run.cpu_s = time.process_time() - cpu
     return run
@@ -196,11 +199,13 @@ def header(what: str, runs: Sequence[SeedRun], jobs: int, wall_s: float) -> list
     seeds = [r.seed for r in runs]
     per_run = wall_s / max(len(runs), 1)
     cpu = sum(r.cpu_s for r in runs) / max(len(runs), 1)
+    cell_s = sum(r.cell_s for r in runs) / max(len(runs), 1)
     return [
         f"{what}: {len(runs)} seeded simulated cells (seeds {min(seeds)}-{max(seeds)}), "
         "in this process, in simulated time (devices.inproc: no agents, no bus), "
         f"{jobs} job(s) in parallel",
         f"wall time {wall_s:.0f} s ({per_run:.1f} s a seed: 100 seeds about "
         f"{per_run * 100 / 60:.0f} min on this host now); CPU {cpu:.1f} s a seed: 100 seeds "
-        f"about {cpu * 100 / jobs / 60:.0f} min on {jobs} idle core(s)",
+        f"about {cpu * 100 / jobs / 60:.0f} min on {jobs} idle core(s), for "
+        f"{cell_s:.0f} s of the cell's time a seed",
     ]

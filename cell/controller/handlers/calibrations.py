@@ -112,8 +112,8 @@ def plate_points(
         for y in _spread(rows, margin, sy - margin)
         for x in _spread(columns, margin, sx - margin)
     ]
-    order = sorted(range(len(grid)), key=lambda k: (k * 7) % len(grid))[:top]
-    tops = [BallPoint(frame_id, "top", *grid[k]) for k in sorted(order)]
+    picks = sorted({round(k) for k in np.linspace(0, len(grid) - 1, top)})  # spread over it
+    tops = [BallPoint(frame_id, "top", *grid[k]) for k in picks]
     fronts = [
         BallPoint(frame_id, "front", y, thickness / 2) for y in _spread(front, margin, sy - margin)
     ]

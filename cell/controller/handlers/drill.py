@@ -20,6 +20,7 @@ from cell.geometry import Pose, mean_pose, pose_error
 from cell.pose_model import PoseModel
 from cell.protocol import DeviationSample, HoleDrilled
 from cell.tasks.core import DrillTask
+from cell.tasks.references import DrillFrame, Hole
 
 CLEARANCE_M = 1e-4
 """Without pre-pressure the bushing stops this far above the plate (thesis 8.3, test one)."""
@@ -75,9 +76,9 @@ class DrillHandler(ControllerHandler[DrillTask]):
         if relations.find("T_reflector_bushing") is None:
             relations.get("T_capto_bushing")
 
-    def _hole(self):  # type: ignore[no-untyped-def]
+    def _hole(self) -> tuple[DrillFrame, Hole]:
         frame = self.ctx.sequence.references.drill_frame(self.task.frame)
-        assert frame is not None
+        assert frame is not None  # prepare made sure
         hole = frame.hole(self.task.hole)
         assert hole is not None
         return frame, hole

@@ -129,7 +129,7 @@ class VerifyHandler(ControllerHandler[VerifyTask]):
         truth = {}
         if ctx.truth is not None:
             for record in ctx.truth.holes():
-                if getattr(record, "frame", frame_id) in (frame_id, "") and record.hole_id:
+                if record.frame in (frame_id, "") and record.hole_id:
                     truth[record.hole_id] = record.position_error_m  # the last drilled wins
         items = []
         for hole_id, centre in zip(task.holes, centres, strict=True):
