@@ -22,23 +22,28 @@ works on 4×4 numpy matrices and builds `Pose` objects only for its results.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from cell.geometry import Pose, PoseError, pose_error
+from cell.uncertainty import PointUncertainty
 
 __all__ = [
     "CompensationLoop",
     "Correction",
+    "DecisionRule",
     "DivergenceDetector",
     "Iteration",
     "LoopConfig",
     "LoopStatus",
+    "OscillationDetector",
     "Step",
     "apply_correction",
     "check_gain",
@@ -271,6 +276,11 @@ class LoopStatus(StrEnum):
     TIMEOUT = "timeout"
 
 
+DecisionRule = Literal["simple", "guarded"]
+"""How a measured error is accepted (ISO 14253-1): ``simple`` ε ≤ a, the thesis's rule
+(4.6); ``guarded`` ε + U ≤ a, so that the true error is within a at the coverage of U."""
+
+
 class LoopConfig(BaseModel):
     """Gain, tolerances, limits and stopping rules of one compensated move."""
 
@@ -295,6 +305,9 @@ class LoopConfig(BaseModel):
     )
     divergence_excess: float = Field(
         3.0, ge=0.0, description="how far, in tolerances, above its best the error must be"
+    )
+    decision_rule: DecisionRule = Field(
+        "simple", description="simple: ε ≤ a (thesis 4.6); guarded: ε + U(P) ≤ a (ISO 14253-1)"
     )
 
     @field_validator("gain")
@@ -323,6 +336,8 @@ class Iteration:
     rotation_saturated: bool
     status: LoopStatus
     reason: str
+    uncertainty: PointUncertainty | None = None
+    """U(P) of the measurement L, when the executor gave it."""
 
 
 class DivergenceDetector:
@@ -360,6 +375,49 @@ class DivergenceDetector:
         return self._rising >= self.steps and error - self._best > self.excess * self.tolerance
 
 
+class OscillationDetector:
+    """Declares an error oscillating without decay: diverged, though it never grows.
+
+    A robot that moves more than twice what it is told overshoots each correction; under
+    the per-step saturation the error then swings from side to side at a constant
+    amplitude (a 3× overshoot from 3.8 mm: +3.8, −2.2, +3.8, ... mm), which
+    `DivergenceDetector` never sees grow. Oscillating: each of the last ``steps`` errors
+    points against the one before it (a negative dot product), none is smaller than the
+    error one period (two steps) before it by more than ``margin`` tolerances (the
+    amplitude does not shrink), and all lie more than ``excess`` tolerances from zero. A
+    loop that converges while it overshoots (an effective gain below 2) shrinks every
+    period; noise at the tolerance reverses half the time but stays below ``excess``
+    tolerances.
+    """
+
+    def __init__(
+        self, tolerance: float, steps: int = 3, margin: float = 0.5, excess: float = 3.0
+    ) -> None:
+        if not tolerance > 0.0 or steps < 2 or margin < 0.0 or excess < 0.0:
+            raise ValueError(
+                f"oscillation rule needs tolerance > 0, steps ≥ 2, margin and excess ≥ 0; "
+                f"got {tolerance}, {steps}, {margin}, {excess}"
+            )
+        self.tolerance, self.steps, self.margin, self.excess = tolerance, steps, margin, excess
+        self._history: list[NDArray[np.float64]] = []
+
+    def update(self, error: NDArray[np.float64]) -> bool:
+        """Add the next error vector (about P, world axes); True once it oscillates."""
+        self._history = [*self._history[-self.steps :], np.asarray(error, dtype=float)]
+        recent = self._history
+        if len(recent) <= self.steps:
+            return False
+        norms = [_norm3(e) for e in recent]
+        if min(norms) <= self.excess * self.tolerance:
+            return False
+        reversals = all(float(a @ b) < 0.0 for a, b in itertools.pairwise(recent))
+        slack = self.margin * self.tolerance
+        sustained = all(
+            later >= earlier - slack for earlier, later in zip(norms, norms[2:], strict=False)
+        )
+        return reversals and sustained
+
+
 class CompensationLoop:
     """Steps S = B·L⁻¹·R towards one reference until it converges or a limit is hit.
 
@@ -382,14 +440,26 @@ class CompensationLoop:
         rule = (cfg.divergence_steps, cfg.divergence_margin, cfg.divergence_excess)
         self._divergence_p = DivergenceDetector(cfg.position_tolerance_m, *rule)
         self._divergence_r = DivergenceDetector(cfg.rotation_tolerance_rad, *rule)
+        swing = (cfg.divergence_steps, cfg.divergence_margin, cfg.divergence_excess)
+        self._oscillation_p = OscillationDetector(cfg.position_tolerance_m, *swing)
+        self._oscillation_r = OscillationDetector(cfg.rotation_tolerance_rad, *swing)
         self.status = LoopStatus.RUNNING
 
     @property
     def iterations(self) -> tuple[Iteration, ...]:
         return tuple(self._history)
 
-    def update(self, measured: Pose, reported: Pose, elapsed_s: float) -> Iteration:
-        """Take one measurement of P (L) and the robot's report (R) and decide the next step."""
+    def update(
+        self,
+        measured: Pose,
+        reported: Pose,
+        elapsed_s: float,
+        uncertainty: PointUncertainty | None = None,
+    ) -> Iteration:
+        """Take one measurement of P (L) and the robot's report (R) and decide the next step.
+
+        ``uncertainty`` is U(P) of L; the guarded decision rule needs it.
+        """
         if self.status is not LoopStatus.RUNNING:
             raise RuntimeError(
                 f"the compensation loop has already ended ({self.status.value}); start a new one"
@@ -402,8 +472,12 @@ class CompensationLoop:
                 f"elapsed_s went backwards: {elapsed_s} s after {previous.elapsed_s} s"
             )
         cfg = self.config
+        if cfg.decision_rule == "guarded" and uncertainty is None:
+            raise ValueError("the guarded decision rule (ε + U ≤ a) needs U(P) of each measurement")
         error = pose_error(self.reference, measured)
-        status, reason = self._decide(error, elapsed_s)
+        status, reason = self._decide(
+            error, _error_vectors(self.reference, measured), elapsed_s, uncertainty
+        )
         step = compensation_step(
             self.reference,
             measured,
@@ -426,22 +500,37 @@ class CompensationLoop:
             rotation_saturated=step.rotation_saturated and running,
             status=status,
             reason=reason,
+            uncertainty=uncertainty,
         )
         self._history.append(iteration)
         self.status = status
         return iteration
 
-    def _decide(self, error: PoseError, elapsed_s: float) -> tuple[LoopStatus, str]:
+    def _decide(
+        self,
+        error: PoseError,
+        vectors: tuple[NDArray[np.float64], NDArray[np.float64]],
+        elapsed_s: float,
+        uncertainty: PointUncertainty | None,
+    ) -> tuple[LoopStatus, str]:
         cfg = self.config
         a_p, a_r = cfg.position_tolerance_m, cfg.rotation_tolerance_rad
         summary = (
             f"ε_p = {error.position_m * 1e6:.1f} µm (a_p {a_p * 1e6:.1f} µm), "
             f"ε_r = {error.rotation_rad:.2e} rad (a_r {a_r:.2e} rad)"
         )
-        if error.position_m <= a_p and error.rotation_rad <= a_r:
-            return LoopStatus.CONVERGED, f"within tolerance: {summary}"
+        u_p = u_r = 0.0
+        if uncertainty is not None:
+            summary += f", {uncertainty.summary()}"
+            if cfg.decision_rule == "guarded":
+                u_p, u_r = uncertainty.position_m, uncertainty.rotation_rad or 0.0
+        if error.position_m + u_p <= a_p and error.rotation_rad + u_r <= a_r:
+            rule = "ε + U ≤ a (guarded)" if cfg.decision_rule == "guarded" else "ε ≤ a"
+            return LoopStatus.CONVERGED, f"within tolerance, {rule}: {summary}"
         diverged_p = self._divergence_p.update(error.position_m)
         diverged_r = self._divergence_r.update(error.rotation_rad)
+        swinging_p = self._oscillation_p.update(vectors[0])
+        swinging_r = self._oscillation_r.update(vectors[1])
         if diverged_p or diverged_r:
             which = "position" if diverged_p else "rotation"
             return LoopStatus.DIVERGED, (
@@ -450,6 +539,14 @@ class CompensationLoop:
                 "calibration (T_world_base, T_flange_P) and that the tracker sees the right "
                 "reflector"
             )
+        if swinging_p or swinging_r:
+            which = "position" if swinging_p else "rotation"
+            return LoopStatus.DIVERGED, (
+                f"the {which} error swung from side to side in each of the last "
+                f"{cfg.divergence_steps} steps without decaying: the robot moves more than "
+                f"twice the correction it is sent: {summary}; lower the gain (gain < 1) or "
+                "check the robot's motion and the chain T_flange_P"
+            )
         if elapsed_s >= cfg.timeout_s:
             return LoopStatus.TIMEOUT, f"no convergence within {cfg.timeout_s} s: {summary}"
         if len(self._history) >= cfg.max_iterations:
@@ -457,3 +554,11 @@ class CompensationLoop:
                 f"no convergence after {cfg.max_iterations} steps: {summary}"
             )
         return LoopStatus.RUNNING, summary
+
+
+def _error_vectors(
+    reference: Pose, measured: Pose
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """B.pos − L.pos and the rotation vector of B.rot·L.rotᵀ: the errors about P, world axes."""
+    b, m = reference.matrix, measured.matrix
+    return b[:3, 3] - m[:3, 3], _log_so3(b[:3, :3] @ m[:3, :3].T)

@@ -20,6 +20,7 @@ from cell.compensation import (
     DivergenceDetector,
     LoopConfig,
     LoopStatus,
+    OscillationDetector,
     _exp_so3,
     _log_so3,
     apply_correction,
@@ -31,6 +32,7 @@ from cell.compensation import (
     steer_pose,
 )
 from cell.geometry import Pose, pose_error
+from cell.uncertainty import PointUncertainty
 
 seeds = st.integers(0, 2**32 - 1)
 stable_gains = st.floats(0.05, 1.95)
@@ -458,3 +460,108 @@ def test_detector_fires_on_geometric_growth_within_a_few_steps(start, factor):
 def test_detector_refuses_bad_rules():
     with pytest.raises(ValueError, match="tolerance > 0"):
         DivergenceDetector(0.0)
+
+
+# -- oscillation and the decision rule ---------------------------------------------------------
+def run_overshooting_loop(
+    rng: np.random.Generator, motion_gain: float, offset: Pose, config: LoopConfig
+) -> CompensationLoop:
+    """A robot that moves ``motion_gain`` × the commanded relative motion, from a world-side
+    error ``offset`` (the hexapod's 3.7 mm and 5 mrad of thesis 8.2), measured with noise."""
+    reference = random_pose(rng)
+    reported = offset @ reference
+    loop = CompensationLoop(reference, config)
+    while loop.status is LoopStatus.RUNNING:
+        measured = measure(rng, reported, LTD800_SIGMA_M / 3, LTD800_SIGMA_RAD / 3)
+        it = loop.update(measured, reported, elapsed_s=0.5 * len(loop.iterations))
+        if it.steer is not None:
+            move = correction_about_point(reported, it.steer)
+            reported = apply_correction(reported, scale_correction(move, motion_gain))
+    return loop
+
+
+HEXAPOD_OFFSET = Pose.from_rotvec([2.2e-3, -2.5e-3, 1.8e-3], [3e-3, 0.0, 4e-3])
+
+
+@pytest.mark.parametrize("motion_gain", [2.2, 3.0])
+def test_an_oscillating_loop_is_declared_diverged_within_a_few_steps(motion_gain):
+    """Under the 2 mm / 0.01 rad saturation a 3× overshoot swings at a constant amplitude
+    (+3.8, −2.2, +3.8 mm); it never grows three times in a row, so only the oscillation rule
+    catches it. A 2.2× overshoot grows to the saturation first."""
+    rng = np.random.default_rng(11)
+    config = LoopConfig(max_iterations=30, timeout_s=1e3)
+    for _ in range(30):
+        loop = run_overshooting_loop(rng, motion_gain, HEXAPOD_OFFSET, config)
+        assert loop.status is LoopStatus.DIVERGED, loop.iterations[-1].reason
+        assert len(loop.iterations) <= 6
+        if motion_gain == 3.0:
+            assert "swung from side to side" in loop.iterations[-1].reason
+
+
+@pytest.mark.parametrize("motion_gain", [1.0, 1.5, 1.8])
+def test_an_overshoot_that_decays_converges(motion_gain):
+    rng = np.random.default_rng(12)
+    config = LoopConfig(max_iterations=200, timeout_s=1e3)
+    for _ in range(30):
+        loop = run_overshooting_loop(rng, motion_gain, HEXAPOD_OFFSET, config)
+        assert loop.status is LoopStatus.CONVERGED, loop.iterations[-1].reason
+
+
+@pytest.mark.parametrize("sigma_over_tolerance", [0.2, 0.4, 0.6])
+def test_oscillation_rule_ignores_noise_at_the_floor(sigma_over_tolerance):
+    """A K = 1 loop hovering on white noise reverses half the time; it never oscillates."""
+    rng = np.random.default_rng(13)
+    noise = rng.normal(0.0, sigma_over_tolerance * 50e-6, (100_001, 3))
+    errors = noise[1:] - noise[:-1]
+    detector = OscillationDetector(50e-6)
+    reversals = np.mean(np.sum(errors[1:] * errors[:-1], axis=1) < 0.0)
+    assert reversals > 0.5  # the sign does change, all the time
+    assert not any(detector.update(e) for e in errors)
+
+
+def test_oscillation_rule_needs_sustained_reversals():
+    detector = OscillationDetector(50e-6, steps=3)
+    swing = [
+        np.array([s * a, 0.0, 0.0])
+        for s, a in zip([1, -1, 1, -1, 1], [3.7e-3, 2.3e-3] * 3, strict=False)
+    ]
+    fired = [detector.update(e) for e in swing]
+    assert fired == [False, False, False, True, True]
+    decaying = OscillationDetector(50e-6)  # an effective gain of 1.95: slow, but it shrinks
+    assert not any(decaying.update(np.array([(-0.95) ** k * 2e-3, 0.0, 0.0])) for k in range(40))
+    with pytest.raises(ValueError, match="oscillation rule"):
+        OscillationDetector(50e-6, steps=1)
+
+
+def uncertainty_of(position_m: float, rotation_rad: float) -> PointUncertainty:
+    return PointUncertainty(
+        position_m=position_m,
+        rotation_rad=rotation_rad,
+        repeat_position_m=position_m / 2,
+        repeat_rotation_rad=rotation_rad / 2,
+        range_m=4.0,
+        lever_m=0.15,
+        window_s=1.5,
+        samples=150,
+    )
+
+
+def test_guarded_acceptance_needs_the_uncertainty_inside_the_tolerance():
+    """ε = 30 µm / 200 µrad with U = 30 µm / 200 µrad: simple accepts, guarded does not."""
+    reference = Pose.identity()
+    measured = Pose.from_rotvec([30e-6, 0.0, 0.0], [0.0, 200e-6, 0.0])
+    u = uncertainty_of(30e-6, 200e-6)
+    simple = CompensationLoop(reference, LoopConfig())
+    assert simple.update(measured, measured, 0.0, u).status is LoopStatus.CONVERGED
+    guarded = CompensationLoop(reference, LoopConfig(decision_rule="guarded"))
+    it = guarded.update(measured, measured, 0.0, u)
+    assert it.status is LoopStatus.RUNNING
+    assert it.uncertainty == u
+    smaller = uncertainty_of(15e-6, 200e-6)
+    done = guarded.update(measured, measured, 1.0, smaller)
+    assert done.status is LoopStatus.CONVERGED
+    assert "guarded" in done.reason
+    with pytest.raises(ValueError, match="needs U"):
+        CompensationLoop(reference, LoopConfig(decision_rule="guarded")).update(
+            measured, measured, 0.0
+        )

@@ -37,6 +37,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cell.geometry import Pose
+from cell.uncertainty import TrackerModel
 from devices.sim.noise import ColouredNoise
 from devices.sim.rotations import exp_rotation
 from devices.sim.seeding import rng_for
@@ -50,6 +51,7 @@ __all__ = [
     "TrackerSpec",
     "TrackerStatus",
     "tracker_spec",
+    "uncertainty_model",
 ]
 
 
@@ -491,3 +493,25 @@ class SimTracker:
             position_m=pose.position,
             speed_class=speed_class,
         )
+
+
+def uncertainty_model(spec: TrackerSpec) -> TrackerModel:
+    """The uncertainty model a simulated tracker states: the one it is built from."""
+    o_split = spec.orientation_split if spec.dof == 6 else None
+    cap = spec.adm_bias_cap_m if math.isfinite(spec.adm_bias_cap_m) else None
+    return TrackerModel(
+        model=spec.model,
+        dof=6 if spec.dof == 6 else 3,
+        source=f"simulated {spec.model} (devices.sim.tracker: the model it samples)",
+        sample_rate_hz=spec.sample_rate_hz,
+        radial_sigma_m=spec.radial_sigma[0],
+        radial_sigma_ppm=spec.radial_sigma[1] * 1e6,
+        lateral_sigma_m=spec.lateral_sigma[0],
+        lateral_sigma_ppm=spec.lateral_sigma[1] * 1e6,
+        radial_bias_sigma_max_m=cap,
+        orientation_sigma_rad=spec.orientation_sigma_rad if spec.dof == 6 else None,
+        position_split=spec.position_split,
+        orientation_split=o_split,
+        vibration_corner_hz=spec.vibration_corner_hz,
+        vibration_damping=spec.vibration_damping,
+    )
