@@ -8,6 +8,7 @@ The default cell that the shipped tasks use is ``cell/data/default_cell.toml``.
 
 from __future__ import annotations
 
+import math
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -34,6 +35,21 @@ class TrackerSpec(_Strict):
     )
 
 
+DOCKED_JOINT_EXCURSION_RAD = (
+    math.radians(10.0),
+    math.radians(10.0),
+    math.radians(10.0),
+    math.radians(20.0),
+    math.radians(20.0),
+    math.radians(20.0),
+)
+"""How far each axis may turn from where it docked while the robot holds a module.
+
+About twice what the default cell needs to carry a hexapod to every corner of its travel
+at once (4.2° on axes 1-3, 13° on axes 4-6, measured with the nominal IRB4400 at the
+default cell's poses; docs/controller.md), and far from the turns of a wrong unit."""
+
+
 class RobotSpec(_Strict):
     id: str = "r1"
     model: Literal["IRB4400"] = "IRB4400"
@@ -46,11 +62,47 @@ class RobotSpec(_Strict):
     chuck_capto: PoseModel | None = Field(
         None, description="nominal T_chuck_capto of a male Capto clamped in the chuck"
     )
+    docked_joint_excursion_rad: tuple[float, float, float, float, float, float] = Field(
+        DOCKED_JOINT_EXCURSION_RAD,
+        description="while docked, each axis stays this close to its angle at the docking",
+    )
+
+    @field_validator("docked_joint_excursion_rad")
+    @classmethod
+    def _positive_excursion(cls, value: tuple[float, ...]) -> tuple[float, ...]:
+        if min(value) <= 0.0:
+            raise ValueError(f"every axis needs a positive excursion, got {value}")
+        return value
 
 
 class PlcSpec(_Strict):
     id: str = "p1"
     cycle_ms: float = Field(1.0, gt=0.0, description="EtherCAT cycle, milliseconds")
+
+
+class Travel(_Strict):
+    """A module's range about its installed pose: ± per axis of its capto frame.
+
+    Translations along x, y, z and the rotation vector's components about them.
+    """
+
+    position_m: tuple[float, float, float]
+    rotation_rad: tuple[float, float, float]
+
+    @model_validator(mode="after")
+    def _positive(self) -> Travel:
+        if min(self.position_m) <= 0.0 or min(self.rotation_rad) <= 0.0:
+            raise ValueError(f"travel must be positive on every axis, got {self}")
+        return self
+
+
+TRAVEL = {
+    # Assumptions (the thesis gives no ranges; fig. 8.1 moves a hexapod about 1.5 mm and
+    # 1°): a fixture hexapod's ±25 mm and ±5°, a pogo stick's long stroke along its axis.
+    "hexapod": Travel(position_m=(0.025, 0.025, 0.025), rotation_rad=(math.radians(5.0),) * 3),
+    "pogo": Travel(position_m=(0.01, 0.01, 0.05), rotation_rad=(math.radians(5.0),) * 3),
+}
+"""The default travel of each module kind; a module's ``travel`` replaces it."""
 
 
 class ModuleSpec(_Strict):
@@ -59,6 +111,14 @@ class ModuleSpec(_Strict):
     capto: PoseModel | None = Field(
         None, description="nominal T_world_capto where the module is installed (CAD)"
     )
+    travel: Travel | None = Field(
+        None, description="range about the installed capto; default by kind (TRAVEL)"
+    )
+
+    @property
+    def travel_range(self) -> Travel:
+        """The module's travel: its own, else its kind's default."""
+        return self.travel if self.travel is not None else TRAVEL[self.kind]
 
 
 class HoleSpec(_Strict):

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from cell.pose_model import PoseModel
+from cell.uncertainty import PointUncertainty
 
 if TYPE_CHECKING:
     from cell.store import SavedPose
@@ -50,6 +51,12 @@ class TaskReport(_Report):
     duration_s: float | None = Field(None, ge=0.0)
     iterations: int | None = Field(None, ge=0, description="compensation steps taken")
     residual: Residual | None = Field(None, description="the last measured errors")
+    uncertainty: PointUncertainty | None = Field(
+        None, description="U(P) of the last measurement at the controlled point (k = 2)"
+    )
+    decision_rule: Literal["simple", "guarded"] | None = Field(
+        None, description="how the residual was accepted: simple ε ≤ a, guarded ε + U ≤ a"
+    )
     truth_residual: Residual | None = Field(None, description="simulation: the true errors")
     truth_loop_residual: Residual | None = Field(
         None,

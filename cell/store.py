@@ -42,6 +42,9 @@ DEFAULT_RUNS_DIR = Path("runs")
 DATABASE_NAME = "cell.sqlite"
 SCHEMA_VERSION = 1
 
+_ADDED_COLUMNS = {"iterations": (("u_p_m", "REAL"), ("u_r_rad", "REAL"))}
+"""U(P) of each iteration's measurement (`cell.uncertainty`), added to schema 1."""
+
 RunState = Literal["running", "completed", "failed", "aborted"]
 SavedKind = Literal["calibration", "location"]
 
@@ -91,6 +94,8 @@ CREATE TABLE iterations (
     saturated_position INTEGER NOT NULL,
     saturated_rotation INTEGER NOT NULL,
     status TEXT NOT NULL,
+    u_p_m REAL,
+    u_r_rad REAL,
     PRIMARY KEY (run_id, task_index, attempt, iteration),
     FOREIGN KEY (run_id, task_index, attempt) REFERENCES tasks (run_id, task_index, attempt)
 );
@@ -213,6 +218,9 @@ class IterationRecord:
     saturated_position: bool
     saturated_rotation: bool
     status: str
+    u_p_m: float | None = None
+    """U(P) of L (k = 2), position and rotation; None where it was not known."""
+    u_r_rad: float | None = None
 
 
 @dataclass(frozen=True)
@@ -315,9 +323,20 @@ class Store:
                     f"{path}: store schema {version}, this cell reads schema {SCHEMA_VERSION}: "
                     "use the cell version that wrote it, or a new --runs-dir"
                 )
+            self._add_columns()
         except sqlite3.DatabaseError as exc:
             db.close()
             raise StoreError(f"{path}: not a usable cell store: {exc}") from exc
+
+    def _add_columns(self) -> None:
+        """Columns added to schema 1 since it was first written (nullable, so old rows read)."""
+        db = self._db
+        for table, columns in _ADDED_COLUMNS.items():
+            have = {row[1] for row in db.execute(f"PRAGMA table_info({table})")}
+            for name, kind in columns:
+                if name not in have:
+                    with self._transaction():
+                        db.execute(f"ALTER TABLE {table} ADD COLUMN {name} {kind}")
 
     @property
     def path(self) -> Path:
@@ -547,7 +566,7 @@ class Store:
     ) -> None:
         """Journal one step of `cell.compensation.CompensationLoop` for the task's running
         attempt: V, S, ε_p, ε_r, saturation and the loop status (thesis 4.11-4.16), with the
-        L and R it was computed from."""
+        L and R it was computed from and U(P) of L."""
         with self._transaction() as db:
             row = db.execute(
                 "SELECT attempt FROM tasks WHERE run_id = ? AND task_index = ? "
@@ -556,8 +575,11 @@ class Store:
             ).fetchone()
             if row is None:
                 raise StoreError(f"run {run_id} task {task_index} is not running")
+            u = iteration.uncertainty
             db.execute(
-                "INSERT INTO iterations VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                "INSERT INTO iterations (run_id, task_index, attempt, iteration, t, v, s, l, r, "
+                "eps_p_m, eps_r_rad, saturated_position, saturated_rotation, status, u_p_m, "
+                "u_r_rad) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                 (
                     run_id,
                     task_index,
@@ -573,6 +595,8 @@ class Store:
                     int(iteration.position_saturated),
                     int(iteration.rotation_saturated),
                     iteration.status.value,
+                    None if u is None else u.position_m,
+                    None if u is None else u.rotation_rad,
                 ),
             )
 
@@ -766,6 +790,8 @@ def _iteration(r: dict[str, Any]) -> IterationRecord:
         saturated_position=bool(r["saturated_position"]),
         saturated_rotation=bool(r["saturated_rotation"]),
         status=r["status"],
+        u_p_m=r.get("u_p_m"),
+        u_r_rad=r.get("u_r_rad"),
     )
 
 

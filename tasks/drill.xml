@@ -43,12 +43,16 @@
       <simulate action="mount-tool" tool="drill"/>
       <simulate action="mount-reflector" body="c2"/>
     </message>
-    <drill id="drill-h1" frame="frame-1" hole="h1" located-by="frame-1.as-found"/>
-    <drill id="drill-h2" frame="frame-1" hole="h2" located-by="frame-1.as-found"/>
-    <drill id="drill-h3" frame="frame-1" hole="h3" located-by="frame-1.as-found"/>
+    <!-- window="2.5": with the bushing 356 mm from the reflector the tracker's 6DOF
+         noise repeats to ±55 µm over the default 1.5 s window, more than a_p = 0.05 mm;
+         2.5 s brings it to ±41 µm (cell validate says so). Three such measurements fill
+         10 s, so the loop gets 20 s (thesis 8.2's 10 s is the hexapod's). -->
+    <drill id="drill-h1" frame="frame-1" hole="h1" located-by="frame-1.as-found" window="2.5" timeout="20"/>
+    <drill id="drill-h2" frame="frame-1" hole="h2" located-by="frame-1.as-found" window="2.5" timeout="20"/>
+    <drill id="drill-h3" frame="frame-1" hole="h3" located-by="frame-1.as-found" window="2.5" timeout="20"/>
     <!-- thesis 8.3's test one, the bushing 0.1 mm above the plate (prepressure="false"), is
          refused by this cell's PLC, which feeds only under pre-pressure (its interlock) -->
-    <drill id="drill-h4" frame="frame-1" hole="h4" located-by="frame-1.as-found"/>
+    <drill id="drill-h4" frame="frame-1" hole="h4" located-by="frame-1.as-found" window="2.5" timeout="20"/>
     <message id="remove-drill">
       <text>Remove the drill from the robot chuck.</text>
       <simulate action="unmount-tool"/>

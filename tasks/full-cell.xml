@@ -87,8 +87,12 @@
       <simulate action="mount-tool" tool="drill"/>
       <simulate action="mount-reflector" body="c2"/>
     </message>
-    <drill id="drill-h1" frame="frame-1" hole="h1" located-by="frame-1.as-found"/>
-    <drill id="drill-h2" frame="frame-1" hole="h2" located-by="frame-1.as-found"/>
+    <!-- window="2.5": with the bushing 356 mm from the reflector the tracker's 6DOF
+         noise repeats to ±55 µm over the default 1.5 s window, more than a_p = 0.05 mm;
+         2.5 s brings it to ±41 µm (cell validate says so). Three such measurements fill
+         10 s, so the loop gets 20 s (thesis 8.2's 10 s is the hexapod's). -->
+    <drill id="drill-h1" frame="frame-1" hole="h1" located-by="frame-1.as-found" window="2.5" timeout="20"/>
+    <drill id="drill-h2" frame="frame-1" hole="h2" located-by="frame-1.as-found" window="2.5" timeout="20"/>
     <message id="remove-drill">
       <text>Remove the drill from the robot chuck.</text>
       <simulate action="unmount-tool"/>

@@ -30,10 +30,12 @@ from cell.tasks import (
 )
 
 HERE = PoseModel(position_m=(3.9, -0.6, 0.7))
+HEXAPOD_1 = load_cell().module("hexapod-1").capto  # where the default cell installs them
+POGO_1 = load_cell().module("pogo-1").capto
 REFERENCES = References(
     locations=(
-        Location(id="hexapod-1.ref", module="hexapod-1", pose=HERE, sourceline=3),
-        Location(id="pogo-1.ref", module="pogo-1", pose=HERE, sourceline=4),
+        Location(id="hexapod-1.ref", module="hexapod-1", pose=HEXAPOD_1, sourceline=3),
+        Location(id="pogo-1.ref", module="pogo-1", pose=POGO_1, sourceline=4),
         Location(id="spot", pose=HERE, sourceline=5),
     )
 )

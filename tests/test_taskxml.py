@@ -63,7 +63,7 @@ def errors(path: Path, **env: object) -> list[str]:
 HEXAPOD_REFERENCE = """
   <references>
     <location id="hexapod-1.ref" module="hexapod-1">
-      <position x="3905" y="-592.5" z="712"/>
+      <position x="4003" y="352.5" z="-288"/><quaternion q0="0" q1="0" q2="0" q3="1"/>
     </location>
   </references>
 """
@@ -133,7 +133,7 @@ def _calibrate_file(tmp_path: Path, unit: str, name: str) -> Path:
         <sequence>
           <calibrate around="c" spread="{0.25 * k!r}" tilt="{0.3 * a!r}"/>
           <move to="c" compensated="true" speed="{0.2 * k!r}"
-                position-tolerance="{2e-5 * k!r}" rotation-tolerance="{2e-4 * a!r}"/>
+                position-tolerance="{4e-5 * k!r}" rotation-tolerance="{2e-4 * a!r}"/>
         </sequence>
         """,
         name=name,
@@ -161,7 +161,7 @@ def test_units_are_converted_once_to_si() -> None:
         assert calibrate.spread_m == pytest.approx(0.25)
         assert calibrate.tilt_rad == pytest.approx(0.3)
         assert move.speed_mps == pytest.approx(0.2)
-        assert move.position_tolerance_m == pytest.approx(2e-5)
+        assert move.position_tolerance_m == pytest.approx(4e-5)
         assert move.rotation_tolerance_rad == pytest.approx(2e-4)
 
 
@@ -198,7 +198,7 @@ def test_loop_settings_reach_the_compensation_loop(tmp_path: Path) -> None:
         + """
         <sequence>
           <move to="hexapod-1.ref" compensated="true" gain="0.8" max-iterations="7"
-                position-tolerance="0.02" rotation-tolerance="0.0002" timeout="5"
+                position-tolerance="0.03" rotation-tolerance="0.0002" timeout="5"
                 max-step-position="1" max-step-rotation="0.005"/>
         </sequence>
         """,
@@ -207,7 +207,7 @@ def test_loop_settings_reach_the_compensation_loop(tmp_path: Path) -> None:
     assert move.loop_config() == LoopConfig(  # type: ignore[attr-defined]
         gain=0.8,
         max_iterations=7,
-        position_tolerance_m=2e-5,
+        position_tolerance_m=3e-5,
         rotation_tolerance_rad=2e-4,
         timeout_s=5.0,
         max_step_position_m=1e-3,
@@ -436,7 +436,7 @@ def test_locations_stored_by_earlier_runs_are_known(tmp_path: Path) -> None:
         '<undock module="hexapod-1"/></sequence>',
     )
     assert "hexapod-1.as-found" in errors(path)[0]
-    stored = {"hexapod-1.as-found": Pose.from_translation([3.9, -0.6, 0.7])}
+    stored = {"hexapod-1.as-found": Pose.from_quat([4.0, 0.35, -0.3], [0, 0, 0, 1])}
     assert errors(path, locations=stored) == []
 
 

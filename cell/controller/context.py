@@ -17,7 +17,9 @@ from cell.pose_model import PoseModel
 from cell.protocol import ControllerNote, DeviceFault, DeviceId, PoseSaved
 from cell.report import Residual
 from cell.tasks.core import SimAction
+from cell.tasks.model import CompensatedTask
 from cell.tasks.sequence import TaskSequence
+from cell.uncertainty import TrackerModel, choose_window, datasheet
 
 if TYPE_CHECKING:
     from cell.clients import CellClients, DeviceError
@@ -133,6 +135,7 @@ class ControllerContext:
         self.truth = truth
         self.plant = plant or PlantState()
         self.timings = LoopTimings()
+        self._tracker_model: TrackerModel | None = None
 
     # -- cell.tasks.TaskContext ------------------------------------------------------------
     @property
@@ -189,6 +192,33 @@ class ControllerContext:
 
     def chain(self, point: str, what: str) -> PointChain:
         return self.relations.chain(point, self.reflector_mount(what))
+
+    # -- the tracker's uncertainty ------------------------------------------------------------
+    @property
+    def tracker_model(self) -> TrackerModel:
+        """The tracker's stated uncertainty model (`cell.uncertainty`), asked once per run.
+
+        A tracker agent that states none is taken at the datasheet of the model the cell
+        description names, with a note.
+        """
+        if self._tracker_model is None:
+            ask = getattr(self.clients.tracker, "uncertainty_model", None)
+            stated = ask(timeout_s=self.settings.device_timeout_s) if ask else None
+            if stated is None:
+                stated = datasheet(self.relations.cell.tracker.model)
+                self.note(
+                    f"the tracker states no uncertainty model; U(P) uses the {stated.model} "
+                    f"datasheet the cell description names ({stated.source})",
+                    None,
+                )
+            self._tracker_model = stated
+        return self._tracker_model
+
+    def window(self, task: CompensatedTask) -> float:
+        """The task's averaging window, or the one the tracker's spectrum gives."""
+        if task.window_s is not None:
+            return task.window_s
+        return choose_window(self.tracker_model)
 
     # -- waiting and watchdog ---------------------------------------------------------------
     def check(self) -> None:

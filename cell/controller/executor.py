@@ -392,6 +392,8 @@ def _task_report(record: TaskRecord) -> TaskReport:
     for name in (
         "iterations",
         "residual",
+        "uncertainty",
+        "decision_rule",
         "truth_residual",
         "truth_loop_residual",
         "truth_hole_position_error_m",

@@ -41,6 +41,7 @@ from cell.controller.measure import Measurement, measure_reflector, min_samples
 from cell.geometry import Pose, pose_error
 from cell.pose_model import PoseModel
 from cell.protocol import CompensationIteration, MotionResult
+from cell.uncertainty import point_uncertainty
 
 if TYPE_CHECKING:
     from cell.controller.context import ControllerContext
@@ -218,7 +219,10 @@ class CompensatedMotion:
         reported = chain.reported(state.T_base_flange.to_pose())
         self._paused_s += measurement.paused_s  # a beam break pauses the loop's clock
         elapsed_s = context.clock.now() - self._t0 - self._paused_s
-        iteration = self.loop.update(measured, reported, elapsed_s)
+        uncertainty = point_uncertainty(
+            context.tracker_model, measurement.T_world_reflector, chain.T_reflector_P, self.window_s
+        )
+        iteration = self.loop.update(measured, reported, elapsed_s, uncertainty)
         command = chain.command(iteration.steer) if iteration.steer is not None else None
         computed = time.perf_counter()
         context.store.record_iteration(

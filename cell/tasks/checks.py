@@ -20,6 +20,7 @@ from cell.celldesc import CellDescription
 from cell.geometry import Pose
 from cell.pose_model import PoseModel
 from cell.reachability import InverseKinematics, unreachable_reason
+from cell.tasks import limits
 from cell.tasks.core import ROBOT_MOUNTS, SimAction
 from cell.tasks.fields import RefKind, ref_of, xml_name
 from cell.tasks.model import TaskModel
@@ -28,6 +29,7 @@ from cell.tasks.sequence import TaskSequence
 
 if TYPE_CHECKING:
     from cell.store import Store
+    from cell.tasks.model import CompensatedTask
 
 Severity = Literal["error", "warning"]
 
@@ -146,6 +148,8 @@ class SequenceState:
         if key not in self._noted:
             self._noted.add(key)
             self.warning(where, message)
+
+    note_once = _note_once
 
     # -- names -----------------------------------------------------------------------
     def known_locations(self) -> list[str]:
@@ -496,6 +500,46 @@ class SequenceState:
             "T_capto_reflector": cell.tracker.reflector_adapter,
         }.get(name)
         return nominal.to_pose() if nominal is not None else None
+
+    def offset(self, name: str) -> Pose | None:
+        """A relation by name: calibrated, else the file's offset, else the cell's nominal."""
+        return self._offset(name)
+
+    # -- limits: travel, the joints while docked, decidable tolerances (cell.tasks.limits) --
+    def require_within_travel(
+        self, task: TaskModel, module: str, target: Pose | None, what: str
+    ) -> bool:
+        """A module's capto at ``target`` within its travel; False after an error."""
+        if target is None or self._module(module) is None:
+            return True
+        return limits.require_within_travel(self, task, module, target, what)
+
+    def require_joints_while_docked(
+        self, task: TaskModel, module: str, target: Pose | None, point: str
+    ) -> None:
+        if target is not None and self._module(module) is not None:
+            limits.require_joints_while_docked(self, task, module, target, point)
+
+    def require_decidable(
+        self, task: CompensatedTask, target: Pose | None, point: str, where: str
+    ) -> None:
+        """The tolerances are ones the tracker can decide at ``target`` (U(P))."""
+        if target is not None:
+            limits.require_decidable(self, task, target, point, where)
+
+    def carried_module(self) -> str | None:
+        """The docked, unlocked module a motion of the robot carries along, if any."""
+        if self.docked is not None and self.modules[self.docked] is ModuleCondition.UNLOCKED:
+            return self.docked
+        return None
+
+    def planned_capto(self, module: str, location: str | None) -> Pose | None:
+        """Where a module's capto will be: its location if known, else where it is installed."""
+        pose = self.location_pose(location) if location is not None else None
+        if pose is not None or self._module(module) is None:
+            return pose
+        spec = self.environment.cell.module(module)
+        return spec.capto.to_pose() if spec.capto is not None else None
 
     def require_reachable(
         self, task: TaskModel, what: str, T_world_point: Pose, point: str

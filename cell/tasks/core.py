@@ -176,6 +176,11 @@ class MoveTask(CompensatedTask):
         state.require_point_available(self, self.point)
         if target is not None:
             state.require_reachable(self, "the target", target, self.point)
+        carried = state.carried_module() if self.point == "capto" else None
+        if carried is not None and state.require_within_travel(self, carried, target, "the target"):
+            state.require_joints_while_docked(self, carried, target, self.point)
+        if self.compensated:
+            state.require_decidable(self, target, self.point, "the target")
 
     def summary(self) -> str:
         target = self.to or "inline pose"
@@ -214,6 +219,12 @@ class AdjustTask(CompensatedTask):
             state.require_point_available(self, self.point)
         if target is not None:
             state.require_reachable(self, "the reference", target, self.point)
+        planned = target
+        if self.module is not None:
+            planned = state.planned_capto(self.module, self.to)
+            if state.require_within_travel(self, self.module, target, "the reference"):
+                state.require_joints_while_docked(self, self.module, target, self.point)
+        state.require_decidable(self, planned, self.point, "the reference")
 
     def summary(self) -> str:
         moving = f"{self.module} " if self.module else ""
@@ -241,6 +252,11 @@ class DockTask(CompensatedTask):
             standoff = capto @ Pose.from_translation([0.0, 0.0, self.standoff_m])
             state.require_reachable(self, "the stand-off", standoff, "capto")
             state.require_reachable(self, "the docked pose", capto, "capto")
+        state.require_within_travel(self, self.module, capto, "the docked pose")
+        planned = state.planned_capto(self.module, self.at)
+        if planned is not None:
+            standoff = planned @ Pose.from_translation([0.0, 0.0, self.standoff_m])
+            state.require_decidable(self, standoff, "capto", "the stand-off")
 
     def summary(self) -> str:
         return f"{self.module} at {self.at}, stand-off {self.standoff_m * 1e3:g} mm"
@@ -325,6 +341,14 @@ class DrillTask(CompensatedTask):
             standoff = target @ Pose.from_translation([0.0, 0.0, -self.standoff_m])
             state.require_reachable(self, "the stand-off", standoff, "bushing")
             state.require_reachable(self, "the hole", target, "bushing")
+        planned = target
+        if planned is None and self.located_by is not None:  # relocated by a probe: use CAD
+            frame = state.sequence.references.drill_frame(self.frame)
+            hole = frame.hole(self.hole) if frame is not None else None
+            planned = frame.T_world_hole(hole) if frame is not None and hole is not None else None
+        if planned is not None:
+            standoff = planned @ Pose.from_translation([0.0, 0.0, -self.standoff_m])
+            state.require_decidable(self, standoff, "bushing", "the stand-off")
 
     def summary(self) -> str:
         press = f"pre-pressure {self.press_m * 1e3:g} mm" if self.prepressure else "no pre-pressure"

@@ -7,10 +7,11 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from datetime import UTC, datetime
 from enum import StrEnum
-from typing import TYPE_CHECKING, Generic, Protocol, TypeVar
+from typing import TYPE_CHECKING, Generic, Literal, Protocol, TypeVar
 
 from cell.report import Residual, TaskReport
 from cell.tasks.model import TaskModel
+from cell.uncertainty import PointUncertainty
 
 if TYPE_CHECKING:
     from cell.operator import Operator
@@ -85,6 +86,8 @@ class TaskHandler(ABC, Generic[T]):
         self.error: str | None = None
         self.iterations: int | None = None
         self.residual: Residual | None = None
+        self.uncertainty: PointUncertainty | None = None
+        self.decision_rule: Literal["simple", "guarded"] | None = None
         self.truth_residual: Residual | None = None
         self.truth_loop_residual: Residual | None = None
         self.truth_hole_position_error_m: float | None = None
@@ -184,6 +187,8 @@ class TaskHandler(ABC, Generic[T]):
             duration_s=self._duration_s,
             iterations=self.iterations,
             residual=self.residual,
+            uncertainty=self.uncertainty,
+            decision_rule=self.decision_rule,
             truth_residual=self.truth_residual,
             truth_loop_residual=self.truth_loop_residual,
             truth_hole_position_error_m=self.truth_hole_position_error_m,

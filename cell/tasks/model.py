@@ -9,6 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from cell.compensation import (
     DEFAULT_MAX_STEP_POSITION_M,
     DEFAULT_MAX_STEP_ROTATION_RAD,
+    DecisionRule,
     LoopConfig,
 )
 from cell.tasks.fields import Angle, Duration, Length
@@ -94,12 +95,20 @@ class CompensatedTask(TaskModel):
     max_iterations: int = Field(20, ge=1, description="steer commands before giving up")
     timeout_s: Duration = Field(10.0, gt=0.0, description="thesis 8.2: within 10 s")
     settle_s: Duration = Field(0.3, ge=0.0, description="wait after a motion before measuring")
-    window_s: Duration = Field(0.5, gt=0.0, description="measurements averaged per step")
+    window_s: Duration | None = Field(
+        None,
+        gt=0.0,
+        description="measurements averaged per step; None: chosen from the tracker's "
+        "vibration spectrum (`cell.uncertainty.choose_window`)",
+    )
     max_step_position_m: Length = Field(
         DEFAULT_MAX_STEP_POSITION_M, gt=0.0, description="saturation of one correction"
     )
     max_step_rotation_rad: Angle = Field(
         DEFAULT_MAX_STEP_ROTATION_RAD, gt=0.0, description="saturation of one correction"
+    )
+    decision_rule: DecisionRule = Field(
+        "simple", description="simple: ε ≤ a (thesis 4.6); guarded: ε + U(P) ≤ a (ISO 14253-1)"
     )
 
     def loop_config(self) -> LoopConfig:
@@ -112,10 +121,12 @@ class CompensatedTask(TaskModel):
             max_step_rotation_rad=self.max_step_rotation_rad,
             max_iterations=self.max_iterations,
             timeout_s=self.timeout_s,
+            decision_rule=self.decision_rule,
         )
 
     def tolerance_summary(self) -> str:
+        guarded = ", guarded" if self.decision_rule == "guarded" else ""
         return (
             f"±{self.position_tolerance_m * 1e6:.0f} µm / ±{self.rotation_tolerance_rad:.4g} rad"
-            f", K={self.gain:g}, ≤{self.max_iterations} steps in {self.timeout_s:g} s"
+            f"{guarded}, K={self.gain:g}, ≤{self.max_iterations} steps in {self.timeout_s:g} s"
         )

@@ -143,6 +143,7 @@ def test_a_plant_refusal_fails_the_task_with_the_interlock_reason(tmp_path: Path
 
 
 def test_the_loop_gives_up_at_its_iteration_limit(tmp_path: Path) -> None:
+    """Guarded acceptance 2 µm inside U(P) = 56 µm: decidable, but not within two steps."""
     cell = Cell(tmp_path / "runs")
     text = """<?xml version="1.0"?>
 <tasks xmlns="urn:cell:tasks:1" version="1">
@@ -152,7 +153,7 @@ def test_the_loop_gives_up_at_its_iteration_limit(tmp_path: Path) -> None:
   </references>
   <sequence>
     <move id="tight" to="here" point="flange" compensated="true" speed="100"
-          position-tolerance="0.0001" max-iterations="2"/>
+          position-tolerance="0.058" decision-rule="guarded" max-iterations="2"/>
   </sequence>
 </tasks>"""
     result = cell.run(cell.load(text, tmp_path / "tight.xml"))
@@ -382,7 +383,8 @@ def test_a_beam_break_pauses_the_loops_clock(tmp_path: Path) -> None:
       <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
   </references>
   <sequence>
-    <move id="to-b" to="b" point="c2" compensated="true" timeout="4" position-tolerance="0.02"/>
+    <move id="to-b" to="b" point="c2" compensated="true" timeout="4" position-tolerance="0.02"
+          window="0.5"/>
   </sequence>
 </tasks>"""
     result = cell.run(cell.load(text, tmp_path / "pause.xml"))

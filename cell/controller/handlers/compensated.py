@@ -23,7 +23,8 @@ def compensated(
     """Close P onto ``reference`` through the tracker; the handler's report gets the figures.
 
     ``iterations`` are the corrections commanded, ``residual`` the last measured ε_p and
-    ε_r, and in simulation ``truth_residual`` the true error of the body ``truth`` then, and
+    ε_r (with its U(P) and the decision rule), and in simulation ``truth_residual`` the true
+    error of the body ``truth`` then, and
     ``truth_loop_residual`` that of the true reflector through the chain's T_reflector_P: what
     the tracker and the loop leave, apart from the errors of the relations the chain assumes.
     ``via`` makes the approach arrive along P's axis (`CompensatedMotion.approach`).
@@ -37,7 +38,7 @@ def compensated(
         chain,
         task.loop_config(),
         settle_s=task.settle_s,
-        window_s=task.window_s,
+        window_s=ctx.window(task),
         speed_mps=speed_mps,
     )
     motion.approach(via=via)
@@ -52,6 +53,8 @@ def compensated(
             last = motion.iterations[-1]
             handler.iterations = motion.corrections
             handler.residual = residual_of(last.position_error_m, last.rotation_error_rad)
+            handler.uncertainty = last.uncertainty
+            handler.decision_rule = task.decision_rule
             handler.feedback_message = last.reason
             if truth is not None:
                 handler.truth_residual = ctx.truth_residual(reference, truth)

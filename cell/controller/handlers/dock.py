@@ -65,7 +65,7 @@ class DockHandler(ControllerHandler[DockTask]):
             ctx.plant.docked = task.module
             yield
             measurement = measure_reflector(
-                ctx, self.index, settle_s=task.settle_s, window_s=task.window_s
+                ctx, self.index, settle_s=task.settle_s, window_s=ctx.window(task)
             )
         finally:
             if soft:

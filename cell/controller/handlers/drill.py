@@ -107,7 +107,9 @@ class DrillHandler(ControllerHandler[DrillTask]):
             along = Pose.from_translation([0.0, 0.0, task.standoff_m - CLEARANCE_M])
             move_point_by(ctx, chain, along, speed_mps=speed)
         yield
-        start = measure_reflector(ctx, self.index, settle_s=task.settle_s, window_s=task.window_s)
+        start = measure_reflector(
+            ctx, self.index, settle_s=task.settle_s, window_s=ctx.window(task)
+        )
         T_world_bushing_0 = chain.measured(start.T_world_reflector)
         plc.spindle(True)
         ctx.sleep(settings.spindle_spinup_s)
