@@ -16,8 +16,8 @@ from cell.geometry import Pose, pose_error
 from cell.pose_model import PoseModel
 from cell.protocol import ControllerNote, DeviceFault, DeviceId, PoseSaved
 from cell.report import Residual
-from cell.tasks.core import SimAction
 from cell.tasks.model import CompensatedTask
+from cell.tasks.plant import SimAction
 from cell.tasks.sequence import TaskSequence
 from cell.uncertainty import TrackerModel, choose_window, datasheet
 

@@ -7,17 +7,15 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from datetime import UTC, datetime
 from enum import StrEnum
-from typing import TYPE_CHECKING, Generic, Literal, Protocol, TypeVar
+from typing import Generic, Literal, Protocol, TypeVar
 
+from cell.operator import Operator
 from cell.report import Residual, TaskReport
+from cell.store import Store
 from cell.tasks.model import TaskModel
+from cell.tasks.plant import SimAction
+from cell.tasks.sequence import TaskSequence
 from cell.uncertainty import PointUncertainty
-
-if TYPE_CHECKING:
-    from cell.operator import Operator
-    from cell.store import Store
-    from cell.tasks.core import SimAction
-    from cell.tasks.sequence import TaskSequence
 
 
 class TaskStatus(StrEnum):
