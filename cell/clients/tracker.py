@@ -15,7 +15,9 @@ from cell.protocol import (
     TrackerMeasure,
     TrackerMeasurement,
     TrackerSample,
+    TrackerUncertainty,
 )
+from cell.uncertainty import TrackerModel
 
 __all__ = ["BEAM_CODES", "Tracker"]
 
@@ -108,3 +110,9 @@ class Tracker(DeviceClient[TrackerSample]):
     def stop(self, timeout_s: float = 5.0) -> None:
         """Continuous measurement off: samples say ``stopped`` until `start`."""
         self._call("stop", Empty(), timeout_s)
+
+    def uncertainty_model(self, timeout_s: float = 5.0) -> TrackerModel:
+        """The tracker's stated measurement model (`cell.uncertainty`), for U(P)."""
+        reply = self._call("uncertainty", Empty(), timeout_s)
+        assert isinstance(reply, TrackerUncertainty)
+        return reply.uncertainty

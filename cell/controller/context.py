@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from cell.clients.errors import DeviceError
 from cell.controller.chain import REFLECTOR_MOUNTS, PointChain, Relations
 from cell.controller.clock import Clock
 from cell.controller.errors import ControllerError
@@ -22,7 +23,7 @@ from cell.tasks.sequence import TaskSequence
 from cell.uncertainty import TrackerModel, choose_window, datasheet
 
 if TYPE_CHECKING:
-    from cell.clients import CellClients, DeviceError
+    from cell.clients import CellClients
     from cell.controller.watchdog import Watchdog
     from cell.operator import Operator
     from cell.simtruth import TruthMonitor
@@ -203,12 +204,17 @@ class ControllerContext:
         """
         if self._tracker_model is None:
             ask = getattr(self.clients.tracker, "uncertainty_model", None)
-            stated = ask(timeout_s=self.settings.device_timeout_s) if ask else None
+            stated, why = None, "its client cannot ask"
+            if ask is not None:
+                try:
+                    stated = ask(timeout_s=self.settings.device_timeout_s)
+                except DeviceError as exc:  # an agent of protocol 1.3 has no such verb
+                    why = str(exc)
             if stated is None:
                 stated = datasheet(self.relations.cell.tracker.model)
                 self.note(
-                    f"the tracker states no uncertainty model; U(P) uses the {stated.model} "
-                    f"datasheet the cell description names ({stated.source})",
+                    f"the tracker states no uncertainty model ({why}); U(P) uses the "
+                    f"{stated.model} datasheet the cell description names ({stated.source})",
                     None,
                 )
             self._tracker_model = stated

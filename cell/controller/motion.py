@@ -249,6 +249,9 @@ class CompensatedMotion:
                 status=iteration.status.value,
                 tolerance_position_m=config.position_tolerance_m,
                 tolerance_rotation_rad=config.rotation_tolerance_rad,
+                uncertainty_position_m=uncertainty.position_m,
+                uncertainty_rotation_rad=uncertainty.rotation_rad,
+                decision_rule=config.decision_rule,
             )
         )
         context.timings.record(self.task_index, computed - started, time.perf_counter() - started)

@@ -130,6 +130,7 @@ from cell.protocol.tracker import (
     TrackerMode,
     TrackerSample,
     TrackerStatus,
+    TrackerUncertainty,
 )
 
 __all__ = [
@@ -199,6 +200,7 @@ __all__ = [
     "TrackerMode",
     "TrackerSample",
     "TrackerStatus",
+    "TrackerUncertainty",
     "UnknownEvent",
     "command",
     "decode",

@@ -19,7 +19,13 @@ from cell.protocol.sim import (
     SimTrackerTruth,
     SimTruth,
 )
-from cell.protocol.tracker import SelectTarget, TrackerMeasure, TrackerMeasurement, TrackerSample
+from cell.protocol.tracker import (
+    SelectTarget,
+    TrackerMeasure,
+    TrackerMeasurement,
+    TrackerSample,
+    TrackerUncertainty,
+)
 
 __all__ = ["COMMANDS", "SIM_COMMANDS", "SIM_STATE_MODELS", "STATE_MODELS", "Command", "command"]
 
@@ -40,6 +46,7 @@ COMMANDS: dict[tuple[str, str], Command] = {
         Command("tracker", "select_target", SelectTarget, Ack),
         Command("tracker", "start", Empty, Ack),
         Command("tracker", "stop", Empty, Ack),
+        Command("tracker", "uncertainty", Empty, TrackerUncertainty),
         Command("robot", "move_l", MoveRequest, MotionResult),
         Command("robot", "move_j", MoveRequest, MotionResult),
         Command("robot", "stop", Empty, Ack),

@@ -93,7 +93,8 @@ class CompensationIteration(Message):
     """One step of S = B·L⁻¹·R (thesis ch. 4) for the controlled point P, all in world.
 
     B reference, L measured, R reported, V = B·L⁻¹, S = V·R (the steer pose);
-    ε_p and ε_r are taken about P (thesis eqs. 4.15-4.16). S is what is commanded next
+    ε_p and ε_r are taken about P (thesis eqs. 4.15-4.16), U(P) is L's expanded uncertainty
+    and ``decision_rule`` how ε is accepted. S is what is commanded next
     (gain and saturation applied); the step that ends the loop commands nothing, and its
     S is R (the journal holds no S for it). ``status`` is the loop's after the step.
     """
@@ -116,6 +117,13 @@ class CompensationIteration(Message):
     tolerance_rotation_rad: float | None = Field(None, gt=0.0, description="a_r of the task, rad")
     task_index: int | None = Field(None, ge=0)
     status: str = Field("running", description="cell.compensation.LoopStatus after the step")
+    uncertainty_position_m: float | None = Field(
+        None, ge=0.0, description="U(P) of L, position, k = 2 (cell.uncertainty)"
+    )
+    uncertainty_rotation_rad: float | None = Field(None, ge=0.0, description="U(P), rotation")
+    decision_rule: Literal["simple", "guarded"] | None = Field(
+        None, description="simple: ε ≤ a; guarded: ε + U ≤ a"
+    )
 
 
 class DeviceFault(Message):

@@ -13,6 +13,7 @@ from scipy.spatial.transform import Rotation
 from cell.geometry import Pose, mean_pose
 from cell.pose_model import PoseModel, Vector3
 from cell.protocol.messages import Message, StreamMessage
+from cell.uncertainty import TrackerModel
 
 __all__ = [
     "SelectTarget",
@@ -21,6 +22,7 @@ __all__ = [
     "TrackerMode",
     "TrackerSample",
     "TrackerStatus",
+    "TrackerUncertainty",
 ]
 
 TrackerMode = Literal["6dof", "3dof"]
@@ -159,3 +161,14 @@ class SelectTarget(Message):
     """Command ``select_target``: track another reflector or SMR."""
 
     target: str
+
+
+class TrackerUncertainty(Message):
+    """The answer to ``uncertainty``: the tracker's stated measurement model (`cell.uncertainty`).
+
+    A real driver states its datasheet; the simulated tracker states the model it samples.
+    The controller carries it to U(P) at the controlled point and chooses its averaging
+    window from the spectrum.
+    """
+
+    uncertainty: TrackerModel

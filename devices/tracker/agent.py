@@ -29,6 +29,7 @@ from cell.protocol import (
     TrackerMeasure,
     TrackerMeasurement,
     TrackerSample,
+    TrackerUncertainty,
 )
 from devices.agent import Agent, DriverError
 from devices.poses import pose_model
@@ -84,6 +85,7 @@ class TrackerAgent(Agent):
         self.serve("select_target", self._select_target)
         self.serve("start", self._start)
         self.serve("stop", self._stop)
+        self.serve("uncertainty", self._uncertainty)
         self.driver.open(self._on_reading, self.driver_event)
 
     def _close(self) -> None:
@@ -170,3 +172,6 @@ class TrackerAgent(Agent):
     def _stop(self, request: Empty, context: CommandContext) -> Ack:
         self.driver.stop()
         return Ack(detail="stopped")
+
+    def _uncertainty(self, request: Empty, context: CommandContext) -> TrackerUncertainty:
+        return TrackerUncertainty(uncertainty=self.driver.uncertainty())

@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cell.protocol import TrackerMode, TrackerStatus
+from cell.uncertainty import TrackerModel
 
 __all__ = ["Reading", "TrackerDriver"]
 
@@ -65,6 +66,11 @@ class TrackerDriver(Protocol):
 
     def stop(self) -> None:
         """Continuous measurement off: samples say ``stopped`` until `start`."""
+        ...
+
+    def uncertainty(self) -> TrackerModel:
+        """The tracker's stated measurement model: a real one's datasheet (`cell.uncertainty`
+        has the LTD800's and the ION's), the simulated one's the model it samples."""
         ...
 
     def close(self) -> None: ...

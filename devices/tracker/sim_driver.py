@@ -22,10 +22,17 @@ from cell.bus import Bus, CommandContext
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
 from cell.protocol import Ack, DeviceId, ErrorCode, MountReflector, SimBeamBreak
+from cell.uncertainty import TrackerModel
 from devices.agent import DriverError, driver_thread
 from devices.sim.reflector import LineOfSight, ReflectorMount, carrier_body, mount_refusal
 from devices.sim.seeding import rng_for
-from devices.sim.tracker import SimTracker, SpeedClass, TrackerReading, tracker_spec
+from devices.sim.tracker import (
+    SimTracker,
+    SpeedClass,
+    TrackerReading,
+    tracker_spec,
+    uncertainty_model,
+)
 from devices.sim.truth import capto_clamping, resolve_truth, with_seed
 from devices.simlink import SimLink
 from devices.tracker.driver import Reading
@@ -226,6 +233,10 @@ class SimTrackerDriver:
     def stop(self) -> None:
         with self._lock:
             self._running = False
+
+    def uncertainty(self) -> TrackerModel:
+        """The model the simulated tracker samples (`devices.sim.tracker.uncertainty_model`)."""
+        return uncertainty_model(self.spec)
 
     # -- sim commands ----------------------------------------------------------------------------
     def _mount_reflector(self, request: MountReflector, context: CommandContext) -> Ack:

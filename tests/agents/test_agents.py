@@ -18,6 +18,7 @@ from cell.celldesc import load_cell
 from cell.clients import BeamBroken, CellClients, DeviceRefused
 from cell.geometry import Pose, pose_error
 from cell.launcher import cell_devices
+from cell.uncertainty import LTD800
 from devices.agent import Agent
 from devices.process import build_agent, default_id
 from devices.sim.world import READY_T_BASE_FLANGE
@@ -138,6 +139,13 @@ def test_the_reflector_moves_with_the_operator_and_the_beam_reacquires(
 
 
 # -- robot ----------------------------------------------------------------------------------
+
+
+def test_the_tracker_states_its_uncertainty_model(fresh: CellClients) -> None:
+    """The simulated LTD800 states the model it samples, which is the cell's LTD800."""
+    stated = fresh.tracker.uncertainty_model(timeout_s=5.0)
+    assert stated.model_dump(exclude={"source"}) == LTD800.model_dump(exclude={"source"})
+    assert "simulated LTD800" in stated.source
 
 
 def test_the_robot_starts_at_the_ready_pose_and_reports_faster_while_moving(
