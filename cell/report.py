@@ -98,6 +98,18 @@ class CalibrationUsed(_Report):
         )
 
 
+class ModuleLeft(_Report):
+    """A module the run left in the chuck: its brake, and what the operator must do."""
+
+    module: str
+    docked: bool
+    locked: bool | None = Field(description="its locked sensor at the end; None: unknown")
+    locked_by_controller: bool = Field(
+        False, description="the run stopped while it was unlocked and the controller locked it"
+    )
+    action: str = Field(description="what the operator must do before the next run")
+
+
 class RunReport(_Report):
     schema_: Literal["cell-run-report/1"] = Field(REPORT_SCHEMA, alias="schema")
     run_id: str
@@ -111,6 +123,9 @@ class RunReport(_Report):
     duration_s: float = Field(ge=0.0)
     tasks: list[TaskReport]
     calibrations: list[CalibrationUsed] = Field(default_factory=list)
+    modules_left: list[ModuleLeft] = Field(
+        default_factory=list, description="modules the run left docked, and what to do"
+    )
     error: str | None = Field(None, description="why the run failed or was aborted")
 
 

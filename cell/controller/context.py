@@ -6,6 +6,8 @@ import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
+import numpy as np
+from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
 from cell.clients.errors import DeviceError
@@ -77,6 +79,13 @@ class PlantState:
     """"unknown" until a message mounts or removes the tool (the operator may have left one)."""
     docked: str | None = None
     unlocked: set[str] = field(default_factory=set)
+    docked_joints: NDArray[np.float64] | None = None
+    """The robot's axes when the first motion of the docked module began (`limits`)."""
+
+    def __setattr__(self, name: str, value: object) -> None:
+        if name == "docked":  # a new docking, or none: the excursion starts again
+            object.__setattr__(self, "docked_joints", None)
+        object.__setattr__(self, name, value)
 
 
 @dataclass

@@ -22,6 +22,11 @@ from cell.controller.context import ControllerContext, ControllerSettings, Plant
 from cell.controller.errors import ControllerError
 from cell.controller.events import Events
 from cell.controller.handlers.base import ControllerHandler
+from cell.controller.safe_end import (
+    modules_left,
+    restore_unlocked_modules,
+    secure_unlocked_modules,
+)
 from cell.controller.watchdog import Watchdog
 from cell.geometry import Pose
 from cell.pose_model import PoseModel
@@ -33,7 +38,7 @@ from cell.protocol import (
     TaskFinished,
     TaskStarted,
 )
-from cell.report import CalibrationUsed, RunReport, TaskReport, write_report
+from cell.report import CalibrationUsed, ModuleLeft, RunReport, TaskReport, write_report
 from cell.store import new_run_id
 from cell.tasks import TaskHandler, TaskRegistry, TaskStatus
 from cell.tasks.core import DockTask, LockTask, MessageTask, UndockTask, UnlockTask
@@ -107,6 +112,7 @@ class Executor:
         self.first = 0
         self.resumed: str | None = None
         self._new_run_id: str | None = None
+        self._left: list[ModuleLeft] = []
         watchdog.on_fault(self._outside_fault)
 
     def rebuild_simulation(self) -> list[str]:
@@ -161,6 +167,14 @@ class Executor:
                     where = self.sequence.where(task)
                     raise SetupError(f"{where}: {task.label}: {exc}") from exc
             self.handlers.append(handler)
+        if self.resumed is not None and self.context.plant.unlocked:
+            try:
+                restore_unlocked_modules(self.context)
+            except DeviceError as exc:
+                raise SetupError(
+                    f"cannot resume: {', '.join(sorted(self.context.plant.unlocked))} must be "
+                    f"unlocked for the tasks left, and could not be ({exc})"
+                ) from exc
 
     def _first_unfinished(self, run_id: str) -> int:
         first = self.store.first_unfinished_task(run_id)
@@ -203,7 +217,17 @@ class Executor:
             if handler.status is not TaskStatus.COMPLETED:
                 failed = handler
         self.current = None
+        self._secure(failed)
         return self._finish(failed)
+
+    def _secure(self, failed: TaskHandler[Any] | None) -> None:
+        """After a stop, lock a module left unlocked where it stands; note what is left."""
+        plant = self.context.plant
+        before = set(plant.unlocked)
+        problems: dict[str, str] = {}
+        if before and (failed is not None or self.watchdog.reason() is not None):
+            problems = secure_unlocked_modules(self.context)
+        self._left = modules_left(self.context, problems, before - plant.unlocked)
 
     def _should_stop(self) -> str | None:
         return self.watchdog.reason() if self.watchdog.aborted else None
@@ -368,6 +392,7 @@ class Executor:
             duration_s=max(0.0, (finished - run.started_at).total_seconds()),
             tasks=tasks,
             calibrations=[CalibrationUsed.from_saved(s) for s in context.relations.used],
+            modules_left=self._left,
             error=error,
         )
 

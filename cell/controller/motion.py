@@ -37,6 +37,7 @@ from cell.compensation import (
 )
 from cell.controller.chain import PointChain
 from cell.controller.errors import ControllerError, LoopError
+from cell.controller.limits import guard_carried_module
 from cell.controller.measure import Measurement, measure_reflector, min_samples
 from cell.geometry import Pose, pose_error
 from cell.pose_model import PoseModel
@@ -136,6 +137,7 @@ class CompensatedMotion:
         context.sleep(self.settle_s)
         here = self._measure_here()
         target = self.reference
+        measured = reported = None
         if here is not None:
             measured, reported = here
             offset = pose_error(measured, reported)
@@ -151,6 +153,9 @@ class CompensatedMotion:
                     code="model_error",
                 )
             target = steer_pose(self.reference, measured, reported)
+        guard_carried_module(
+            context, chain, target, "the approach", measured=measured, reported=reported
+        )
         if via is not None:
             move_point(context, chain, target @ via, speed_mps=self.speed_mps)
         move_point(context, chain, target, speed_mps=self.speed_mps)
@@ -258,6 +263,15 @@ class CompensatedMotion:
         self.last_measurement = measurement
         if command is not None:
             context.check()
+            assert iteration.steer is not None
+            guard_carried_module(
+                context,
+                chain,
+                iteration.steer,
+                "the loop's correction",
+                measured=measured,
+                reported=reported,
+            )
             robot.move_l(
                 command, speed_mps=self.speed_mps, timeout_s=context.settings.motion_timeout_s
             )

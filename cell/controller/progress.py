@@ -203,7 +203,7 @@ class Progress:
             pad_edge=False,
             collapse_padding=True,
         )
-        numbers = ["s", "it", "εp", "εr"]
+        numbers = ["s", "it", "εp", "εr", "U"]
         if report.simulation:
             numbers += ["true εp", "true εr"]
         table.add_column("#", justify="right", no_wrap=True, min_width=2)
@@ -212,7 +212,10 @@ class Progress:
         table.add_column("", no_wrap=True, min_width=1)
         for column in numbers:
             table.add_column(column, justify="right", no_wrap=True, min_width=len(column))
-        table.caption = "s: seconds; it: corrections; εp in µm, εr in µrad (the last measured)"
+        table.caption = (
+            "s: seconds; it: corrections; εp in µm, εr in µrad (the last measured); "
+            "U: U(P) of that measurement, µm (k = 2)"
+        )
         table.caption_justify = "left"
         for task in report.tasks:
             mark, style = _MARK.get(task.status, ("?", ""))
@@ -224,6 +227,7 @@ class Progress:
                 f"{task.duration_s:.1f}" if task.duration_s is not None else "",
                 str(task.iterations) if task.iterations is not None else "",
                 *_residual(task.residual),
+                f"{task.uncertainty.position_m * 1e6:.0f}" if task.uncertainty else "",
             ]
             if report.simulation:
                 truth = _residual(task.truth_residual)
@@ -238,6 +242,9 @@ class Progress:
             self.console.print(
                 Text(f"{mark} {task.index + 1} line {task.sourceline}: {task.error}", style=style)
             )
+        for left in report.modules_left:
+            style = "yellow" if left.locked else "bold red"
+            self.console.print(Text(f"! {left.action}", style=style))
         if report.simulation:
             self.console.print(
                 Text("true: simulation ground truth, never seen by the controller", style="dim")

@@ -3,15 +3,18 @@
 `EndEffector` composes the true flange (the robot's truth in world, disturbed about the
 bushing while the drill feeds) with the true mounts, opens and clamps the chuck, runs the
 drill's pressure foot and feed against the drill frame, records the holes, and hands every
-contact's wrench to the robot through `WrenchCoupling`. It is driven from outside with what
-it cannot know itself: the PLC's outputs, where the modules' Captos are and the wrench of
-the module it holds. The single-process `devices.sim.world.SimWorld` drives it directly;
-the robot agent drives it from the bus. All poses are 4×4 matrices inside.
+contact's wrench to the robot: a held module's through `ContactCoupling` (implicit), the
+drill's pressure foot through `WrenchCoupling`. It is driven from outside with what it cannot
+know itself: the PLC's outputs, where the modules' Captos are and the contact law of the
+module it holds (`devices.sim.modules.ContactLaw`). The single-process
+`devices.sim.world.SimWorld` drives it directly; the robot agent drives it from the bus.
+All poses are 4×4 matrices inside.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -22,6 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
 from devices.sim.drill import DrilledHole, DrillFrame, Hole, SimDrill
+from devices.sim.modules import ContactLaw
 from devices.sim.rotations import log_rotation, transform
 from devices.sim.truth import CellTruth, SimWorldError, capto_clamping
 
@@ -32,8 +36,8 @@ __all__ = [
     "DRAG_LIMIT_M",
     "ROBOT_TICK_S",
     "ChuckChange",
+    "ContactCoupling",
     "EndEffector",
-    "ModuleLoad",
     "RobotModel",
     "WrenchCoupling",
     "drill_frame",
@@ -69,6 +73,15 @@ class RobotModel(Protocol):
     def set_payload(self, mass_kg: float, com_flange_m: ArrayLike) -> None: ...
 
     def stop(self) -> None: ...
+
+    def flange_compliance(self) -> NDArray[np.float64]:
+        """6×6 (v, ω) per (f, τ) of the true flange, base axes, about the flange."""
+        ...
+
+    @property
+    def wrench_lag_ticks(self) -> int:
+        """Ticks from `set_external_wrench` to the true flange having moved under it."""
+        ...
 
 
 class WrenchCoupling:
@@ -113,6 +126,52 @@ class WrenchCoupling:
         return self.applied
 
 
+class ContactCoupling:
+    """Couples a held module's contact with the robot's compliance implicitly, each tick.
+
+    A module sticking on the chuck is a spring K (about 2 N/µm) in series with the robot's
+    compliance C at the capto; under soft servo C grows a hundredfold (RAPID SoftAct, thesis
+    app. A). A wrench handed over explicitly, one tick late, diverges once K·C > 1. Here each
+    tick solves the pair together, a Newton step on the contact law: the module's wrench
+    M at the pose the robot holds now, its stiffness K there, and the robot's C, give the
+    wrench W at which both agree once the robot has moved under it,
+
+        W = (I + K·C)⁻¹ · (M + K·C·W₀),
+
+    W₀ being the wrench the robot's present pose answers to (applied ``lag`` ticks ago).
+    For a linear contact and an exact C that is the series-spring equilibrium in one step,
+    for any K·C; an error in C converges still, geometrically, while C is not
+    underestimated by half. Friction that slides enters K as its viscous c/dt; breaking
+    away or sticking changes the law, which the next tick sees. All in world axes, at the
+    capto.
+    """
+
+    def __init__(self, lag_ticks: int = 1) -> None:
+        if lag_ticks < 1:
+            raise ValueError(f"the robot answers a wrench after ≥ 1 tick, got {lag_ticks}")
+        self._history: deque[NDArray[np.float64]] = deque(
+            [np.zeros(6)] * lag_ticks, maxlen=lag_ticks
+        )
+        self.applied = np.zeros(6)
+
+    def update(
+        self, module: NDArray[np.float64], K: NDArray[np.float64], C: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """The wrench to apply now, from the module's wrench, its stiffness and the robot's C."""
+        KC = K @ C
+        answered = self._history[0]
+        wrench = np.linalg.solve(np.eye(6) + KC, module + KC @ answered)
+        self._history.append(wrench)
+        self.applied = wrench
+        return wrench
+
+    def release(self) -> None:
+        """Nothing is held any more: the robot is let go at once."""
+        for i in range(len(self._history)):
+            self._history[i] = np.zeros(6)
+        self.applied = np.zeros(6)
+
+
 @dataclass
 class _Chuck:
     """The robot's Capto chuck: closed or open, and what it clamps."""
@@ -131,18 +190,6 @@ class ChuckChange:
 
     released: str | None = None  # a module id, "drill" or "reflector"
     clamped: str | None = None  # a module id
-
-
-@dataclass(frozen=True)
-class ModuleLoad:
-    """The held module's wrench on the chuck: world axes, force acting at ``at_m``."""
-
-    module: str
-    force_N: NDArray[np.float64]
-    torque_Nm: NDArray[np.float64]
-    at_m: NDArray[np.float64]
-    locked: bool
-    deflection_m: float  # the module's elastic wind-up in translation
 
 
 def drill_frame(cell: CellDescription, truth: CellTruth) -> DrillFrame | None:
@@ -189,7 +236,9 @@ class EndEffector:
         self._R_base_world = self._T_world_base[:3, :3].T
         self._T_capto_bushing = truth.T_capto_bushing.matrix if truth.T_capto_bushing else None
         self.chuck = _Chuck()
-        self.coupling = WrenchCoupling()
+        self.coupling = WrenchCoupling()  # the drill's pressure foot
+        self.contact = ContactCoupling(robot.wrench_lag_ticks)  # a held module
+        self._held_before: NDArray[np.float64] | None = None
         self.drilled_holes: list[DrilledHole] = []
         self.T_world_flange = np.eye(4)
         self._hole_start: tuple[tuple[float, float], float, bool] | None = None  # xy, t, pressed
@@ -366,40 +415,72 @@ class EndEffector:
 
     # -- contacts -------------------------------------------------------------------------------
     def apply_loads(
-        self, t: float, module: ModuleLoad | None, spindle_on: bool, feed_on: bool
+        self, t: float, module: ContactLaw | None, spindle_on: bool, feed_on: bool
     ) -> None:
-        """One tick of contacts: the held module's wrench, the drill; the sum to the robot."""
-        force, torque = np.zeros(3), np.zeros(3)  # on the flange, world axes, about its origin
-        p_flange = self.T_world_flange[:3, 3]
-        held, contact = self.chuck.holds, False
-        if module is not None and held == module.module:
-            self._check_drag(t, module)
-            f = module.force_N
-            force = force + f
-            torque = torque + module.torque_Nm + np.cross(module.at_m - p_flange, f)
-            contact = True
-        if held == "drill" and self.drill is not None:
-            f, at = self._drill_tick(t, spindle_on, feed_on)
-            force, torque = force + f, torque + np.cross(at - p_flange, f)
-            contact = self.drill.compression_m > 0.0
+        """One tick of contacts: the held module's (implicit) and the drill's; to the robot."""
         R = self._R_base_world
-        target = np.concatenate([R @ force, R @ torque])
-        applied = self.coupling.update(target, contact)
+        p_flange = self.T_world_flange[:3, 3]
+        on_module = np.zeros(6)  # base axes, about the flange
+        if module is not None and self.chuck.holds == module.module:
+            f, tau, at = self._module_tick(t, module)
+            on_module = np.concatenate([R @ f, R @ (tau + np.cross(at - p_flange, f))])
+        else:
+            self._held_before = None
+            self.contact.release()
+        foot, contact = np.zeros(6), False
+        if self.chuck.holds == "drill" and self.drill is not None:
+            f, at = self._drill_tick(t, spindle_on, feed_on)
+            foot = np.concatenate([R @ f, R @ np.cross(at - p_flange, f)])
+            contact = self.drill.compression_m > 0.0
+        applied = self.coupling.update(foot, contact) + on_module
         self.robot.set_external_wrench(applied[:3], applied[3:])
 
-    def _check_drag(self, t: float, module: ModuleLoad) -> None:
-        if not module.locked:
+    def _module_tick(
+        self, t: float, law: ContactLaw
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """The held module's wrench, solved with the robot's compliance (`ContactCoupling`).
+
+        Returns the force and torque on the chuck (world axes) and where they act."""
+        held = self.held_capto()
+        before = self._held_before if self._held_before is not None else held
+        velocity = (law.offset(held) - law.offset(before)) / ROBOT_TICK_S
+        self._held_before = held
+        self._check_drag(t, law, held)
+        wrench = self.contact.update(
+            law.wrench(held, velocity),
+            law.stiffness_matrix(ROBOT_TICK_S),
+            self._compliance_at(held[:3, 3]),
+        )
+        return wrench[:3], wrench[3:], held[:3, 3]
+
+    def _compliance_at(self, point: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The robot's compliance at ``point`` (world axes): (v, ω) per (f, τ) there."""
+        R = self._T_world_base[:3, :3]
+        C_flange = self.robot.flange_compliance()
+        C = np.empty((6, 6))
+        for i in (0, 3):
+            for j in (0, 3):
+                C[i : i + 3, j : j + 3] = R @ C_flange[i : i + 3, j : j + 3] @ R.T
+        r = point - self.T_world_flange[:3, 3]
+        A = np.eye(6)  # flange twist to the point's: v_P = v + ω × r
+        A[:3, 3:] = -_skew(r)
+        return A @ C @ A.T
+
+    def _check_drag(self, t: float, module: ContactLaw, held: NDArray[np.float64]) -> None:
+        if not (module.locked or module.at_end_stop):
             return
-        if module.deflection_m > DRAG_LIMIT_M and not self._drag_reported:
+        deflection = module.deflection_m(held)
+        if deflection > DRAG_LIMIT_M and not self._drag_reported:
             self._drag_reported = True
             self.robot.stop()
+            what = "locked module" if module.locked else "module against its end stop,"
             self._event(
                 t,
                 "robot",
-                f"dragging locked module {module.module} ({module.deflection_m * 1e3:.1f} mm "
-                "off its rest): collision stop",
+                f"dragging {what} {module.module} ({deflection * 1e3:.1f} mm off its rest): "
+                "collision stop",
             )
-        elif module.deflection_m <= DRAG_LIMIT_M:
+        elif deflection <= DRAG_LIMIT_M:
             self._drag_reported = False
 
     def _drill_tick(
@@ -486,3 +567,8 @@ class EndEffector:
         if self.chuck.holds == "drill" and self._T_capto_bushing is not None:
             poses["bushing"] = flange @ self._T_flange_bushing()
         return poses
+
+
+def _skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])

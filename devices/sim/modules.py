@@ -20,11 +20,19 @@ the capto springs back by z, about 20 µm and 0.1-0.2 mrad for a hexapod after s
 and 10 µrad 1σ per axis); docked, the shift loads the chuck and shows when it lets go. These
 magnitudes are assumptions, stated so that a reader can compare them with a real module; the
 thesis does not measure them.
+
+Its joints end at the module's travel (the cell description's ``travel``, about where it is
+installed): there a joint stops and the wind-up takes what the robot pushes on, as if braked.
+
+`SimModule.contact` states the contact with the chuck where the module stands (`ContactLaw`):
+the pose at which its wind-up would be zero, the stiffness of each sticking axis, the force
+of each sliding one. Whoever holds the module solves its own compliance against that law in
+each tick (`devices.sim.end_effector.ContactCoupling`), in one process or across agents.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,7 +41,7 @@ from cell.geometry import Pose
 from devices.sim.rotations import exp_rotation, log_rotation
 from devices.sim.seeding import rng_for
 
-__all__ = ["HEXAPOD", "POGO", "FrictionParams", "SimModule", "module_params"]
+__all__ = ["HEXAPOD", "POGO", "ContactLaw", "FrictionParams", "SimModule", "module_params"]
 
 Vector3 = tuple[float, float, float]
 
@@ -111,6 +119,59 @@ def module_params(kind: str) -> FrictionParams:
         raise ValueError(f"unknown module kind {kind!r}; known kinds: hexapod, pogo") from None
 
 
+@dataclass(frozen=True)
+class ContactLaw:
+    """What a docked module pushes back on the chuck with, as it stands: per axis of its base
+    frame, a spring about ``T_world_rest`` where it sticks, the Coulomb force where it
+    slides (plus viscous friction). Forces act on the chuck at the capto, in world axes.
+
+    ``T_world_rest`` is where the capto would be with no wind-up (the joints where they
+    are); a braked module sticks on every axis, as does an axis at its end stop.
+    """
+
+    module: str
+    T_world_rest: NDArray[np.float64]
+    R_world_module: NDArray[np.float64]
+    stiffness: NDArray[np.float64]  # N/m ×3, N·m/rad ×3
+    sticking: NDArray[np.bool_]
+    sliding_wrench: NDArray[np.float64]  # module axes, on the chuck, for sliding axes
+    viscous: NDArray[np.float64]
+    locked: bool
+    at_end_stop: bool = False
+    static: NDArray[np.float64] = field(default_factory=lambda: np.full(6, np.inf))
+
+    def offset(self, T_world_held: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The held capto from the rest pose, per module axis: m ×3, rad ×3."""
+        R = self.R_world_module
+        dp = R.T @ (T_world_held[:3, 3] - self.T_world_rest[:3, 3])
+        dr = R.T @ log_rotation(T_world_held[:3, :3] @ self.T_world_rest[:3, :3].T)
+        return np.concatenate([dp, dr])
+
+    def wrench(
+        self, T_world_held: NDArray[np.float64], velocity: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """Force and torque on the chuck (world axes, at the capto) with the capto held at
+        ``T_world_held`` moving at ``velocity`` (module axes, per second)."""
+        spring = -self.stiffness * self.offset(T_world_held)
+        axis = np.where(self.sticking, spring, self.sliding_wrench - self.viscous * velocity)
+        R = self.R_world_module
+        return np.concatenate([R @ axis[:3], R @ axis[3:]])
+
+    def stiffness_matrix(self, dt_s: float) -> NDArray[np.float64]:
+        """−∂wrench/∂(held pose) over one step of ``dt_s``, world axes: the springs of the
+        sticking axes and the viscous friction of the sliding ones (c/dt, implicit)."""
+        k = np.where(self.sticking, self.stiffness, self.viscous / dt_s)
+        R = self.R_world_module
+        K = np.zeros((6, 6))
+        K[:3, :3] = R @ np.diag(k[:3]) @ R.T
+        K[3:, 3:] = R @ np.diag(k[3:]) @ R.T
+        return K
+
+    def deflection_m(self, T_world_held: NDArray[np.float64]) -> float:
+        """How far the held capto is from its rest, in translation (a collision's measure)."""
+        return float(np.linalg.norm(self.offset(T_world_held)[:3]))
+
+
 class SimModule:
     """One passive module: where its capto truly is, its brake, its friction.
 
@@ -127,7 +188,10 @@ class SimModule:
         T_world_capto: Pose,
         seed: int = 0,
         params: FrictionParams | None = None,
+        travel: tuple[float, ...] | None = None,
     ) -> None:
+        """``travel``: ± limits of the joints about ``T_world_capto`` (x, y, z in m, then
+        rx, ry, rz in rad, module axes); None: no end stops."""
         self.id = module_id
         self.kind = kind
         self.params = params if params is not None else module_params(kind)
@@ -141,7 +205,13 @@ class SimModule:
         self._viscous = np.array([*p.viscous_Ns_per_m, *p.viscous_Nms_per_rad])
         self._stick_speed = np.array([p.stick_speed_mps] * 3 + [p.stick_rate_radps] * 3)
         self._z = np.zeros(6)  # elastic wind-up: m (translation), rad (rotation)
+        self._joint = np.zeros(6)  # where the joints are, from the installed pose
+        self._travel = np.full(6, np.inf) if travel is None else np.array(travel, dtype=float)
+        if self._travel.shape != (6,) or np.any(self._travel <= 0.0):
+            raise ValueError(f"module {module_id}: travel needs six positive limits, got {travel}")
+        self._at_stop = np.zeros(6, dtype=bool)
         self._sticking = np.ones(6, dtype=bool)
+        self._velocity = np.zeros(6)
         self._locked = True
         self._unlock_commanded = False
         self._brake_change_at: float | None = None
@@ -170,6 +240,16 @@ class SimModule:
         return self._docked
 
     @property
+    def joints(self) -> NDArray[np.float64]:
+        """Where the joints are from the installed pose, per module axis (m ×3, rad ×3)."""
+        return self._joint.copy()
+
+    @property
+    def at_end_stop(self) -> bool:
+        """A joint stands at the end of its travel."""
+        return bool(self._at_stop.any())
+
+    @property
     def wind_up(self) -> NDArray[np.float64]:
         """The elastic wind-up per module axis: x, y, z in m, then rx, ry, rz in rad."""
         return self._z.copy()
@@ -194,8 +274,9 @@ class SimModule:
                     self._rng.normal(0.0, p.lock_disturbance_rad, 3),
                 ]
             )
+            self._joint += disturbance  # the braked joints shift
             if self._docked:
-                self._z -= disturbance  # the braked joints shift; the chuck holds the capto
+                self._z -= disturbance  # the chuck holds the capto
             else:
                 self._displace(disturbance)
         if not self._locked:
@@ -237,10 +318,46 @@ class SimModule:
             self._z += dx
             self._sticking[:] = True
         else:
+            before = self._z.copy()
             self._friction_step(dx, velocity)
+            self._end_stops(dx, before)
         self._T = np.array(T_world_capto_held, dtype=float)
+        self._velocity = velocity
         wrench = -self._k * self._z - np.where(self._sticking, 0.0, self._viscous * velocity)
         return R @ wrench[:3], R @ wrench[3:]
+
+    def _end_stops(self, dx: NDArray[np.float64], z_before: NDArray[np.float64]) -> None:
+        """A joint that would pass its travel stops there; the wind-up takes the rest."""
+        joint = self._joint + dx - (self._z - z_before)
+        stop = np.abs(joint) > self._travel
+        if stop.any():
+            limit = np.sign(joint) * self._travel
+            self._z = np.where(stop, z_before + dx - (limit - self._joint), self._z)
+            self._sticking = self._sticking | stop
+            joint = np.where(stop, limit, joint)
+        self._joint = joint
+        self._at_stop = stop
+
+    def contact(self) -> ContactLaw:
+        """The contact with the chuck as the module stands now (after `follow`)."""
+        R = self._R_world_module
+        rest = self._T.copy()
+        rest[:3, 3] -= R @ self._z[:3]
+        rest[:3, :3] = exp_rotation(-(R @ self._z[3:])) @ self._T[:3, :3]
+        sticking = self._sticking | self._locked
+        slide = np.where(sticking, 0.0, -self._k * self._z)
+        return ContactLaw(
+            module=self.id,
+            T_world_rest=rest,
+            R_world_module=R.copy(),
+            stiffness=self._k.copy(),
+            sticking=sticking.copy(),
+            sliding_wrench=slide,
+            viscous=self._viscous.copy(),
+            locked=self._locked,
+            at_end_stop=self.at_end_stop,
+            static=self._static.copy(),
+        )
 
     def _friction_step(self, dx: NDArray[np.float64], velocity: NDArray[np.float64]) -> None:
         """Elasto-plastic friction per axis (a reset-integrator model of stick-slip)."""

@@ -58,13 +58,17 @@ from devices.sim.robot_errors import (
     perturbed_arm,
 )
 
-__all__ = ["HOME_JOINTS_RAD", "MotionStatus", "RobotBusyError", "SimRobot"]
+__all__ = ["HOME_JOINTS_RAD", "WRENCH_LAG_TICKS", "MotionStatus", "RobotBusyError", "SimRobot"]
 
 TICK_S = 0.004
 """Interpolation and RSI cycle of the controller (Bath 5.1: every 4 ms)."""
 
 HOME_JOINTS_RAD = np.array([0.0, 0.0, 0.0, 0.0, math.radians(30.0), 0.0])
 """Where a new robot stands: the calibration position with axis 5 off its singularity."""
+
+WRENCH_LAG_TICKS = 2
+"""A wrench set after tick n moves the true flange from tick n + 2: the gearboxes deflect on
+the arm as it stood one tick ago, and the soft servo moves the motors in the next tick."""
 
 FINE_BAND_RAD = 2e-6
 """A fine point is reached when every axis's servo error is below this (≈ 4 µm at 2 m)."""
@@ -170,6 +174,7 @@ class SimRobot:
         self._reported: Pose | None = None
         self._true_joints = q0.copy()
         self._T_true = self.true_arm.forward_matrix(q0)
+        self._frames: NDArray[np.float64] | None = None
         for _ in range(8):  # start at rest, sagged under gravity
             self._statics()
 
@@ -234,6 +239,29 @@ class SimRobot:
     def true_flange_pose(self) -> Pose:
         """Simulation truth: T_base_flange of the real arm. Never reported to the controller."""
         return Pose.from_matrix_unchecked(self._T_true.copy())
+
+    @property
+    def wrench_lag_ticks(self) -> int:
+        return WRENCH_LAG_TICKS
+
+    def flange_compliance(self) -> NDArray[np.float64]:
+        """6×6 compliance of the true flange under a wrench on it, as `_statics` applies one:
+        (v, ω) per (f, τ), base axes, about the flange.
+
+        J·diag(1/k + softness/(100·ratio·k))·Jᵀ for the gearboxes and the soft servo, plus
+        the mounting's tilt about the base origin, θ = M_xy / k_mounting.
+        """
+        F = self._frames if self._frames is not None else self.true_arm.frames(self._true_joints)
+        J = self.true_arm.jacobian_from_frames(F)
+        joint = (
+            1.0 + self._softness / (100.0 * self.params.soft_servo_min_ratio)
+        ) / self._stiffness
+        C = (J * joint) @ J.T
+        x, y, z = F[6, :3, 3]
+        G = np.zeros((6, 2))  # the flange's twist per unit tilt about base x and y
+        G[:3, 0], G[:3, 1] = (0.0, -z, y), (z, 0.0, -x)
+        G[3, 0] = G[4, 1] = 1.0
+        return C + (G @ G.T) / self._mounting_stiffness
 
     # -- commands -----------------------------------------------------------------------
     def move_l(
@@ -613,6 +641,7 @@ class SimRobot:
         """
         q_true = self._transmission.arm + self._deflection
         F = self.true_arm.frames(q_true)
+        self._frames = F
         tau, moment = self._gravity.torques(F)
         wrench = self._external_wrench
         soft_deflection = _ZERO6

@@ -9,7 +9,8 @@ robot's 4 ms tick, the tracker at its own sample rate. Each tick:
 2. the robot steps; the world composes T_world_flange = T_world_base · T_base_flange (true)
    and, while the drill feeds, the drill's disturbance about the bushing (`devices.sim.drill`);
 3. a docked module follows the chuck (or, locked, holds it), the pressure foot pushes back;
-   their wrench goes to the robot (`set_external_wrench`, at the flange in base axes);
+   their wrench goes to the robot (`set_external_wrench`, at the flange in base axes), the
+   module's solved with the robot's compliance (`ContactCoupling`);
 4. the tracker samples the reflector on whichever body carries it, with line of sight
    through the occluders, and the measurement enters the PLC's tracker slave;
 5. the sensors (clamped, docked, locked, pre-pressure, depth) go to the PLC's inputs.
@@ -46,7 +47,6 @@ from devices.sim.end_effector import (
     CHUCK_ACTUATION_S,
     ROBOT_TICK_S,
     EndEffector,
-    ModuleLoad,
     RobotModel,
     WrenchCoupling,
 )
@@ -143,7 +143,13 @@ class SimWorld:
         self.plc = SimPlc([m.id for m in cell.modules], cycle_s, seed)
         self.tracker = SimTracker(tracker_spec(cell.tracker.model), seed)
         self.modules = {
-            m.id: SimModule(m.id, m.kind, self.truth.T_world_module_capto[m.id], seed)
+            m.id: SimModule(
+                m.id,
+                m.kind,
+                self.truth.T_world_module_capto[m.id],
+                seed,
+                travel=(*m.travel_range.position_m, *m.travel_range.rotation_rad),
+            )
             for m in cell.modules
         }
         self.events: deque[SimEvent] = deque(maxlen=1000)
@@ -254,15 +260,8 @@ class SimWorld:
         held = end_effector.holds_module
         if held is not None:
             module = self.modules[held]
-            force, torque = module.follow(end_effector.held_capto(), ROBOT_TICK_S)
-            load = ModuleLoad(
-                held,
-                force,
-                torque,
-                module.matrix[:3, 3],
-                module.locked,
-                float(np.linalg.norm(module.wind_up[:3])),
-            )
+            module.follow(end_effector.held_capto(), ROBOT_TICK_S)
+            load = module.contact()
         end_effector.apply_loads(t, load, plc.applied("spindle_on"), plc.applied("drill_feed"))
         plc.set_robot_state(
             moving=self.robot.moving, settled=self.robot.settled, joints_rad=self.robot.joints_rad

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sqlite3
 from collections.abc import Iterator
 from pathlib import Path
@@ -10,7 +11,8 @@ import pytest
 
 from cell.compensation import LoopStatus
 from cell.controller.executor import RunResult, SetupError
-from cell.geometry import pose_error
+from cell.geometry import Pose, pose_error
+from cell.pose_model import PoseModel
 from cell.protocol import (
     CompensationIteration,
     ControllerEvent,
@@ -200,7 +202,19 @@ def test_a_device_lost_mid_adjust_fails_the_run_and_stops_the_robot(tmp_path: Pa
     assert [t.status for t in cell.store.tasks(run_id)] == ["completed"] * 5 + ["failed"]
     with sqlite3.connect(cell.store.path) as db:
         assert db.execute("PRAGMA integrity_check").fetchone() == ("ok",)
-    # The run resumes at the adjust once the tracker is back.
+    # Stopped between unlock and lock, the controller locked the module where it stands.
+    assert cell.clients.world.modules["hexapod-1"].locked
+    [left] = report.modules_left
+    assert (left.module, left.docked, left.locked, left.locked_by_controller) == (
+        "hexapod-1",
+        True,
+        True,
+        True,
+    )
+    assert "docked and locked where it stood when the run stopped: undock it" in left.action
+    notes = [e.text for e in cell.recorder.of(ControllerNote)]
+    assert "hexapod-1 locked where it stands: the run stopped while it was unlocked" in notes
+    # The run resumes at the adjust once the tracker is back, with the module unlocked again.
     cell.clients.faults.lost.clear()
     cell.recorder.hooks.clear()
     resumed = cell.run(cell.load(HEXAPOD), resume=run_id)
@@ -208,9 +222,54 @@ def test_a_device_lost_mid_adjust_fails_the_run_and_stops_the_robot(tmp_path: Pa
     assert resumed.report.run_id == run_id
     assert [t.status for t in resumed.report.tasks] == ["completed"] * 8
     assert resumed.report.tasks[5].residual.position_m <= A_P
+    assert resumed.report.modules_left == []
+    notes = [e.text for e in cell.recorder.of(ControllerNote)]
+    assert "hexapod-1 was locked when the run stopped; unlocking it again" in notes
     assert [t.attempt for t in cell.store.tasks(run_id)][5] == 2
     started = [e for e in cell.recorder.of(RunStarted) if e.run_id == run_id]
     assert started[-1].first_task == 5
+
+
+def test_a_module_that_cannot_be_locked_is_reported_unlocked(tmp_path: Path) -> None:
+    """The PLC vanishes mid-adjust: the module stays docked and unlocked, and the report and
+    the summary say so, with what the operator must do."""
+    cell = Cell(tmp_path / "runs")
+    _lose_on(cell, "plc/p1", task_index=5)
+    result = cell.run(cell.load(HEXAPOD))
+    assert result.report.status == "failed"
+    assert not cell.clients.world.modules["hexapod-1"].locked
+    [left] = result.report.modules_left
+    assert left.locked is None  # the lost PLC cannot say
+    assert not left.locked_by_controller
+    assert "whether it is locked is unknown" in left.action
+    assert "check its locked.hexapod-1 sensor before the chuck is opened" in left.action
+    notes = [e.text for e in cell.recorder.of(ControllerNote) if e.level == "warning"]
+    assert any(n.startswith("could not lock hexapod-1 after the stop") for n in notes)
+
+
+def test_the_approach_beyond_the_travel_is_refused_before_it_moves(tmp_path: Path) -> None:
+    """The reference turned 177° (radians read as degrees), past what validation saw: the
+    controller's own check refuses the approach, and the module is locked where it was."""
+    cell = Cell(tmp_path / "runs")
+    sequence = cell.load(HEXAPOD)
+    [reference] = sequence.references.locations
+    turned = reference.pose.to_pose() @ Pose.from_rotvec([0, 0, 0], [0, 0, math.radians(-177)])
+    wrong = reference.model_copy(update={"pose": PoseModel.from_pose(turned)})
+    references = sequence.references.model_copy(update={"locations": (wrong,)})
+    sequence = sequence.model_copy(update={"references": references})
+    world = cell.clients.world
+    result = cell.run(sequence)
+    adjust = result.report.tasks[5]
+    assert adjust.status == "failed"
+    assert "the approach would take hexapod-1 beyond its travel" in adjust.error
+    assert "rz -3.0" in adjust.error  # where the tracker sees it going, in the file's unit
+    assert "(±0.08727 rad)" in adjust.error
+    assert "nothing moved" in adjust.error
+    failed = cell.recorder.of(TaskFailed)[-1]
+    assert failed.code == "travel"
+    assert adjust.iterations is None  # the loop never started
+    assert world.modules["hexapod-1"].locked
+    assert result.report.modules_left[0].locked_by_controller
 
 
 def test_the_operator_abort_stops_the_robot_and_ends_the_run_aborted(tmp_path: Path) -> None:

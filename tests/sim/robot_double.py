@@ -69,6 +69,12 @@ class KinematicRobot:
         m[:3, 3] += self.compliance_m_per_N * self._force
         return Pose.from_matrix(m)
 
+    wrench_lag_ticks = 1  # the true flange gives way at once
+
+    def flange_compliance(self) -> NDArray[np.float64]:
+        """Compliant in translation only (torques do not turn it)."""
+        return np.diag([self.compliance_m_per_N] * 3 + [0.0] * 3)
+
     def set_external_wrench(self, force_N: ArrayLike, torque_Nm: ArrayLike) -> None:
         self._force = np.asarray(force_N, dtype=float).copy()
         self._torque = np.asarray(torque_Nm, dtype=float).copy()

@@ -347,7 +347,12 @@ def test_a_soft_robot_drags_a_module_without_the_coupling_blowing_up() -> None:
     world.step(1.0)
     force = np.linalg.norm(world.robot.external_force_N)
     assert force < 1.2 * np.linalg.norm([60.0, 60.0, 75.0])
-    assert world.coupling.gain < WrenchCoupling.GAIN_MAX
+    applied = []
+    for _ in range(50):  # 0.2 s at rest: the contact is settled, not ringing
+        world.step(0.004)
+        applied.append(world.end_effector.contact.applied.copy())
+    ripple = np.ptp(np.array(applied), axis=0)
+    assert ripple[:3].max() < 0.01 * force
 
 
 def test_the_cell_with_the_simulated_irb4400_starts_in_the_trackers_view() -> None:

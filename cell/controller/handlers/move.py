@@ -8,6 +8,7 @@ from cell.controller.chain import REFLECTOR_MOUNTS
 from cell.controller.context import truth_body
 from cell.controller.handlers.base import ControllerHandler
 from cell.controller.handlers.compensated import compensated
+from cell.controller.limits import guard_carried_module
 from cell.controller.motion import move_point
 from cell.tasks.core import MoveTask
 
@@ -39,6 +40,7 @@ class MoveHandler(ControllerHandler[MoveTask]):
             return
         mount = ctx.plant.reflector_on if ctx.plant.reflector_on in REFLECTOR_MOUNTS else "c2"
         chain = ctx.relations.chain(task.point, mount)
+        guard_carried_module(ctx, chain, target, f"{task.label} to its target")
         move_point(ctx, chain, target, speed_mps=task.speed_mps)
         self.truth_residual = ctx.truth_residual(target, truth_body(task.point, module))
         yield
