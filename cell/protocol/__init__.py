@@ -113,6 +113,7 @@ from cell.protocol.robot import (
 from cell.protocol.sim import (
     BodyPose,
     DrilledHole,
+    ModuleContact,
     MountReflector,
     MountTool,
     SimBeamBreak,
@@ -166,6 +167,7 @@ __all__ = [
     "Joints6",
     "Keys",
     "Message",
+    "ModuleContact",
     "ModuleState",
     "MotionResult",
     "MountReflector",

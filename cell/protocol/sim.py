@@ -16,6 +16,7 @@ from cell.protocol.messages import Message, StreamMessage
 __all__ = [
     "BodyPose",
     "DrilledHole",
+    "ModuleContact",
     "MountReflector",
     "MountTool",
     "SimBeamBreak",
@@ -102,11 +103,31 @@ class SimRobotTruth(SimTruth):
     holes: tuple[DrilledHole, ...] = ()
 
 
+Vector6 = tuple[float, float, float, float, float, float]
+Flags6 = tuple[bool, bool, bool, bool, bool, bool]
+
+
+class ModuleContact(Message):
+    """A docked module's contact law as it stands (`devices.sim.modules.ContactLaw`): per
+    axis of its base frame (``axes``), a spring about ``rest`` where it sticks, the Coulomb
+    force where it slides, viscous friction. The robot agent evaluates it at the chuck's
+    pose in each of its ticks and solves it with its own compliance."""
+
+    rest: PoseModel = Field(description="where the capto would be with no wind-up, world")
+    axes: PoseModel = Field(description="the module's base axes in world (rotation only)")
+    stiffness: Vector6 = Field(description="N/m ×3, N·m/rad ×3")
+    sticking: Flags6
+    sliding_wrench: Vector6 = Field(description="N ×3, N·m ×3, on the chuck, module axes")
+    viscous: Vector6 = Field(description="N·s/m ×3, N·m·s/rad ×3")
+    at_end_stop: bool = False
+
+
 class SimModuleTruth(SimTruth):
     """A module agent's truth: brake, docking, the wrench it puts on the chuck.
 
     ``force_N`` and ``torque_Nm`` act on the chuck at the module's capto origin
-    ``at_m``, in world axes; the robot agent applies them to its compliance.
+    ``at_m``, in world axes, as the module felt them at the chuck's last pose; ``contact``
+    is the law the robot agent couples with its compliance (protocol 1.4).
     """
 
     module: str
@@ -117,6 +138,7 @@ class SimModuleTruth(SimTruth):
     torque_Nm: Vector3 = (0.0, 0.0, 0.0)
     at_m: Vector3 = (0.0, 0.0, 0.0)
     wind_up_m: float = Field(0.0, ge=0.0, description="elastic deflection of the joints, m")
+    contact: ModuleContact | None = Field(None, description="while docked: the contact law")
 
 
 class SimTrackerTruth(SimTruth):

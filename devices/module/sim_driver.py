@@ -4,9 +4,10 @@ The module agent is the only writer of its Capto's true pose, ``sim/body/<id>.ca
 (docs/simulation.md). While the robot's chuck holds it (the robot agent's truth says so),
 it follows the chuck's seat, ``sim/body/chuck.capto``, at every pose the robot publishes
 (250 Hz while it moves) through `devices.sim.modules.SimModule`'s friction and brake, and
-publishes the wrench it puts on the chuck in its own truth; the robot agent applies that
-wrench to the robot's compliance. The brake follows the PLC agent's applied
-``unlock.<id>`` output; the docked and locked sensors go to the PLC agent's inputs.
+publishes in its own truth the wrench it puts on the chuck and its contact law; the robot
+agent solves that law with the robot's compliance in each of its ticks. The brake follows
+the PLC agent's applied ``unlock.<id>`` output; the docked and locked sensors go to the PLC
+agent's inputs.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from devices.agent import driver_thread
 from devices.module.driver import ModuleStatus
 from devices.poses import matrix_of
 from devices.sim.end_effector import CHUCK_ACTUATION_S
-from devices.sim.modules import SimModule
+from devices.sim.modules import SimModule, contact_message
 from devices.sim.truth import resolve_truth, with_seed
 from devices.simlink import SimLink
 
@@ -58,8 +59,13 @@ class SimModuleDriver:
 
     def _build(self, seed: int) -> None:
         truth = resolve_truth(with_seed(self.cell, seed))
+        travel = self.cell.module(self.device.id).travel_range
         self.module = SimModule(
-            self.device.id, self.kind, truth.T_world_module_capto[self.device.id], seed
+            self.device.id,
+            self.kind,
+            truth.T_world_module_capto[self.device.id],
+            seed,
+            travel=(*travel.position_m, *travel.rotation_rad),
         )
         self._t0 = time.monotonic()
         self._chuck_seq: int | None = None
@@ -147,6 +153,7 @@ class SimModuleDriver:
             torque_Nm=tuple(float(v) for v in self._torque),
             at_m=tuple(float(v) for v in T[:3, 3]),
             wind_up_m=float(np.linalg.norm(module.wind_up[:3])),
+            contact=contact_message(module.contact()) if module.docked else None,
         )
 
     def status(self) -> ModuleStatus:

@@ -5,8 +5,8 @@ c1, c2, the chuck and what it clamps (``chuck.capto``), the drill and its ``bush
 the static ``base`` and drill frame (``<frame>.capto``, ``<frame>``). It runs the drill's
 process model, reading spindle and feed from the PLC agent's applied outputs and publishing
 the sensors (chuck clamped, pre-pressure, depth reached) that the PLC agent copies into its
-inputs, and the holes drilled. A docked module's friction wrench, from that module's agent,
-loads the robot's compliance through `devices.sim.end_effector.WrenchCoupling`.
+inputs, and the holes drilled. A docked module's contact law, from that module's agent, is
+solved with the robot's compliance in every tick (`devices.sim.end_effector.ContactCoupling`).
 
 The controller's interface is modelled as WebWare (thesis 5.1.3, tables 5.2-5.4): a command
 reaches the controller after a variable write (mean 4.8 ms), a motion's end is signalled
@@ -32,7 +32,8 @@ from cell.kinematics import JointLimitError, KinematicsError, confdata_hint
 from cell.protocol import Ack, DeviceId, DrilledHole, ErrorCode, MountTool
 from devices.agent import DriverError, driver_thread
 from devices.robot.driver import MotionDone, MotionKind, RobotReport
-from devices.sim.end_effector import ROBOT_TICK_S, EndEffector, ModuleLoad
+from devices.sim.end_effector import ROBOT_TICK_S, EndEffector
+from devices.sim.modules import ContactLaw, contact_law
 from devices.sim.robot import MotionStatus, RobotBusyError, SimRobot
 from devices.sim.seeding import rng_for
 from devices.sim.truth import SimWorldError, resolve_truth, with_seed
@@ -217,21 +218,15 @@ class SimRobotDriver:
             self.end_effector.hold_reflector(False)
         return next((place for place in places if place in self._modules), None)
 
-    def _module_load(self) -> ModuleLoad | None:
+    def _module_load(self) -> ContactLaw | None:
+        """The held module's contact law from its agent's truth, solved here each tick."""
         module = self.end_effector.holds_module
         if module is None:
             return None
         truth = self.link.current(self._module_truth[module], MODULE_WRENCH_MAX_AGE_S)
-        if truth is None or not truth.docked:
+        if truth is None or not truth.docked or truth.contact is None:
             return None
-        return ModuleLoad(
-            module,
-            np.array(truth.force_N),
-            np.array(truth.torque_Nm),
-            np.array(truth.at_m),
-            truth.locked,
-            truth.wind_up_m,
-        )
+        return contact_law(module, truth.contact, truth.locked)
 
     # -- reports and truth ------------------------------------------------------------------
     def _reports(self) -> list[RobotReport]:

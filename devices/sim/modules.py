@@ -38,10 +38,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cell.geometry import Pose
+from cell.pose_model import PoseModel
+from cell.protocol import ModuleContact
 from devices.sim.rotations import exp_rotation, log_rotation
 from devices.sim.seeding import rng_for
 
-__all__ = ["HEXAPOD", "POGO", "ContactLaw", "FrictionParams", "SimModule", "module_params"]
+__all__ = [
+    "HEXAPOD",
+    "POGO",
+    "ContactLaw",
+    "FrictionParams",
+    "SimModule",
+    "contact_law",
+    "contact_message",
+    "module_params",
+]
 
 Vector3 = tuple[float, float, float]
 
@@ -377,3 +388,37 @@ class SimModule:
         R = self._R_world_module
         self._T[:3, 3] += R @ delta[:3]
         self._T[:3, :3] = exp_rotation(R @ delta[3:]) @ self._T[:3, :3]
+
+
+def contact_message(law: ContactLaw) -> ModuleContact:
+    """The contact law as the module agent publishes it (`cell.protocol.ModuleContact`)."""
+    axes = np.eye(4)
+    axes[:3, :3] = law.R_world_module
+
+    def six(v: NDArray[np.float64]) -> tuple[float, float, float, float, float, float]:
+        return tuple(float(x) for x in v)  # type: ignore[return-value]
+
+    return ModuleContact(
+        rest=PoseModel.from_pose(Pose.from_matrix_unchecked(law.T_world_rest)),
+        axes=PoseModel.from_pose(Pose.from_matrix_unchecked(axes)),
+        stiffness=six(law.stiffness),
+        sticking=tuple(bool(x) for x in law.sticking),  # type: ignore[arg-type]
+        sliding_wrench=six(law.sliding_wrench),
+        viscous=six(law.viscous),
+        at_end_stop=law.at_end_stop,
+    )
+
+
+def contact_law(module: str, message: ModuleContact, locked: bool) -> ContactLaw:
+    """The contact law of a module agent's truth, for the robot agent's coupling."""
+    return ContactLaw(
+        module=module,
+        T_world_rest=message.rest.to_pose().matrix,
+        R_world_module=message.axes.to_pose().rotation_matrix,
+        stiffness=np.array(message.stiffness, dtype=float),
+        sticking=np.array(message.sticking, dtype=bool),
+        sliding_wrench=np.array(message.sliding_wrench, dtype=float),
+        viscous=np.array(message.viscous, dtype=float),
+        locked=locked,
+        at_end_stop=message.at_end_stop,
+    )
