@@ -7,7 +7,7 @@ of `devices.sim.robot_errors`. Per 4 ms interpolation tick:
 1. the interpolator gives the set-point u (MoveL/MoveJ, plus the summed
    set-point corrections, Bath 5.1);
 2. the servo turns it into motor angles m, which the encoders see; under soft
-   servo an external wrench also displaces the motors;
+   servo an external wrench also displaces the motors, and the arm with them;
 3. the gearbox turns m into arm angles through backlash and stick-slip;
 4. gravity, payload and the external wrench deflect the gearboxes, δq = K⁻¹·τ,
    and tilt the mounting;
@@ -459,8 +459,10 @@ class SimRobot:
             return
         self._setpoint = u
         self._reported = None
-        motor = self._servo.update(u) + self._soft_deflection
-        self._motor = motor
+        motor = self._servo.update(u)
+        # Soft servo: the load displaces the motors (the encoders see it) and, the gear teeth
+        # held on their loaded flank, the arm by as much: past the backlash and stick-slip.
+        self._motor = motor + self._soft_deflection
         self._transmission.update(motor)
         ramping = self._ramp_softness()
         at_rest = self._motion is None
@@ -639,7 +641,7 @@ class SimRobot:
         fixed-point iteration that converges in a few ticks at rest, and within
         the structure's own response time in motion).
         """
-        q_true = self._transmission.arm + self._deflection
+        q_true = self._transmission.arm + self._soft_deflection + self._deflection
         F = self.true_arm.frames(q_true)
         self._frames = F
         tau, moment = self._gravity.torques(F)

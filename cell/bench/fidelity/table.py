@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cell.bench.fidelity import clamping as cx
 from cell.bench.fidelity import drill as dx
 from cell.bench.fidelity import module as mx
 from cell.bench.fidelity import robot as rx
@@ -27,6 +28,8 @@ __all__ = [
     "accuracy_rows",
     "averaging_rows",
     "backlash_rows",
+    "clamp_rows",
+    "clamping_rows",
     "drill_rows",
     "drilling_rows",
     "markdown_table",
@@ -43,6 +46,7 @@ ROBOT_TESTS = "tests/sim/test_robot_fidelity.py"
 TRACKER_TESTS = "tests/sim/test_tracker_fidelity.py"
 DRILL_TESTS = "tests/sim/test_drill_fidelity.py"
 MODULE_TESTS = "tests/sim/test_module_fidelity.py"
+CLAMP_TESTS = "tests/sim/test_clamp_fidelity.py"
 MODULE_RUNS = 5
 
 
@@ -479,11 +483,64 @@ def module_rows(seed: int = 0) -> list[FidelityRow]:
     return positioning_rows([mx.hexapod_positioning(run) for run in runs])
 
 
+def clamp_rows(results: list[cx.ClampResult]) -> list[FidelityRow]:
+    """Clamping a locked module off its Capto: where the contact settles, and that it stays."""
+    test = f"{CLAMP_TESTS}::test_clamping"
+    rows = []
+    for r in results:
+        how = "under soft servo" if r.soft else "stiff robot"
+        m = r.misalignment
+        what = (
+            f"Clamping a locked hexapod {np.linalg.norm(m[:3]) * 1e3:.2f} mm / "
+            f"{np.linalg.norm(m[3:]) * 1e3:.1f} mrad off its Capto, {how}: the module's push"
+        )
+        source = "series springs of the robot's measured compliance and the module's"
+        rows += [
+            _within(
+                f"{what}, position",
+                source,
+                float(np.linalg.norm(r.equilibrium[:3])) * 1e6,
+                r.push_position_m * 1e6,
+                "µm",
+                test,
+                relative=0.05,
+            ),
+            _within(
+                f"{what}, rotation",
+                source,
+                float(np.linalg.norm(r.equilibrium[3:])) * 1e6,
+                r.push_rotation_rad * 1e6,
+                "µrad",
+                test,
+                relative=0.05,
+            ),
+            FidelityRow(
+                f"Clamping a locked hexapod, {how}: contact force ripple (peak to peak) over "
+                f"{cx.RIPPLE_S:g} s, {cx.CLAMPED_S - cx.RIPPLE_S:g} s after clamping",
+                "a stable contact: none",
+                0.0,
+                0.0,
+                0.01,
+                r.ripple_N,
+                "N",
+                test,
+                "≤ 0.01 N",
+            ),
+        ]
+    return rows
+
+
+def clamping_rows(seed: int = 0) -> list[FidelityRow]:
+    """Clamp the default cell's hexapod, stiff and under soft servo, for ``seed``."""
+    return clamp_rows([cx.clamp_locked_module(seed, soft) for soft in (False, True)])
+
+
 PRODUCERS: dict[str, Callable[[int], list[FidelityRow]]] = {
     "robot": robot_rows,
     "tracker": tracker_rows,
     "drill": drill_rows,
     "module": module_rows,
+    "clamping": clamping_rows,
 }
 """Row producers by simulated device; add one entry per device."""
 
