@@ -13,11 +13,13 @@ import numpy as np
 import pytest
 
 from cell import protocol as p
+from cell.bench.fidelity.clamping import MISALIGNMENT
 from cell.bus import Bus, deploy_config, free_endpoint, open_session
 from cell.celldesc import load_cell
 from cell.clients import BeamBroken, CellClients, DeviceRefused
 from cell.geometry import Pose, pose_error
 from cell.launcher import cell_devices
+from cell.simtruth import TruthMonitor
 from cell.uncertainty import LTD800
 from devices.agent import Agent
 from devices.process import build_agent, default_id
@@ -214,6 +216,53 @@ def test_soft_servo_is_reported(fresh: CellClients) -> None:
     wait_until(lambda: fresh.robot.state().soft_servo)
     fresh.robot.soft_servo(False)
     wait_until(lambda: not fresh.robot.state().soft_servo)
+
+
+@pytest.mark.parametrize("soft", [False, True], ids=["stiff", "soft-servo"])
+def test_clamping_a_locked_module_across_agents(fresh: CellClients, bus: Bus, soft: bool) -> None:
+    """The robot and module agents each own their side of the contact: the module publishes
+    its contact law, the robot solves it with its compliance each tick. Clamped 0.5 mm /
+    1.9 mrad off a locked hexapod's Capto the contact settles, stiff and under soft servo,
+    and under soft servo the robot, not the module, gives way (as in one process:
+    tests/sim/test_clamp_fidelity.py)."""
+    truth = TruthMonitor(bus)
+    module_truth = bus.latest(
+        bus.keys.sim_state(p.DeviceId("module", "hexapod-1")), p.SimModuleTruth
+    )
+    try:
+        robot, plc = fresh.robot, fresh.plc
+        plc.release_chuck()
+        time.sleep(0.6)
+        seat_wanted = truth.pose("hexapod-1.capto") @ MISALIGNMENT
+        for _ in range(4):  # align the open chuck's seat by the truth
+            time.sleep(0.3)
+            seat, flange = truth.pose("chuck.capto"), truth.pose("flange")
+            correction = flange.inv() @ seat_wanted @ seat.inv() @ flange
+            here = robot.state().T_base_flange.to_pose()
+            robot.move_l(here @ correction, speed_mps=0.05, timeout_s=30.0)
+        if soft:
+            robot.soft_servo(True)
+        plc.clamp_chuck()
+        plc.wait_input("docked.hexapod-1", True, timeout_s=5.0)
+        time.sleep(2.0)
+        first = module_truth.latest()
+        time.sleep(0.5)
+        last = module_truth.latest()
+        assert first is not None
+        assert last is not None
+        assert last.locked
+        assert robot.state().fault is None
+        force = np.linalg.norm(last.force_N)
+        assert np.linalg.norm(np.subtract(last.force_N, first.force_N)) < 0.01 * force
+        if soft:  # the robot gives way: the module is pushed by µm, not a third of the offset
+            assert last.wind_up_m < 25e-6
+            assert force < 50.0
+        else:
+            assert 120e-6 < last.wind_up_m < 260e-6
+            assert force > 200.0
+    finally:
+        module_truth.close()
+        truth.close()
 
 
 def test_set_tool_names_the_active_tool(fresh: CellClients) -> None:
