@@ -35,7 +35,7 @@ leaves (docs/controller.md: about 1.7 mrad per axis), within the taper's 2 mm / 
 SOFTACT = {1: 70.0, 2: 100.0, 3: 100.0, 4: 100.0, 5: 100.0, 6: 100.0}
 """The thesis's SoftAct settings (app. A: SoftAct 1,70; SoftAct 2..6,100)."""
 
-PROBE_FORCE_N, PROBE_TORQUE_NM = 50.0, 5.0
+PROBE_FORCE_N, PROBE_TORQUE_NM = 300.0, 30.0  # the contact's order: the robot is linear
 SETTLE_S = 0.3
 CLAMPED_S = 2.0
 RIPPLE_S = 0.2
@@ -116,18 +116,22 @@ def _probe_compliance(world: SimWorld, R: NDArray[np.float64]) -> NDArray[np.flo
         return T_world_base @ robot.true_flange_pose().matrix @ T_flange_seat
 
     R_base_world = T_world_base[:3, :3].T
-    rest = seat()
     C = np.zeros((6, 6))
     for axis in range(6):
         w = np.zeros(6)  # module axes, at the seat
         w[axis] = PROBE_FORCE_N if axis < 3 else PROBE_TORQUE_NM
-        f, tau = R @ w[:3], R @ w[3:]
-        r = rest[:3, 3] - (T_world_base @ robot.true_flange_pose().matrix)[:3, 3]
-        robot.set_external_wrench(R_base_world @ f, R_base_world @ (tau + np.cross(r, f)))
-        robot.step(SETTLE_S)
-        C[:, axis] = _offset(R, rest, seat()) / w[axis]
-        robot.set_external_wrench(np.zeros(3), np.zeros(3))
-        robot.step(SETTLE_S)
+        shifts = []
+        for sign in (1.0, -1.0):  # ± cancels what the servo still creeps meanwhile
+            robot.step(SETTLE_S)
+            rest = seat()
+            f, tau = sign * (R @ w[:3]), sign * (R @ w[3:])
+            r = rest[:3, 3] - (T_world_base @ robot.true_flange_pose().matrix)[:3, 3]
+            robot.set_external_wrench(R_base_world @ f, R_base_world @ (tau + np.cross(r, f)))
+            robot.step(SETTLE_S)
+            shifts.append(_offset(R, rest, seat()))
+            robot.set_external_wrench(np.zeros(3), np.zeros(3))
+        C[:, axis] = (shifts[0] - shifts[1]) / (2.0 * w[axis])
+    robot.step(SETTLE_S)
     return C
 
 
@@ -148,8 +152,9 @@ def clamp_locked_module(
     if soft:
         world.robot.soft_servo(SOFTACT)  # type: ignore[attr-defined]
         world.step(0.6)  # SoftAct takes 0.5 s (thesis app. A)
-    m = _offset(R, capto, _seat(world))
     C = _probe_compliance(world, R)
+    world.step(SETTLE_S)
+    m = _offset(R, capto, _seat(world))  # after the probes: the servo may still creep
     K = np.diag([*held.params.stiffness_N_per_m, *held.params.stiffness_Nm_per_rad])
     equilibrium = np.linalg.solve(np.eye(6) + C @ K, m)
     world.plc.request_outputs({"chuck_release": False})
