@@ -61,9 +61,10 @@ class ControllerSettings(BaseModel):
         0.005, gt=0.0, description="the drill's last millimetres onto the plate"
     )
     soft_servo_docking: bool = Field(
-        False,
-        description="clamp a module under soft servo, so the robot rather than the locked "
-        "module takes up the misalignment and eq. 6.19 sees the module where it was probed",
+        True,
+        description="clamp a module under soft servo (SoftAct, thesis app. A), so the robot "
+        "rather than the locked module takes up the misalignment and eq. 6.19 sees the "
+        "module where it was probed (cell bench clamp: 185 → 10 µm, 1.8 → 0.6 mrad)",
     )
     drill_sample_period_s: float = Field(
         0.02, gt=0.0, description="how often the feed's deviation is read and published"

@@ -128,6 +128,8 @@ class SequenceState:
         self.reflector: str | None = None
         self.reflector_line = 0
         self.saved: dict[str, _Saved] = {}
+        self.uncertainties: list[limits.PlannedUncertainty] = []
+        """U(P) at each compensated task's planned pose, as `require_decidable` found it."""
         self._noted: set[str] = set()
 
     # -- problems ------------------------------------------------------------------------
@@ -615,6 +617,20 @@ def check_sequence(
     ``unreadable`` are names the file defines in elements that could not be
     read; they are not reported again as undefined.
     """
+    return sorted(
+        walk_sequence(sequence, environment, plant_state, unreadable).problems,
+        key=lambda p: p.line,
+    )
+
+
+def walk_sequence(
+    sequence: TaskSequence,
+    environment: Environment,
+    plant_state: bool = True,
+    unreadable: frozenset[str] = frozenset(),
+) -> SequenceState:
+    """`check_sequence`'s walk: the state it leaves, with its problems (in walk order) and
+    the U(P) it found at each compensated task's planned pose."""
     state = SequenceState(sequence, environment, unreadable)
     seen: dict[str, int] = {}
     for task in sequence.tasks:
@@ -637,7 +653,7 @@ def check_sequence(
             state.save(task, name, target)
     if plant_state:
         state.finish()
-    return sorted(state.problems, key=lambda p: p.line)
+    return state
 
 
 def _check_reference_ids(state: SequenceState) -> None:

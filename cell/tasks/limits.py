@@ -7,11 +7,13 @@ line, in the file's units, and never raises.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from cell.geometry import Pose
+from cell.tasks.model import CompensatedTask, TaskModel
 from cell.travel import describe, format_angle, format_length, joint_excess, module_excess
 from cell.uncertainty import (
     MAX_WINDOW_S,
@@ -25,7 +27,18 @@ from cell.uncertainty import (
 
 if TYPE_CHECKING:
     from cell.tasks.checks import SequenceState
-    from cell.tasks.model import CompensatedTask, TaskModel
+
+
+@dataclass(frozen=True)
+class PlannedUncertainty:
+    """U(P) of one compensated task at its planned pose, as the checks found it."""
+
+    task: CompensatedTask
+    where: str
+    point: str
+    uncertainty: PointUncertainty
+    model: TrackerModel
+
 
 LONGEST_SUGGESTED_WINDOW_S = 10.0
 """A window the checks may suggest: the thesis's whole 10 s adjustment (8.2) at most."""
@@ -172,6 +185,7 @@ def require_decidable(
     if found is None:
         return
     u, model, T_world_reflector, T_reflector_P = found
+    state.uncertainties.append(PlannedUncertainty(task, where, point, u, model))
     seq = state.sequence
     a_p, a_r = task.position_tolerance_m, task.rotation_tolerance_rad
     u_r, rep_r = u.rotation_rad or 0.0, u.repeat_rotation_rad or 0.0
@@ -222,6 +236,7 @@ def require_decidable(
 
 __all__ = [
     "MAX_WINDOW_S",
+    "PlannedUncertainty",
     "installed_capto",
     "require_decidable",
     "require_joints_while_docked",

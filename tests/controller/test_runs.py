@@ -62,6 +62,12 @@ def test_the_hexapod_sequence_completes_within_tolerance(hexapod: tuple[Cell, Ru
             assert task.residual.position_m <= A_P
             assert task.residual.rotation_rad <= A_R
             assert task.truth_residual is not None
+            # U(P) at the capto, 152 mm from the reflector at 4 m, the 1.5 s window
+            assert task.decision_rule == "simple"
+            assert task.uncertainty is not None
+            assert 50e-6 < task.uncertainty.position_m < 65e-6
+            assert task.uncertainty.window_s == 1.5
+    assert report.modules_left == []  # locked and released
     assert report.tasks[1].saved == ["hexapod-1.as-found"]
     assert report.tasks[3].saved == ["T_c2_capto"]
     assert read_report(result.report_path) == report
@@ -79,6 +85,9 @@ def test_the_journal_holds_every_iteration_as_the_events_show_it(
         assert (row.task_index, row.iteration) == (event.task_index, event.iteration)
         assert row.eps_p_m == event.eps_p_m
         assert row.eps_r_rad == event.eps_r_rad
+        assert row.u_p_m is not None
+        assert row.u_p_m == event.uncertainty_position_m
+        assert row.u_r_rad == event.uncertainty_rotation_rad
         assert pose_error(row.V, event.V.to_pose()).position_m < 1e-9
         if row.S is None:  # the step that ended the loop commanded nothing: S is R
             assert event.S == event.R
@@ -163,6 +172,8 @@ def test_the_loop_gives_up_at_its_iteration_limit(tmp_path: Path) -> None:
     assert task.status == "failed"
     assert "no convergence after 2 steps" in task.error
     assert task.iterations == 2
+    assert task.decision_rule == "guarded"
+    assert task.uncertainty.position_m < 58e-6  # decidable: validation let it through
     steps = cell.store.iterations(result.report.run_id, 0)
     assert task.residual.position_m == steps[-1].eps_p_m  # the last measured, not the one before
     failed = cell.recorder.of(TaskFailed)[0]

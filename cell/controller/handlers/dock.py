@@ -7,7 +7,7 @@ import math
 from collections.abc import Iterator
 
 from cell.controller.chain import reflector_capto_name
-from cell.controller.context import truth_body
+from cell.controller.context import ControllerContext, truth_body
 from cell.controller.handlers.base import ControllerHandler
 from cell.controller.handlers.compensated import compensated
 from cell.controller.measure import measure_reflector
@@ -24,12 +24,15 @@ class DockHandler(ControllerHandler[DockTask]):
        along the axis from ``approach_clearance_m`` further out), and the loop aligns it
        there to the task's tolerance.
     3. A straight MoveL along the axis brings it onto the module's capto (a relative
-       motion, which the robot makes accurately); the chuck clamps, and the PLC's sensors
-       must confirm the module docked and the chuck clamped.
+       motion, which the robot makes accurately); the chuck clamps under soft servo
+       (``soft_servo_docking``), so that the robot, not the locked module, gives way to the
+       misalignment left, and the PLC's sensors must confirm the module docked and the
+       chuck clamped.
     4. Eq. 6.19: with the reflector on c2 measured now and the module's capto as probed,
        T_c2_capto = T_world_c2⁻¹ · T_world_capto, saved with its spread and its difference
        from the chain it replaces. Every later task that controls the clamped capto (an
-       adjust, the drill's bushing) uses it.
+       adjust, the drill's bushing) uses it. The set-point then moves under the soft axes'
+       load and soft servo ends.
     """
 
     def prepare(self) -> None:
@@ -67,6 +70,8 @@ class DockHandler(ControllerHandler[DockTask]):
             measurement = measure_reflector(
                 ctx, self.index, settle_s=task.settle_s, window_s=ctx.window(task)
             )
+            if soft:
+                unload_soft_servo(ctx, task.approach_speed_mps)
         finally:
             if soft:
                 robot.soft_servo(False)
@@ -96,3 +101,22 @@ class DockHandler(ControllerHandler[DockTask]):
         )
         ctx.saved(self.index, saved, subject=task.module)
         self.saved.append(name)
+
+
+UNLOAD_STEPS = 2
+
+
+def unload_soft_servo(ctx: ControllerContext, speed_mps: float) -> None:
+    """Take force off the soft servo before SoftDeact, which "shall not be done if there is a
+    force between the robot and the work object" (thesis app. A): the encoders see where
+    the load moved the soft axes, and a MoveL there puts the set-point under it. Each step
+    leaves 1/(1 + K·C) of the force: against a locked hexapod, a third of it (its rotation
+    is as stiff as the soft wrist); eq. 6.19 was measured before."""
+    robot = ctx.clients.robot
+    for _ in range(UNLOAD_STEPS):
+        state = robot.wait_state_after(robot.state().seq, timeout_s=ctx.settings.device_timeout_s)
+        robot.move_l(
+            state.T_base_flange.to_pose(),
+            speed_mps=speed_mps,
+            timeout_s=ctx.settings.motion_timeout_s,
+        )
