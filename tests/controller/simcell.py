@@ -37,9 +37,10 @@ from cell.protocol import (
     TrackerMeasurement,
     TrackerSample,
 )
+from cell.uncertainty import TrackerModel
 from devices.sim.plc import InterlockError
 from devices.sim.robot import RobotBusyError
-from devices.sim.tracker import TrackerReading
+from devices.sim.tracker import TrackerReading, uncertainty_model
 from devices.sim.world import ROBOT_TICK_S, SimWorld
 
 REST_TIMEOUT_S = 30.0
@@ -125,6 +126,10 @@ class Tracker:
             last = next((r for r in reversed(readings) if not r.ok), readings[-1])
             raise BeamBroken(self.device, "beam_broken", last.reason or last.status.value)
         return result
+
+    def uncertainty_model(self, timeout_s: float = 5.0) -> TrackerModel:
+        self._cell.faults.raise_for(self.device)
+        return uncertainty_model(self._cell.world.tracker.spec)
 
     def wait_ok(self, timeout_s: float) -> TrackerSample:
         self._cell.faults.raise_for(self.device)

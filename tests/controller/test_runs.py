@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from cell.clients import DeviceRefused
 from cell.compensation import LoopStatus
 from cell.controller.executor import RunResult, SetupError
 from cell.geometry import Pose, pose_error
@@ -281,6 +282,46 @@ def test_the_approach_beyond_the_travel_is_refused_before_it_moves(tmp_path: Pat
     assert adjust.iterations is None  # the loop never started
     assert world.modules["hexapod-1"].locked
     assert result.report.modules_left[0].locked_by_controller
+
+
+MOVE_B = """<?xml version="1.0"?>
+<tasks xmlns="urn:cell:tasks:1" version="1">
+  <references>
+    <location id="b"><position x="4040" y="-60" z="-210"/>
+      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
+  </references>
+  <sequence>
+    <move id="to-b" to="b" point="c2" compensated="true"/>
+  </sequence>
+</tasks>"""
+
+
+def test_the_tracker_states_the_model_U_is_computed_from(tmp_path: Path) -> None:
+    cell = Cell(tmp_path / "runs")
+    result = cell.run(cell.load(MOVE_B, tmp_path / "b.xml"))
+    move = result.report.tasks[0]
+    assert move.status == "completed", move.error
+    assert move.uncertainty is not None
+    notes = [e.text for e in cell.recorder.of(ControllerNote)]
+    assert not any("states no uncertainty model" in n for n in notes)
+
+
+def test_a_tracker_that_states_no_model_is_taken_at_its_datasheet(tmp_path: Path) -> None:
+    """A tracker agent of protocol 1.3 has no ``uncertainty`` verb."""
+    cell = Cell(tmp_path / "runs")
+
+    def refused(timeout_s: float = 5.0) -> None:
+        raise DeviceRefused("tracker/t1", "bad_request", "no command 'uncertainty'")
+
+    cell.clients.tracker.uncertainty_model = refused  # type: ignore[method-assign]
+    result = cell.run(cell.load(MOVE_B, tmp_path / "b.xml"))
+    move = result.report.tasks[0]
+    assert move.status == "completed", move.error
+    assert move.uncertainty is not None  # from the LTD800's datasheet
+    notes = [e.text for e in cell.recorder.of(ControllerNote)]
+    assert any(
+        "the tracker states no uncertainty model" in n and "LTD800 datasheet" in n for n in notes
+    )
 
 
 def test_the_operator_abort_stops_the_robot_and_ends_the_run_aborted(tmp_path: Path) -> None:
