@@ -301,7 +301,10 @@ class LoopConfig(BaseModel):
         3, ge=2, description="consecutive growing errors that declare divergence"
     )
     divergence_margin: float = Field(
-        0.5, ge=0.0, description="growth per step, in tolerances, that counts as growing"
+        0.5,
+        ge=0.0,
+        description="growth per step, in tolerances, that counts as growing; an oscillation "
+        "that loses less than this per period does not shrink",
     )
     divergence_excess: float = Field(
         3.0, ge=0.0, description="how far, in tolerances, above its best the error must be"
@@ -427,7 +430,9 @@ class CompensationLoop:
     holds no clock and is replayable. ``max_iterations`` counts steer commands: the
     measurement after the last allowed one decides converged or iteration_limit.
 
-    The loop diverges when ε_p or ε_r does, by `DivergenceDetector`'s rule.
+    The loop diverges when ε_p or ε_r grows (`DivergenceDetector`) or its error swings
+    from side to side without decaying (`OscillationDetector`). The decision rule accepts
+    ε ≤ a (simple, thesis 4.6) or ε + U(P) ≤ a (guarded, ISO 14253-1).
     """
 
     def __init__(self, reference: Pose, config: LoopConfig | None = None) -> None:
