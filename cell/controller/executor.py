@@ -224,7 +224,7 @@ class Executor:
         """After a stop, lock a module left unlocked where it stands; note what is left."""
         plant = self.context.plant
         before = set(plant.unlocked)
-        problems: dict[str, str] = {}
+        problems: dict[str, DeviceError] = {}
         if before and (failed is not None or self.watchdog.reason() is not None):
             problems = secure_unlocked_modules(self.context)
         self._left = modules_left(self.context, problems, before - plant.unlocked)

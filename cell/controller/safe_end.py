@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from cell.clients.errors import DeviceError
+from cell.clients.errors import DeviceError, EStopActive
 from cell.report import ModuleLeft
 
 if TYPE_CHECKING:
@@ -20,16 +20,16 @@ if TYPE_CHECKING:
 __all__ = ["modules_left", "restore_unlocked_modules", "secure_unlocked_modules"]
 
 
-def secure_unlocked_modules(context: ControllerContext) -> dict[str, str]:
-    """Lock every docked, unlocked module where it stands; the reason for each that failed."""
+def secure_unlocked_modules(context: ControllerContext) -> dict[str, DeviceError]:
+    """Lock every docked, unlocked module where it stands; the error of each that failed."""
     plant, plc = context.plant, context.clients.plc
-    failed: dict[str, str] = {}
+    failed: dict[str, DeviceError] = {}
     for module in sorted(plant.unlocked):
         try:
             plc.lock(module)
             plc.wait_input(f"locked.{module}", True, timeout_s=context.settings.plant_timeout_s)
         except DeviceError as exc:
-            failed[module] = str(exc)
+            failed[module] = exc
             context.note(
                 f"could not lock {module} after the stop: {exc}; it is docked and unlocked",
                 None,
@@ -69,7 +69,7 @@ def _locked(context: ControllerContext, module: str) -> tuple[bool | None, str]:
 
 
 def modules_left(
-    context: ControllerContext, failed: dict[str, str], locked_here: set[str]
+    context: ControllerContext, failed: dict[str, DeviceError], locked_here: set[str]
 ) -> list[ModuleLeft]:
     """What the run leaves in the chuck: the module, its brake, the operator's action."""
     module = context.plant.docked
@@ -80,8 +80,14 @@ def modules_left(
     if locked is True:
         why = " where it stood when the run stopped" if module in locked_here else ""
         action = f"{module} is docked and locked{why}: {undock}"
+    elif isinstance(failed.get(module), EStopActive):
+        action = (
+            f"{module} is docked; the e-stop dropped the PLC's outputs, unlock.{module} with "
+            f"them, which engages its brake: confirm locked.{module} before the chuck is "
+            f"opened, then {undock}"
+        )
     elif locked is False:
-        reason = failed.get(module, "the run ended with it unlocked")
+        reason = str(failed.get(module, "the run ended with it unlocked"))
         action = (
             f"{module} is docked and UNLOCKED ({reason}): do not open the chuck; lock it at "
             f"the PLC (output unlock.{module} off) and check locked.{module}, then {undock}"

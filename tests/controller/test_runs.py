@@ -357,6 +357,23 @@ def test_the_e_stop_aborts_the_run(tmp_path: Path) -> None:
     assert "light curtain" in result.report.tasks[3].error
 
 
+def test_the_e_stop_mid_adjust_brakes_the_module_and_says_so(tmp_path: Path) -> None:
+    cell = Cell(tmp_path / "runs")
+
+    def hook(event: Message) -> None:
+        if isinstance(event, CompensationIteration) and event.task_index == 5:
+            cell.clients.press_estop("light curtain")
+
+    cell.recorder.hooks.append(hook)
+    result = cell.run(cell.load(HEXAPOD))
+    assert result.report.status == "aborted"
+    cell.clients.world.step(0.5)  # the brake's 0.2 s
+    assert cell.clients.world.modules["hexapod-1"].locked  # the PLC dropped unlock
+    [left] = result.report.modules_left
+    assert "the e-stop dropped the PLC's outputs" in left.action
+    assert "confirm locked.hexapod-1 before the chuck is opened" in left.action
+
+
 def test_a_broken_beam_mid_adjust_pauses_the_loop_and_converges(tmp_path: Path) -> None:
     cell = Cell(tmp_path / "runs")
     sim_times: list[float] = []
