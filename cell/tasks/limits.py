@@ -16,7 +16,6 @@ from cell.geometry import Pose
 from cell.tasks.model import CompensatedTask, TaskModel
 from cell.travel import describe, format_angle, format_length, joint_excess, module_excess
 from cell.uncertainty import (
-    MAX_WINDOW_S,
     WINDOW_STEP_S,
     PointUncertainty,
     TrackerModel,
@@ -27,6 +26,15 @@ from cell.uncertainty import (
 
 if TYPE_CHECKING:
     from cell.tasks.checks import SequenceState
+
+__all__ = [
+    "PlannedUncertainty",
+    "installed_capto",
+    "require_decidable",
+    "require_joints_while_docked",
+    "require_within_travel",
+    "uncertainty_at",
+]
 
 
 @dataclass(frozen=True)
@@ -232,14 +240,3 @@ def require_decidable(
             f'{point} within tolerance, not that it is; decision-rule="guarded" needs a '
             "tolerance beyond U(P)",
         )
-
-
-__all__ = [
-    "MAX_WINDOW_S",
-    "PlannedUncertainty",
-    "installed_capto",
-    "require_decidable",
-    "require_joints_while_docked",
-    "require_within_travel",
-    "uncertainty_at",
-]
