@@ -18,4 +18,4 @@ def test_bench_fidelity_refuses_an_unknown_device():
     result = CliRunner().invoke(app, ["bench", "fidelity", "--device", "laser"], prog_name="cell")
     assert result.exit_code == 2
     text = " ".join(result.output.replace("│", " ").split())  # unwrap the error box
-    assert "no fidelity rows for laser (known: drill, module, robot, tracker)" in text
+    assert "no fidelity rows for laser (known: clamping, drill, module, robot, tracker)" in text
