@@ -21,7 +21,7 @@ def main(files: list[Path] | None = None, cell_file: Path | None = None) -> None
     from rich.table import Table
 
     cell = load_cell(cell_file)
-    environment = Environment.for_cell(cell, None, default_inverse_kinematics())
+    environment = Environment.for_cell(cell, None, default_inverse_kinematics(cell))
     table = Table(
         title=f"U(P) at the planned poses, k = 2 (cell {cell.id!r}, tracker {cell.tracker.model})",
         caption="U: the expanded uncertainty of one window's measurement at P, worst direction, "

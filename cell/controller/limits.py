@@ -8,14 +8,15 @@ the calibrations may put them elsewhere.
 
 from __future__ import annotations
 
-from functools import cache
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from cell.celldesc import RobotSpec
 from cell.controller.errors import ControllerError
 from cell.geometry import Pose
-from cell.kinematics import KinematicsError, SerialArm, irb4400
+from cell.kinematics import KinematicsError, SerialArm
+from cell.robots import robot_model
 from cell.travel import describe, joint_excess, module_excess
 
 if TYPE_CHECKING:
@@ -25,12 +26,17 @@ if TYPE_CHECKING:
 __all__ = ["guard_carried_module"]
 
 
-@cache
-def _arm(model: str) -> SerialArm:
-    """The nominal kinematics of the robot model the cell description names."""
-    if model != "IRB4400":
-        raise ValueError(f"no kinematics for robot model {model!r}")
-    return irb4400()
+_ARMS: list[tuple[RobotSpec, SerialArm]] = []
+
+
+def _arm(spec: RobotSpec) -> SerialArm:
+    """The nominal kinematics of the robot the cell description names (built once a spec)."""
+    for known, arm in _ARMS:
+        if known is spec:
+            return arm
+    arm = robot_model(spec)
+    _ARMS[:] = [*_ARMS[-3:], (spec, arm)]
+    return arm
 
 
 def guard_carried_module(
@@ -72,7 +78,7 @@ def guard_carried_module(
     if plant.docked_joints is None:
         plant.docked_joints = joints  # the first motion since the docking starts from it
     try:
-        target = _arm(cell.robot.model).inverse(chain.command(T_world_P), near=joints)
+        target = _arm(cell.robot).inverse(chain.command(T_world_P), near=joints)
     except KinematicsError:
         return  # the robot refuses it itself, with its reason
     excess = joint_excess(plant.docked_joints, target, cell.robot.docked_joint_excursion_rad)

@@ -55,6 +55,7 @@ def test_a_fresh_clone_runs_the_hexapod_file_on_a_simulated_cell_it_starts(
     result = execute(str(HEXAPOD), "--yes", cwd=tmp_path)
     assert result.returncode == 0, result.stdout + result.stderr
     assert "starting the simulated cell here" in result.stdout
+    assert "plain TCP on loopback: no TLS and no access control" in result.stdout  # says so
     report = read_report(only_report(tmp_path / "runs"))
     assert report.status == "completed"
     for task in report.tasks:
@@ -203,7 +204,9 @@ def test_without_agents_no_sim_and_a_dead_router_say_where_they_looked(tmp_path:
     path.write_text(MOVES)
     alone = execute(str(path), "--yes", "--no-sim", cwd=tmp_path, timeout=120)
     assert alone.returncode == 1
-    assert "no agents of cell 'lab' answer at tcp/127.0.0.1:7447" in alone.stderr
+    assert "no agents of cell 'lab' answer at tls/localhost:7447" in alone.stderr
+    assert "not tried: no TLS keys for 'controller'" in alone.stderr  # nor silently plain
+    assert "or tcp/127.0.0.1:7447" in alone.stderr  # a `cell sim` on this host
     nowhere = free_endpoint()
     dead = execute(str(path), "--yes", "--connect", nowhere, cwd=tmp_path, timeout=120)
     assert dead.returncode == 1
