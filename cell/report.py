@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from cell.pose_model import PoseModel
+from cell.uncertainty import PointUncertainty
 
 if TYPE_CHECKING:
     from cell.store import SavedPose
@@ -59,6 +60,12 @@ class TaskReport(_Report):
     duration_s: float | None = Field(None, ge=0.0)
     iterations: int | None = Field(None, ge=0, description="compensation steps taken")
     residual: Residual | None = Field(None, description="the last measured errors")
+    uncertainty: PointUncertainty | None = Field(
+        None, description="U(P) of the last measurement at the controlled point (k = 2)"
+    )
+    decision_rule: Literal["simple", "guarded"] | None = Field(
+        None, description="how the residual was accepted: simple ε ≤ a, guarded ε + U ≤ a"
+    )
     truth_residual: Residual | None = Field(None, description="simulation: the true errors")
     truth_loop_residual: Residual | None = Field(
         None,
@@ -134,6 +141,18 @@ class NominalRelation(_Report):
     calibrated_by: str = Field(description="the task type that calibrates it")
 
 
+class ModuleLeft(_Report):
+    """A module the run left in the chuck: its brake, and what the operator must do."""
+
+    module: str
+    docked: bool
+    locked: bool | None = Field(description="its locked sensor at the end; None: unknown")
+    locked_by_controller: bool = Field(
+        False, description="the run stopped while it was unlocked and the controller locked it"
+    )
+    action: str = Field(description="what the operator must do before the next run")
+
+
 class RunReport(_Report):
     schema_: Literal["cell-run-report/1"] = Field(REPORT_SCHEMA, alias="schema")
     run_id: str
@@ -154,6 +173,9 @@ class RunReport(_Report):
         description="every relation a calibration measures that the run used nominal",
     )
     allow_nominal: bool = Field(False, description="run with --allow-nominal")
+    modules_left: list[ModuleLeft] = Field(
+        default_factory=list, description="modules the run left docked, and what to do"
+    )
     error: str | None = Field(None, description="why the run failed or was aborted")
 
 

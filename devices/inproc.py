@@ -19,6 +19,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from cell.celldesc import CellDescription, load_cell
 from cell.clients import (
@@ -40,12 +41,16 @@ from cell.protocol import (
     TrackerMeasurement,
     TrackerSample,
 )
+from cell.uncertainty import TrackerModel
 from devices.sim.plc import InterlockError
 from devices.sim.robot import RobotBusyError
 from devices.sim.smr import SmrSite
-from devices.sim.tracker import TrackerReading
+from devices.sim.tracker import TrackerReading, uncertainty_model
 from devices.sim.truth import SimWorldError
 from devices.sim.world import REFLECTOR, ROBOT_TICK_S, SMR, SimWorld
+
+if TYPE_CHECKING:
+    from cell.bus import BusOptions
 
 REST_TIMEOUT_S = 30.0
 
@@ -145,6 +150,10 @@ class Tracker:
             last = next((r for r in reversed(readings) if not r.ok), readings[-1])
             raise BeamBroken(self.device, "beam_broken", last.reason or last.status.value)
         return result
+
+    def uncertainty_model(self, timeout_s: float = 5.0) -> TrackerModel:
+        self._cell.faults.raise_for(self.device)
+        return uncertainty_model(self._cell.world.tracker.spec)
 
     def wait_ok(self, timeout_s: float) -> TrackerSample:
         self._cell.faults.raise_for(self.device)
@@ -464,7 +473,7 @@ class SimTruth:
 def connect_inproc(
     cell: CellDescription,
     *,
-    connect: list[str] | None = None,
+    bus: BusOptions | None = None,
     no_sim: bool = False,
     seed: int | None = None,
     runs_dir: Path | None = None,
@@ -473,7 +482,7 @@ def connect_inproc(
 ) -> Iterator[ConnectedCell]:
     """`cell.controller.connection.connect_cell` for the simulated cell in this process.
 
-    ``events`` is an extra event sink (e.g. a fault injector); ``connect``, ``no_sim``
+    ``events`` is an extra event sink (e.g. a fault injector); ``bus``, ``no_sim``
     and ``runs_dir`` are accepted for the same signature and ignored.
     """
     clients = SimCellClients.for_cell(cell, seed)

@@ -240,7 +240,7 @@ def test_validate_in_a_subprocess_gives_exact_lines(
 def test_validate_in_a_subprocess_exit_codes() -> None:
     good = subprocess_cell("validate", "tasks/full-cell.xml")
     assert good.returncode == 0, good.stderr
-    assert "24 tasks" in good.stdout.splitlines()[0]
+    assert "34 tasks" in good.stdout.splitlines()[0]
     usage = subprocess_cell("validate")
     assert usage.returncode == 2
     assert "Missing argument" in usage.stderr

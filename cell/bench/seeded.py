@@ -120,7 +120,7 @@ def run_seed(seed: int, cell: CellDescription, files: Sequence[Path]) -> SeedRun
         assert clock is not None
         for k, file in enumerate(files):
             registry = bind_core_handlers(TaskRegistry.default())
-            environment = Environment.for_cell(cell, store, default_inverse_kinematics())
+            environment = Environment.for_cell(cell, store, default_inverse_kinematics(cell))
             sequence = taskxml.load(file, environment=environment, registry=registry)
             stopwatch = _Stopwatch(clock.now)
             executor = make_executor(

@@ -4,17 +4,23 @@ released module; ``--agents`` the controller's own cost on the agents instead.""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from cell.cli import bench_app
+from cell.cli.bus_options import bus_options
+
+if TYPE_CHECKING:
+    from cell.bus import BusOptions
 
 QUICK_RUNS = 10
 
 
 @bench_app.command("adjust")
+@bus_options("bench adjust")
 def adjust(
+    bus: BusOptions,
     runs: Annotated[
         int, typer.Option(min=1, help="seeded simulated cells (100 for the full table)")
     ] = QUICK_RUNS,
@@ -35,17 +41,15 @@ def adjust(
             "--tasks", help="the process file after calibrate (default tasks/hexapod.xml)"
         ),
     ] = None,
-    connect: Annotated[
-        list[str] | None,
-        typer.Option("--connect", metavar="EP", help="--agents: a simulated cell running there"),
-    ] = None,
     dashboard: Annotated[
         bool, typer.Option(help="--agents: every seed also with the dashboard recording; the ratio")
     ] = False,
 ) -> None:
     """Calibrate (tasks/calibrate.xml), then reconfigure hexapod-1 (tasks/hexapod.xml) on each
     seeded cell, in this process in simulated time: p50 / p95 / max of the adjust's measured
-    residual and iterations, and of the released module's measured and true error."""
+    residual and iterations, and of the released module's measured and true error.
+
+    --agents: the bus options reach a simulated cell already running (`cell sim`)."""
     if agents:
         from cell.bench.adjust_agents import main as agents_main
 
@@ -54,7 +58,7 @@ def adjust(
             seed0=seed,
             cell_file=cell_file,
             task_file=task_file,
-            connect=connect,
+            bus=bus,
             dashboard=dashboard,
         )
         return

@@ -6,8 +6,11 @@ import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
+import numpy as np
+from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
+from cell.clients.errors import DeviceError
 from cell.controller.chain import REFLECTOR_MOUNTS, PointChain, Relations
 from cell.controller.clock import Clock
 from cell.controller.errors import ControllerError
@@ -16,11 +19,13 @@ from cell.geometry import Pose, pose_error
 from cell.pose_model import PoseModel
 from cell.protocol import ControllerNote, DeviceFault, DeviceId, PoseSaved
 from cell.report import Residual
+from cell.tasks.model import CompensatedTask
 from cell.tasks.plant import SimAction
 from cell.tasks.sequence import TaskSequence
+from cell.uncertainty import TrackerModel, choose_window, datasheet
 
 if TYPE_CHECKING:
-    from cell.clients import CellClients, DeviceError
+    from cell.clients import CellClients
     from cell.controller.watchdog import Watchdog
     from cell.operator import Operator
     from cell.simtruth import TruthMonitor
@@ -56,9 +61,10 @@ class ControllerSettings(BaseModel):
         0.005, gt=0.0, description="the drill's last millimetres onto the plate"
     )
     soft_servo_docking: bool = Field(
-        False,
-        description="clamp a module under soft servo, so the robot rather than the locked "
-        "module takes up the misalignment and eq. 6.19 sees the module where it was probed",
+        True,
+        description="clamp a module under soft servo (SoftAct, thesis app. A), so the robot "
+        "rather than the locked module takes up the misalignment and eq. 6.19 sees the "
+        "module where it was probed (cell bench clamp: 185 → 10 µm, 1.8 → 0.6 mrad)",
     )
     drill_sample_period_s: float = Field(
         0.02, gt=0.0, description="how often the feed's deviation is read and published"
@@ -76,6 +82,13 @@ class PlantState:
     unlocked: set[str] = field(default_factory=set)
     tracking: str = "reflector"
     """The tracker's target: the 6DOF ``reflector`` or the ball prism ``smr``."""
+    docked_joints: NDArray[np.float64] | None = None
+    """The robot's axes when the first motion of the docked module began (`limits`)."""
+
+    def __setattr__(self, name: str, value: object) -> None:
+        if name == "docked":  # a new docking, or none: the excursion starts again
+            object.__setattr__(self, "docked_joints", None)
+        object.__setattr__(self, name, value)
 
 
 @dataclass
@@ -135,6 +148,7 @@ class ControllerContext:
         self.truth = truth
         self.plant = plant or PlantState()
         self.timings = LoopTimings()
+        self._tracker_model: TrackerModel | None = None
 
     # -- cell.tasks.TaskContext ------------------------------------------------------------
     @property
@@ -191,6 +205,38 @@ class ControllerContext:
 
     def chain(self, point: str, what: str) -> PointChain:
         return self.relations.chain(point, self.reflector_mount(what))
+
+    # -- the tracker's uncertainty ------------------------------------------------------------
+    @property
+    def tracker_model(self) -> TrackerModel:
+        """The tracker's stated uncertainty model (`cell.uncertainty`), asked once per run.
+
+        A tracker agent that states none is taken at the datasheet of the model the cell
+        description names, with a note.
+        """
+        if self._tracker_model is None:
+            ask = getattr(self.clients.tracker, "uncertainty_model", None)
+            stated, why = None, "its client cannot ask"
+            if ask is not None:
+                try:
+                    stated = ask(timeout_s=self.settings.device_timeout_s)
+                except DeviceError as exc:  # an agent of protocol 1.3 has no such verb
+                    why = str(exc)
+            if stated is None:
+                stated = datasheet(self.relations.cell.tracker.model)
+                self.note(
+                    f"the tracker states no uncertainty model ({why}); U(P) uses the "
+                    f"{stated.model} datasheet the cell description names ({stated.source})",
+                    None,
+                )
+            self._tracker_model = stated
+        return self._tracker_model
+
+    def window(self, task: CompensatedTask) -> float:
+        """The task's averaging window, or the one the tracker's spectrum gives."""
+        if task.window_s is not None:
+            return task.window_s
+        return choose_window(self.tracker_model)
 
     # -- waiting and watchdog ---------------------------------------------------------------
     def check(self) -> None:

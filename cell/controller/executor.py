@@ -22,6 +22,11 @@ from cell.controller.context import ControllerContext, ControllerSettings, Plant
 from cell.controller.errors import ControllerError
 from cell.controller.events import Events
 from cell.controller.handlers.base import ControllerHandler
+from cell.controller.safe_end import (
+    modules_left,
+    restore_unlocked_modules,
+    secure_unlocked_modules,
+)
 from cell.controller.watchdog import Watchdog
 from cell.geometry import Pose
 from cell.pose_model import PoseModel
@@ -33,7 +38,14 @@ from cell.protocol import (
     TaskFinished,
     TaskStarted,
 )
-from cell.report import CalibrationUsed, NominalRelation, RunReport, TaskReport, write_report
+from cell.report import (
+    CalibrationUsed,
+    ModuleLeft,
+    NominalRelation,
+    RunReport,
+    TaskReport,
+    write_report,
+)
 from cell.store import new_run_id
 from cell.tasks import TaskHandler, TaskRegistry, TaskStatus
 from cell.tasks.core import DockTask, LockTask, MessageTask, UndockTask, UnlockTask
@@ -119,6 +131,7 @@ class Executor:
         self.first = 0
         self.resumed: str | None = None
         self._new_run_id: str | None = None
+        self._left: list[ModuleLeft] = []
         watchdog.on_fault(self._outside_fault)
 
     def rebuild_simulation(self) -> list[str]:
@@ -176,6 +189,14 @@ class Executor:
                 self.handlers.append(handler)
         if not self.allow_nominal:
             self._refuse_nominal()
+        if self.resumed is not None and self.context.plant.unlocked:
+            try:
+                restore_unlocked_modules(self.context)
+            except DeviceError as exc:
+                raise SetupError(
+                    f"cannot resume: {', '.join(sorted(self.context.plant.unlocked))} must be "
+                    f"unlocked for the tasks left, and could not be ({exc})"
+                ) from exc
 
     def _refuse_nominal(self) -> None:
         """Refuse a run whose tasks would rest on a relation no calibration measured.
@@ -250,7 +271,17 @@ class Executor:
             if handler.status is not TaskStatus.COMPLETED:
                 failed = handler
         self.current = None
+        self._secure(failed)
         return self._finish(failed)
+
+    def _secure(self, failed: TaskHandler[Any] | None) -> None:
+        """After a stop, lock a module left unlocked where it stands; note what is left."""
+        plant = self.context.plant
+        before = set(plant.unlocked)
+        problems: dict[str, DeviceError] = {}
+        if before and (failed is not None or self.watchdog.reason() is not None):
+            problems = secure_unlocked_modules(self.context)
+        self._left = modules_left(self.context, problems, before - plant.unlocked)
 
     def _should_stop(self) -> str | None:
         return self.watchdog.reason() if self.watchdog.aborted else None
@@ -423,6 +454,7 @@ class Executor:
                 for r in context.relations.nominal
             ],
             allow_nominal=self.allow_nominal,
+            modules_left=self._left,
             error=error,
         )
 
@@ -447,6 +479,8 @@ def _task_report(record: TaskRecord) -> TaskReport:
     for name in (
         "iterations",
         "residual",
+        "uncertainty",
+        "decision_rule",
         "truth_residual",
         "truth_loop_residual",
         "truth_hole_position_error_m",

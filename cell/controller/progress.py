@@ -203,7 +203,7 @@ class Progress:
             pad_edge=False,
             collapse_padding=True,
         )
-        numbers = ["s", "it", "εp", "εr"]
+        numbers = ["s", "it", "εp", "εr", "U"]
         if report.simulation:
             numbers += ["true εp", "true εr"]
         table.add_column("#", justify="right", no_wrap=True, min_width=2)
@@ -214,7 +214,7 @@ class Progress:
             table.add_column(column, justify="right", no_wrap=True, min_width=len(column))
         table.caption = (
             "s: seconds; it: corrections; εp in µm, εr in µrad (the last measured; of a "
-            "verify: the final state)"
+            "verify: the final state); U: U(P) of that measurement, µm (k = 2)"
         )
         table.caption_justify = "left"
         for task in report.tasks:
@@ -227,6 +227,7 @@ class Progress:
                 f"{task.duration_s:.1f}" if task.duration_s is not None else "",
                 str(task.iterations) if task.iterations is not None else "",
                 *_residual(task.residual),
+                f"{task.uncertainty.position_m * 1e6:.0f}" if task.uncertainty else "",
             ]
             if report.simulation:
                 truth = _residual(task.truth_residual)
@@ -251,6 +252,9 @@ class Progress:
                     style="yellow",
                 )
             )
+        for left in report.modules_left:
+            style = "yellow" if left.locked else "bold red"
+            self.console.print(Text(f"! {left.action}", style=style))
         if report.simulation:
             self.console.print(
                 Text(

@@ -113,6 +113,7 @@ from cell.protocol.robot import (
 from cell.protocol.sim import (
     BodyPose,
     DrilledHole,
+    ModuleContact,
     MountReflector,
     MountTool,
     PlaceSmr,
@@ -131,6 +132,7 @@ from cell.protocol.tracker import (
     TrackerMode,
     TrackerSample,
     TrackerStatus,
+    TrackerUncertainty,
 )
 
 __all__ = [
@@ -166,6 +168,7 @@ __all__ = [
     "Joints6",
     "Keys",
     "Message",
+    "ModuleContact",
     "ModuleState",
     "MotionResult",
     "MountReflector",
@@ -201,6 +204,7 @@ __all__ = [
     "TrackerMode",
     "TrackerSample",
     "TrackerStatus",
+    "TrackerUncertainty",
     "UnknownEvent",
     "command",
     "decode",

@@ -21,8 +21,9 @@ from cell.geometry import Pose
 from cell.pose_model import PoseModel
 from cell.reachability import InverseKinematics, unreachable_reason
 from cell.store import Store
+from cell.tasks import limits
 from cell.tasks.fields import RefKind, ref_of, xml_name
-from cell.tasks.model import TaskModel
+from cell.tasks.model import CompensatedTask, TaskModel
 from cell.tasks.plant import ROBOT_MOUNTS, SimAction
 from cell.tasks.references import KNOWN_OFFSETS
 from cell.tasks.sequence import TaskSequence
@@ -127,6 +128,8 @@ class SequenceState:
         self.reflector: str | None = None
         self.reflector_line = 0
         self.saved: dict[str, _Saved] = {}
+        self.uncertainties: list[limits.PlannedUncertainty] = []
+        """U(P) at each compensated task's planned pose, as `require_decidable` found it."""
         self._noted: set[str] = set()
 
     # -- problems ------------------------------------------------------------------------
@@ -144,6 +147,8 @@ class SequenceState:
         if key not in self._noted:
             self._noted.add(key)
             self.warning(where, message)
+
+    note_once = _note_once
 
     # -- names -----------------------------------------------------------------------
     def known_locations(self) -> list[str]:
@@ -500,6 +505,46 @@ class SequenceState:
         }.get(name)
         return nominal.to_pose() if nominal is not None else None
 
+    def offset(self, name: str) -> Pose | None:
+        """A relation by name: calibrated, else the file's offset, else the cell's nominal."""
+        return self._offset(name)
+
+    # -- limits: travel, the joints while docked, decidable tolerances (cell.tasks.limits) --
+    def require_within_travel(
+        self, task: TaskModel, module: str, target: Pose | None, what: str
+    ) -> bool:
+        """A module's capto at ``target`` within its travel; False after an error."""
+        if target is None or self._module(module) is None:
+            return True
+        return limits.require_within_travel(self, task, module, target, what)
+
+    def require_joints_while_docked(
+        self, task: TaskModel, module: str, target: Pose | None, point: str
+    ) -> None:
+        if target is not None and self._module(module) is not None:
+            limits.require_joints_while_docked(self, task, module, target, point)
+
+    def require_decidable(
+        self, task: CompensatedTask, target: Pose | None, point: str, where: str
+    ) -> None:
+        """The tolerances are ones the tracker can decide at ``target`` (U(P))."""
+        if target is not None:
+            limits.require_decidable(self, task, target, point, where)
+
+    def carried_module(self) -> str | None:
+        """The docked, unlocked module a motion of the robot carries along, if any."""
+        if self.docked is not None and self.modules[self.docked] is ModuleCondition.UNLOCKED:
+            return self.docked
+        return None
+
+    def planned_capto(self, module: str, location: str | None) -> Pose | None:
+        """Where a module's capto will be: its location if known, else where it is installed."""
+        pose = self.location_pose(location) if location is not None else None
+        if pose is not None or self._module(module) is None:
+            return pose
+        spec = self.environment.cell.module(module)
+        return spec.capto.to_pose() if spec.capto is not None else None
+
     def require_reachable(
         self, task: TaskModel, what: str, T_world_point: Pose, point: str
     ) -> None:
@@ -577,6 +622,20 @@ def check_sequence(
     ``unreadable`` are names the file defines in elements that could not be
     read; they are not reported again as undefined.
     """
+    return sorted(
+        walk_sequence(sequence, environment, plant_state, unreadable).problems,
+        key=lambda p: p.line,
+    )
+
+
+def walk_sequence(
+    sequence: TaskSequence,
+    environment: Environment,
+    plant_state: bool = True,
+    unreadable: frozenset[str] = frozenset(),
+) -> SequenceState:
+    """`check_sequence`'s walk: the state it leaves, with its problems (in walk order) and
+    the U(P) it found at each compensated task's planned pose."""
     state = SequenceState(sequence, environment, unreadable)
     seen: dict[str, int] = {}
     for task in sequence.tasks:
@@ -599,7 +658,7 @@ def check_sequence(
             state.save(task, name, target)
     if plant_state:
         state.finish()
-    return sorted(state.problems, key=lambda p: p.line)
+    return state
 
 
 def _check_reference_ids(state: SequenceState) -> None:

@@ -7,7 +7,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from datetime import UTC, datetime
 from enum import StrEnum
-from typing import Generic, Protocol, TypeVar
+from typing import Generic, Literal, Protocol, TypeVar
 
 from cell.operator import Operator
 from cell.report import Residual, TaskReport, VerifiedItem
@@ -15,6 +15,7 @@ from cell.store import Store
 from cell.tasks.model import TaskModel
 from cell.tasks.plant import SimAction
 from cell.tasks.sequence import TaskSequence
+from cell.uncertainty import PointUncertainty
 
 
 class TaskStatus(StrEnum):
@@ -83,6 +84,8 @@ class TaskHandler(ABC, Generic[T]):
         self.error: str | None = None
         self.iterations: int | None = None
         self.residual: Residual | None = None
+        self.uncertainty: PointUncertainty | None = None
+        self.decision_rule: Literal["simple", "guarded"] | None = None
         self.truth_residual: Residual | None = None
         self.truth_loop_residual: Residual | None = None
         self.truth_hole_position_error_m: float | None = None
@@ -186,6 +189,8 @@ class TaskHandler(ABC, Generic[T]):
             duration_s=self._duration_s,
             iterations=self.iterations,
             residual=self.residual,
+            uncertainty=self.uncertainty,
+            decision_rule=self.decision_rule,
             truth_residual=self.truth_residual,
             truth_loop_residual=self.truth_loop_residual,
             truth_hole_position_error_m=self.truth_hole_position_error_m,

@@ -13,13 +13,17 @@ would:
   √(r² − ρ²) above the plate: each hole's position in the plate against its plan.
 
 Out of ``position-tolerance`` or ``rotation-tolerance`` (measured) the task fails with the
-figure and the tolerance. In simulation the report adds the truth of the same final state.
+figure and the tolerance, by the task's ``decision-rule``: ``simple`` ε ≤ a (the thesis's
+acceptance) or ``guarded`` ε + U(P) ≤ a (ISO 14253-1), U(P) the expanded uncertainty (k = 2)
+of the measurement (`cell.uncertainty`). In simulation the report adds the truth of the same
+final state.
 """
 
 from __future__ import annotations
 
 from pydantic import Field, field_validator, model_validator
 
+from cell.compensation import DecisionRule
 from cell.tasks.calibrations import _Probing
 from cell.tasks.checks import ModuleCondition, SequenceState
 from cell.tasks.fields import Angle, FrameId, Length, LocationName, ModuleId
@@ -43,6 +47,9 @@ class VerifyTask(_Probing):
     top_points: int = Field(8, ge=3, description="holes: the plate's datum faces")
     front_points: int = Field(4, ge=2)
     upper_points: int = Field(3, ge=1)
+    decision_rule: DecisionRule = Field(
+        "simple", description="simple: ε ≤ a (thesis 4.6); guarded: ε + U(P) ≤ a (ISO 14253-1)"
+    )
 
     @field_validator("holes", mode="before")
     @classmethod
@@ -94,10 +101,12 @@ class VerifyTask(_Probing):
             state.warning(self, f"{self.label}: the drill is still in the chuck over the plate")
 
     def summary(self) -> str:
+        guarded = ", guarded" if self.decision_rule == "guarded" else ""
         if self.module is not None:
             tolerance = (
                 f"±{self.position_tolerance_m * 1e6:.0f} µm / "
                 f"±{self.rotation_tolerance_rad:.4g} rad"
             )
-            return f"{self.module} released against {self.against}, {tolerance}"
-        return f"{self.frame} holes {' '.join(self.holes)}, ±{self.position_tolerance_m * 1e3:g} mm"
+            return f"{self.module} released against {self.against}, {tolerance}{guarded}"
+        holes = " ".join(self.holes)
+        return f"{self.frame} holes {holes}, ±{self.position_tolerance_m * 1e3:g} mm{guarded}"

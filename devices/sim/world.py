@@ -9,7 +9,8 @@ robot's 4 ms tick, the tracker at its own sample rate. Each tick:
 2. the robot steps; the world composes T_world_flange = T_world_base · T_base_flange (true)
    and, while the drill feeds, the drill's disturbance about the bushing (`devices.sim.drill`);
 3. a docked module follows the chuck (or, locked, holds it), the pressure foot pushes back;
-   their wrench goes to the robot (`set_external_wrench`, at the flange in base axes);
+   their wrench goes to the robot (`set_external_wrench`, at the flange in base axes), the
+   module's solved with the robot's compliance (`ContactCoupling`);
 4. the tracker samples its selected target, the 6DOF reflector on whichever body carries
    it or the ball prism (SMR) on the site the operator placed it on (`devices.sim.smr`),
    with line of sight through the occluders, and the measurement enters the PLC's tracker
@@ -48,7 +49,6 @@ from devices.sim.end_effector import (
     CHUCK_ACTUATION_S,
     ROBOT_TICK_S,
     EndEffector,
-    ModuleLoad,
     RobotModel,
     WrenchCoupling,
 )
@@ -103,6 +103,7 @@ def robot_at(cell: CellDescription, start: Pose = READY_T_BASE_FLANGE) -> SimRob
     ``[sim.robot]`` overrides fields of `RobotErrorParams` (lists for the per-axis ones).
     ``start`` is T_base_flange as the robot reports it, solved with its nominal model.
     """
+    from cell.robots import robot_model
     from devices.sim.robot import SimRobot
     from devices.sim.robot_errors import RobotErrorParams
 
@@ -117,9 +118,10 @@ def robot_at(cell: CellDescription, start: Pose = READY_T_BASE_FLANGE) -> SimRob
         ) from exc
     except ValueError as exc:
         raise SimWorldError(f"cell {cell.id!r}: [sim.robot]: {exc}") from exc
-    probe = SimRobot(params, seed=cell.sim.seed)
+    nominal = robot_model(cell.robot)
+    probe = SimRobot(params, seed=cell.sim.seed, nominal=nominal)
     joints = probe.nominal.inverse(start, near=probe.joints_rad)
-    return SimRobot(params, seed=cell.sim.seed, joints_rad=joints)
+    return SimRobot(params, seed=cell.sim.seed, joints_rad=joints, nominal=nominal)
 
 
 class SimWorld:
@@ -157,7 +159,13 @@ class SimWorld:
             noise_scale=errors.tracker_noise,
         )
         self.modules = {
-            m.id: SimModule(m.id, m.kind, self.truth.T_world_module_capto[m.id], seed)
+            m.id: SimModule(
+                m.id,
+                m.kind,
+                self.truth.T_world_module_capto[m.id],
+                seed,
+                travel=(*m.travel_range.position_m, *m.travel_range.rotation_rad),
+            )
             for m in cell.modules
         }
         self.events: deque[SimEvent] = deque(maxlen=1000)
@@ -271,15 +279,8 @@ class SimWorld:
         held = end_effector.holds_module
         if held is not None:
             module = self.modules[held]
-            force, torque = module.follow(end_effector.held_capto(), ROBOT_TICK_S)
-            load = ModuleLoad(
-                held,
-                force,
-                torque,
-                module.matrix[:3, 3],
-                module.locked,
-                float(np.linalg.norm(module.wind_up[:3])),
-            )
+            module.follow(end_effector.held_capto(), ROBOT_TICK_S)
+            load = module.contact()
         end_effector.apply_loads(t, load, plc.applied("spindle_on"), plc.applied("drill_feed"))
         plc.set_robot_state(
             moving=self.robot.moving, settled=self.robot.settled, joints_rad=self.robot.joints_rad

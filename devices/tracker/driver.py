@@ -15,6 +15,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cell.protocol import TrackerMode, TrackerStatus
+from cell.uncertainty import TrackerModel
+from devices.agent import EventSink
 
 __all__ = ["Reading", "TrackerDriver"]
 
@@ -52,7 +54,9 @@ class TrackerDriver(Protocol):
     mode: TrackerMode
     rate_hz: float
 
-    def open(self, on_reading: Callable[[Reading], None]) -> None: ...
+    def open(
+        self, on_reading: Callable[[Reading], None], on_event: EventSink | None = None
+    ) -> None: ...
 
     def targets(self) -> tuple[str, ...]:
         """The reflectors or SMRs the tracker knows."""
@@ -68,6 +72,11 @@ class TrackerDriver(Protocol):
 
     def stop(self) -> None:
         """Continuous measurement off: samples say ``stopped`` until `start`."""
+        ...
+
+    def uncertainty(self) -> TrackerModel:
+        """The tracker's stated measurement model: a real one's datasheet (`cell.uncertainty`
+        has the LTD800's and the ION's), the simulated one's the model it samples."""
         ...
 
     def close(self) -> None: ...

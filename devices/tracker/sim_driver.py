@@ -24,12 +24,27 @@ from numpy.typing import NDArray
 from cell.bus import Bus, CommandContext
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
-from cell.protocol import Ack, DeviceId, ErrorCode, MountReflector, PlaceSmr, SimBeamBreak
+from cell.protocol import (
+    Ack,
+    DeviceId,
+    ErrorCode,
+    MountReflector,
+    PlaceSmr,
+    SimBeamBreak,
+    TrackerMode,
+)
+from cell.uncertainty import TrackerModel
 from devices.agent import DriverError, driver_thread
 from devices.sim.reflector import LineOfSight, ReflectorMount, carrier_body, mount_refusal
 from devices.sim.seeding import rng_for
 from devices.sim.smr import CAPTO_FEATURES, SmrSite, ball_centre, site_body, site_refusal
-from devices.sim.tracker import SimTracker, SpeedClass, TrackerReading, tracker_spec
+from devices.sim.tracker import (
+    SimTracker,
+    SpeedClass,
+    TrackerReading,
+    tracker_spec,
+    uncertainty_model,
+)
 from devices.sim.truth import SimWorldError, capto_clamping, resolve_truth, with_seed
 from devices.simlink import SimLink
 from devices.tracker.driver import Reading
@@ -53,7 +68,7 @@ class SimTrackerDriver:
         self.cell = cell
         self.device = device
         self.spec = tracker_spec(cell.tracker.model)
-        self.mode = "6dof" if self.spec.dof == 6 else "3dof"
+        self.mode: TrackerMode = "6dof" if self.spec.dof == 6 else "3dof"
         self.rate_hz = self.spec.sample_rate_hz
         self.link = link = SimLink(bus, device, cell.sim.seed)
         self._lock = threading.Lock()
@@ -290,6 +305,10 @@ class SimTrackerDriver:
     def stop(self) -> None:
         with self._lock:
             self._running = False
+
+    def uncertainty(self) -> TrackerModel:
+        """The model the simulated tracker samples (`devices.sim.tracker.uncertainty_model`)."""
+        return uncertainty_model(self.spec)
 
     # -- sim commands ----------------------------------------------------------------------------
     def _mount_reflector(self, request: MountReflector, context: CommandContext) -> Ack:

@@ -104,7 +104,7 @@ class Cell:
         if tmp is not None:
             tmp.write_text(str(source), encoding="utf-8")
         environment = Environment.for_cell(
-            self.description, self.store, default_inverse_kinematics()
+            self.description, self.store, default_inverse_kinematics(self.description)
         )
         return taskxml.load(path, environment=environment, registry=self.registry())
 

@@ -165,3 +165,37 @@ def test_a_verification_out_of_tolerance_fails_the_run_with_figure_and_tolerance
     text = out.getvalue()
     assert "✗" in text  # the true figure out of tolerance, beside the measured one
     assert "true: simulation ground truth" in text
+
+
+GUARDED = """<?xml version="1.0" encoding="UTF-8"?>
+<tasks xmlns="urn:cell:tasks:1" version="1" length-unit="mm">
+  <sequence>
+    <message id="to-hexapod"><text>hexapod</text>
+      <simulate action="mount-reflector" body="hexapod-1"/></message>
+    <probe id="probe" target="hexapod-1" save-as="hexapod-1.here"/>
+    <verify id="simple" module="hexapod-1" against="hexapod-1.here" position-tolerance="0.02"/>
+    <verify id="guarded" module="hexapod-1" against="hexapod-1.here" position-tolerance="0.02"
+            decision-rule="guarded"/>
+  </sequence>
+</tasks>
+"""
+
+
+def test_a_verification_states_U_and_its_decision_rule_and_guarded_needs_eps_plus_U(
+    tmp_path: Path, calibrated_store: Path
+) -> None:
+    cell = Cell(calibrated_copy(calibrated_store, tmp_path / "runs"))
+    result = cell.run(cell.load(GUARDED, tmp_path / "guarded.xml"), allow_nominal=False)
+    simple, guarded = result.report.tasks[2], result.report.tasks[3]
+    assert simple.status == "completed", simple.error  # ε of the same state, well within
+    assert simple.decision_rule == "simple"
+    assert simple.uncertainty is not None
+    assert simple.residual is not None
+    lever = cell.store.latest_calibration("T_capto_reflector")
+    assert lever is not None
+    assert simple.uncertainty.lever_m == pytest.approx(float((lever.pose.position**2).sum()) ** 0.5)
+    assert simple.residual.position_m + simple.uncertainty.position_m > 20e-6  # U(P) > a
+    assert guarded.status == "failed"
+    assert guarded.decision_rule == "guarded"
+    assert guarded.error is not None
+    assert "guarded: ε + U(P) ≤ a" in guarded.error

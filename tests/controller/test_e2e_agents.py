@@ -30,6 +30,9 @@ MOVES = MOVES[MOVES.index('MOVES = """') + len('MOVES = """') :]
 MOVES = MOVES[: MOVES.index('"""')]
 
 
+EXECUTE = (sys.executable, "-m", "cell", "execute")
+
+
 def execute(*args: str, cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess[str]:
     environment = dict(os.environ, PYTHONPATH=str(ROOT))
     return subprocess.run(
@@ -77,6 +80,7 @@ def test_a_fresh_clone_calibrates_with_the_ball_and_runs_the_hexapod_on_the_agen
     calibrated = execute(str(calibration), "--yes", "--no-recording", cwd=tmp_path)
     assert calibrated.returncode == 0, calibrated.stdout + calibrated.stderr
     assert "starting the simulated cell here" in calibrated.stdout
+    assert "plain TCP on loopback: no TLS and no access control" in calibrated.stdout  # says so
     report = read_report(only_report(tmp_path / "runs"))
     adapter, chuck = report.tasks[1], report.tasks[3]
     assert adapter.saved == ["T_capto_reflector"]
@@ -190,7 +194,7 @@ def test_a_killed_tracker_fails_the_run_stops_the_robot_and_resume_finishes(
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
     process = start_until(
-        [sys.executable, "-m", "cell", "execute", str(path), "--yes", "--connect", sim.endpoint],
+        [*EXECUTE, str(path), "--yes", "--allow-nominal", "--connect", sim.endpoint],
         cwd=tmp_path,
         env=dict(os.environ, PYTHONPATH=str(ROOT)),
         marker="iteration 0",
@@ -209,7 +213,14 @@ def test_a_killed_tracker_fails_the_run_stops_the_robot_and_resume_finishes(
         assert all(t.status != "running" for t in store.tasks(report.run_id))
     sim.restart("tracker/t1")
     resumed = execute(
-        str(path), "--yes", "--connect", sim.endpoint, "--resume", report.run_id, cwd=tmp_path
+        str(path),
+        "--yes",
+        "--allow-nominal",
+        "--connect",
+        sim.endpoint,
+        "--resume",
+        report.run_id,
+        cwd=tmp_path,
     )
     assert resumed.returncode == 0, resumed.stdout + resumed.stderr
     again = read_report(only_report(tmp_path / "runs"))
@@ -223,7 +234,7 @@ def test_ctrl_c_stops_the_robot_on_the_agents(fresh: object, tmp_path: Path) -> 
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
     process = start_until(
-        [sys.executable, "-m", "cell", "execute", str(path), "--yes", "--connect", sim.endpoint],
+        [*EXECUTE, str(path), "--yes", "--allow-nominal", "--connect", sim.endpoint],
         cwd=tmp_path,
         env=dict(os.environ, PYTHONPATH=str(ROOT)),
         marker="to-b",
@@ -243,7 +254,9 @@ def test_without_agents_no_sim_and_a_dead_router_say_where_they_looked(tmp_path:
     path.write_text(MOVES)
     alone = execute(str(path), "--yes", "--no-sim", cwd=tmp_path, timeout=120)
     assert alone.returncode == 1
-    assert "no agents of cell 'lab' answer at tcp/127.0.0.1:7447" in alone.stderr
+    assert "no agents of cell 'lab' answer at tls/localhost:7447" in alone.stderr
+    assert "not tried: no TLS keys for 'controller'" in alone.stderr  # nor silently plain
+    assert "or tcp/127.0.0.1:7447" in alone.stderr  # a `cell sim` on this host
     nowhere = free_endpoint()
     dead = execute(str(path), "--yes", "--connect", nowhere, cwd=tmp_path, timeout=120)
     assert dead.returncode == 1

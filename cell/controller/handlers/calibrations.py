@@ -23,7 +23,7 @@ from cell.controller.chain import Need, reflector_capto_name
 from cell.controller.context import PlantState
 from cell.controller.errors import ControllerError, PlantError
 from cell.controller.handlers.base import ControllerHandler, mount_of, residual_of
-from cell.controller.handlers.dock import dock_and_clamp
+from cell.controller.handlers.dock import dock_and_clamp, unload_soft_servo
 from cell.controller.measure import measure_reflector
 from cell.controller.motion import move_point, move_point_by
 from cell.controller.probing import (
@@ -566,9 +566,11 @@ class CalibrateChuckHandler(_Calibration):
         try:
             yield from dock_and_clamp(self, task, T_world_capto, chain, soft=soft)
             docked = measure_reflector(
-                ctx, self.index, settle_s=task.settle_s, window_s=task.window_s
+                ctx, self.index, settle_s=task.settle_s, window_s=ctx.window(task)
             )
             true_seat = self._true_seat()
+            if soft:
+                unload_soft_servo(ctx, task.approach_speed_mps)
             plc.release_chuck()
             plc.wait_input(f"docked.{task.module}", False, timeout_s=settings.plant_timeout_s)
             ctx.plant.docked = None

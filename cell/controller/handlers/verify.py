@@ -12,9 +12,10 @@ from cell.controller.errors import ControllerError
 from cell.controller.handlers.base import ControllerHandler, residual_of
 from cell.controller.handlers.calibrations import plate_points
 from cell.controller.probing import BallPoint, probe_points, reflector_on
-from cell.geometry import pose_error
+from cell.geometry import Pose, pose_error
 from cell.report import Residual, VerifiedItem
 from cell.tasks.verify import VerifyTask
+from cell.uncertainty import PointUncertainty, point_uncertainty
 
 
 class VerifyHandler(ControllerHandler[VerifyTask]):
@@ -28,7 +29,21 @@ class VerifyHandler(ControllerHandler[VerifyTask]):
     def needs(self, plant: PlantState) -> list[Need]:
         return [Need("T_capto_reflector")] if self.task.module is not None else []
 
+    def _within(self, u: PointUncertainty, error_p: float, error_r: float | None = None) -> bool:
+        """The task's decision rule: ε ≤ a, or guarded ε + U(P) ≤ a (ISO 14253-1); a hole's
+        has no rotation (``error_r`` None)."""
+        task = self.task
+        guarded = task.decision_rule == "guarded"
+        u_p = u.position_m if guarded else 0.0
+        if error_p + u_p > task.position_tolerance_m:
+            return False
+        if error_r is None:
+            return True
+        u_r = (u.rotation_rad or 0.0) if guarded else 0.0
+        return error_r + u_r <= task.rotation_tolerance_rad
+
     def steps(self) -> Iterator[None]:
+        self.decision_rule = self.task.decision_rule
         if self.task.module is not None:
             yield from self._module()
         else:
@@ -51,8 +66,11 @@ class VerifyHandler(ControllerHandler[VerifyTask]):
                 if self.task.module is not None
                 else ""
             )
+            rule = ""
+            if self.task.decision_rule == "guarded" and self.uncertainty is not None:
+                rule = f", guarded: ε + U(P) ≤ a, U(P) {self.uncertainty.position_m * 1e6:.1f} µm"
             raise ControllerError(
-                f"{self.task.label}: measured out of tolerance: {worst} (tolerance {limit})",
+                f"{self.task.label}: measured out of tolerance: {worst} (tolerance {limit}{rule})",
                 code="verification",
             )
 
@@ -81,10 +99,10 @@ class VerifyHandler(ControllerHandler[VerifyTask]):
         self.residual = residual_of(error.position_m, error.rotation_rad)
         self.tolerance = residual_of(task.position_tolerance_m, task.rotation_tolerance_rad)
         self.truth_verified = ctx.truth_residual(reference, f"{module}.capto")
-        within = (
-            error.position_m <= task.position_tolerance_m
-            and error.rotation_rad <= task.rotation_tolerance_rad
+        self.uncertainty = point_uncertainty(  # U(P) at the capto, lever T_capto_reflector
+            ctx.tracker_model, measurement.T_world_reflector, adapter.pose.inv(), task.window_s
         )
+        within = self._within(self.uncertainty, error.position_m, error.rotation_rad)
         self.verified = [
             VerifiedItem(
                 name=module,
@@ -132,7 +150,17 @@ class VerifyHandler(ControllerHandler[VerifyTask]):
                 if record.frame in (frame_id, "") and record.hole_id:
                     truth[record.hole_id] = record.position_error_m  # the last drilled wins
         items = []
-        for hole_id, centre in zip(task.holes, centres, strict=True):
+        uncertainties = [  # U(P) of each hole's own ball point (3DOF, no lever)
+            point_uncertainty(
+                ctx.tracker_model,
+                Pose.from_translation(centre),
+                Pose.identity(),
+                task.point_window_s,
+            )
+            for centre in centres
+        ]
+        self.uncertainty = max(uncertainties, key=lambda u: u.position_m)
+        for hole_id, centre, u in zip(task.holes, centres, uncertainties, strict=True):
             hole = references.hole(hole_id)
             assert hole is not None
             local = T_world_frame.inv().apply(centre)
@@ -144,7 +172,7 @@ class VerifyHandler(ControllerHandler[VerifyTask]):
                     name=hole_id,
                     measured=Residual(position_m=error, rotation_rad=0.0),
                     truth=None if true is None else Residual(position_m=true, rotation_rad=0.0),
-                    within_tolerance=error <= task.position_tolerance_m,
+                    within_tolerance=self._within(u, error),
                 )
             )
         self.verified = items
