@@ -215,7 +215,7 @@ def test_queue_overflow_is_reported_not_silent(pair: tuple[cb.Bus, cb.Bus]) -> N
     assert [e.t_s for e in received.drain()] == [float(i) for i in range(10)]
 
 
-def test_a_foreign_major_version_on_a_stream_fails_to_decode(
+def test_a_foreign_major_version_on_a_stream_is_dropped_and_named(
     pair: tuple[cb.Bus, cb.Bus],
 ) -> None:
     agent, ctl = pair
@@ -224,9 +224,13 @@ def test_a_foreign_major_version_on_a_stream_fails_to_decode(
     publisher = agent.session.declare_publisher(key)
     _until(lambda: publisher.matching_status.matching)
     publisher.put(struct.pack("<2sBB", b"cj", 2, 0) + p.encode(_state(1))[4:])
-    _until(lambda: latest.age_s() is not None)
-    with pytest.raises(p.ProtocolVersionError, match=r"robot/r1 speaks protocol 2.0, this contr"):
-        latest.latest()
+    _until(lambda: latest.drops.total == 1 or latest.latest() is not None)
+    assert latest.latest() is None
+    assert latest.age_s() is None
+    assert ctl.dropped()[key] == {"undecodable": 1}
+    assert "robot/r1 speaks protocol 2.0, this controller speaks" in latest.drops.last
+    publisher.put(p.encode(_state(2)))  # the reader lives on
+    assert latest.wait_newer(None, 5.0).seq == 2
     publisher.undeclare()
 
 
@@ -257,7 +261,9 @@ def test_query_returns_the_typed_reply(pair: tuple[cb.Bus, cb.Bus]) -> None:
     assert result.T_base_flange == _move().T_base_flange
 
 
-def test_a_refusal_carries_the_agents_reason(pair: tuple[cb.Bus, cb.Bus]) -> None:
+def test_a_refusal_carries_the_agents_reason(
+    pair: tuple[cb.Bus, cb.Bus], caplog: pytest.LogCaptureFixture
+) -> None:
     agent, ctl = pair
     _serve_move(agent)
     with pytest.raises(cb.CommandError) as info:
@@ -266,8 +272,17 @@ def test_a_refusal_carries_the_agents_reason(pair: tuple[cb.Bus, cb.Bus]) -> Non
     assert str(info.value) == (
         "robot/r1 refused cmd/move_l: unreachable: no faster than 1 m/s in this cell"
     )
-    with pytest.raises(cb.CommandError, match="internal: RuntimeError: servo amplifier"):
+    with pytest.raises(cb.CommandError, match=r"internal: internal error in robot/r1 cmd/move_l"):
         ctl.call(R1, "move_l", _move(speed_mps=0.8), 5.0)
+    # the exception's text stays on the agent's host, in its log, under the reference sent
+    [record] = [r for r in caplog.records if "handler raised" in r.getMessage()]
+    assert record.exc_info is not None and "servo amplifier" in str(record.exc_info[1])
+    reference = record.getMessage().rsplit("ref ", 1)[1].rstrip(")")
+    with pytest.raises(cb.CommandError) as again:
+        ctl.call(R1, "move_l", _move(speed_mps=0.8), 5.0)
+    assert "servo amplifier" not in str(again.value)
+    assert "RuntimeError" not in str(again.value)
+    assert reference and "(ref " in str(again.value)
 
 
 def test_no_queryable_is_a_deadline_error(pair: tuple[cb.Bus, cb.Bus]) -> None:
@@ -368,11 +383,15 @@ def test_a_request_of_another_major_version_is_refused(pair: tuple[cb.Bus, cb.Bu
     assert f"speaks protocol 2.0, this robot/r1 speaks {ours}" in error.reason
 
 
-def test_a_reply_of_the_wrong_type_is_refused_by_the_agent(pair: tuple[cb.Bus, cb.Bus]) -> None:
+def test_a_reply_of_the_wrong_type_is_refused_by_the_agent(
+    pair: tuple[cb.Bus, cb.Bus], caplog: pytest.LogCaptureFixture
+) -> None:
     agent, ctl = pair
     agent.serve_command(R1, "move_l", lambda request, context: p.Ack())
-    with pytest.raises(cb.CommandError, match="handler returned Ack, not MotionResult"):
+    with pytest.raises(cb.CommandError) as refused:
         ctl.call(R1, "move_l", _move(), 5.0)
+    assert refused.value.code == "internal"
+    assert "handler returned Ack, not MotionResult" in caplog.text
 
 
 def test_call_checks_the_request_type(pair: tuple[cb.Bus, cb.Bus]) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import logging
 import threading
 import time
 from collections.abc import Callable
@@ -10,13 +11,20 @@ from typing import TYPE_CHECKING
 
 import zenoh
 
+from cell.bus.drops import OVERFLOW, UNKNOWN_KEY, Drops
 from cell.bus.errors import DeadlineError, format_seconds
 from cell.protocol import DeviceId, parse_key
 
 if TYPE_CHECKING:
     from cell.bus.session import Bus
 
-__all__ = ["AliveWatch", "Token"]
+log = logging.getLogger(__name__)
+
+__all__ = ["MAX_TRACKED", "AliveWatch", "Token"]
+
+MAX_TRACKED = 1024
+"""Tokens one watch keeps track of; a cell has a few dozen. Beyond, new ones are dropped
+and counted, so a flood of made-up tokens cannot grow a watcher without bound."""
 
 
 class Token:
@@ -33,7 +41,10 @@ class AliveWatch:
 
     Callbacks run on the bus's callback thread, in order, so they may block
     briefly (send a stop) without holding up zenoh. A killed process vanishes
-    within milliseconds; a frozen one when its own lease runs out.
+    within milliseconds; a frozen one when its own lease runs out. Changes that arrive
+    faster than the callbacks run are coalesced per device, keeping the last two (so a
+    vanish followed by a return is still told as both): a flood of tokens appearing and
+    vanishing costs bounded memory, and the callbacks see each device's latest state.
     """
 
     def __init__(
@@ -48,27 +59,60 @@ class AliveWatch:
         self._on_appear, self._on_vanish = on_appear, on_vanish
         self._alive: set[DeviceId] = set()
         self._cond = threading.Condition()
+        self._pending: dict[DeviceId, list[bool]] = {}  # device -> its last changes, in order
+        self._delivering = False
+        self.drops = Drops(bus.name, self.key)
+        bus._readers.append(self.drops)
         self._subscriber = bus.session.liveliness().declare_subscriber(
             self.key, self._on_sample, history=True
         )
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
         try:
-            device = parse_key(str(sample.key_expr)).device
+            device = parse_key(key).device
         except ValueError:
-            return
+            device = None
         if device is None:
+            self.drops.add(UNKNOWN_KEY, key[:200])
             return
         appeared = sample.kind == zenoh.SampleKind.PUT
         with self._cond:
+            known = device in self._alive or device in self._pending
+            if not known and len(self._alive) + len(self._pending) >= MAX_TRACKED:
+                self.drops.add(OVERFLOW, f"more than {MAX_TRACKED} tokens; {key[:200]} ignored")
+                return
             if appeared:
                 self._alive.add(device)
             else:
                 self._alive.discard(device)
             self._cond.notify_all()
-        callback = self._on_appear if appeared else self._on_vanish
-        if callback is not None:
-            self._bus._callback_lane().submit(lambda: callback(device))
+            if self._on_appear is None and self._on_vanish is None:
+                return
+            changes = self._pending.setdefault(device, [])
+            if not changes or changes[-1] != appeared:
+                changes.append(appeared)
+                del changes[:-2]
+            deliver, self._delivering = not self._delivering, True
+        if deliver:
+            self._bus._callback_lane().submit(self._deliver)
+
+    def _deliver(self) -> None:
+        """On the callback lane: tell the callbacks every pending change, device by device."""
+        while True:
+            with self._cond:
+                if not self._pending:
+                    self._delivering = False
+                    return
+                device = next(iter(self._pending))
+                changes = self._pending.pop(device)
+            for appeared in changes:
+                callback = self._on_appear if appeared else self._on_vanish
+                if callback is not None:
+                    try:
+                        callback(device)
+                    except Exception:
+                        log.exception("%s: a liveliness callback failed on %s", self.key, device)
 
     def alive(self) -> frozenset[DeviceId]:
         with self._cond:
@@ -102,3 +146,5 @@ class AliveWatch:
     def close(self) -> None:
         with contextlib.suppress(zenoh.ZError):
             self._subscriber.undeclare()
+        with contextlib.suppress(ValueError):
+            self._bus._readers.remove(self.drops)

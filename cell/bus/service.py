@@ -2,6 +2,11 @@
 
 Served commands run on a worker thread per verb, never on the dispatch thread, and a
 request whose deadline passed before it started is refused rather than executed late.
+Each lane holds at most `MAX_PENDING` requests: beyond that a query is answered ``busy``
+at once, so a burst of queries costs neither memory nor the place of a later, legitimate
+one. A request above `MAX_PAYLOAD_BYTES` is refused unread. A handler's unexpected
+exception is logged here with its traceback and answered ``internal`` with a reference to
+that log line, never with the exception's text, which stays on this host.
 """
 
 from __future__ import annotations
@@ -9,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import queue as queue_module
+import secrets
 import threading
 import time
 from collections.abc import Callable
@@ -18,6 +24,7 @@ from typing import TYPE_CHECKING, Generic, TypeVar
 import zenoh
 from pydantic import BaseModel
 
+from cell.bus.drops import MAX_PAYLOAD_BYTES, OVERFLOW, OVERSIZED, UNDECODABLE, Drops
 from cell.bus.errors import CommandError
 from cell.protocol import (
     ErrorCode,
@@ -32,9 +39,24 @@ from cell.protocol import (
 if TYPE_CHECKING:
     from cell.bus.session import Bus
 
-__all__ = ["CommandContext", "CommandHandler", "Lane", "Served"]
+__all__ = [
+    "DEFAULT_DEADLINE_S",
+    "MAX_DEADLINE_S",
+    "MAX_PENDING",
+    "CommandContext",
+    "CommandHandler",
+    "Lane",
+    "Served",
+]
 
 log = logging.getLogger(__name__)
+
+MAX_PENDING = 16
+"""Requests of one verb that may wait for their turn; more are answered ``busy``."""
+DEFAULT_DEADLINE_S = 60.0
+"""The deadline of a query that carries none (this project's clients always send one)."""
+MAX_DEADLINE_S = 600.0
+"""A longer deadline is cut to this: no request holds a lane longer."""
 
 Req = TypeVar("Req", bound=BaseModel)
 
@@ -54,12 +76,18 @@ class Lane:
     def submit(self, job: Callable[[], None]) -> None:
         self._jobs.put(job)
 
+    @property
+    def pending(self) -> int:
+        """Jobs submitted and not yet started."""
+        return self._jobs.qsize()
+
     def _run(self) -> None:
         while (job := self._jobs.get()) is not None:
             try:
                 job()
             except Exception:
                 log.exception("%s: a job raised", self._thread.name)
+            del job  # a finished job's query is not held until the next one arrives
 
     def close(self, timeout_s: float = 1.0) -> None:
         self._jobs.put(None)
@@ -96,6 +124,7 @@ class Served(Generic[Req]):
     exception becomes ``internal``. Either way the querier gets an answer.
     Queries of one verb run one at a time, in arrival order; other verbs
     (``stop`` while a ``move_l`` runs) have their own threads and are not held up.
+    At most ``max_pending`` wait; more are answered ``busy`` at once.
     """
 
     def __init__(
@@ -105,12 +134,17 @@ class Served(Generic[Req]):
         request_model: type[Req],
         handler: CommandHandler[Req],
         reply_model: type[BaseModel] | None = None,
+        max_pending: int = MAX_PENDING,
     ) -> None:
         self.key = key
         self._model = request_model
         self._reply_model = reply_model
         self._handler = handler
         self._reader = bus.name
+        self._max_pending = max_pending
+        self.drops = Drops(bus.name, key)
+        self._bus_readers = bus._readers
+        self._bus_readers.append(self.drops)
         try:
             parsed = parse_key(key)
             self._device = str(parsed.device) if parsed.device else bus.name
@@ -121,17 +155,45 @@ class Served(Generic[Req]):
         self._queryable = bus.session.declare_queryable(key, self._on_query)
 
     def _on_query(self, query: zenoh.Query) -> None:
+        payload = query.payload
+        size = 0 if payload is None else len(payload)
+        if size > MAX_PAYLOAD_BYTES:
+            self.drops.add(OVERSIZED, f"{size} bytes")
+            self._refuse_now(
+                query,
+                ErrorCode.BAD_REQUEST,
+                f"a request of {size} bytes is above the limit of {MAX_PAYLOAD_BYTES}",
+            )
+            return
+        pending = self._lane.pending
+        if pending >= self._max_pending:
+            self.drops.add(OVERFLOW, f"{pending} requests already wait")
+            self._refuse_now(
+                query,
+                ErrorCode.BUSY,
+                f"{self._verb} has {pending} requests waiting already; try again later",
+            )
+            return
         attachment = query.attachment
         remaining = decode_deadline(None if attachment is None else attachment.to_bytes())
+        remaining = DEFAULT_DEADLINE_S if remaining is None else remaining
         now = time.monotonic()
         context = CommandContext(
             key=self.key,
             device=self._device,
             verb=self._verb,
             received_at=now,
-            deadline=None if remaining is None else now + remaining,
+            deadline=now + min(max(remaining, 0.0), MAX_DEADLINE_S),
         )
         self._lane.submit(lambda: self._answer(query, context))
+
+    def _refuse_now(self, query: zenoh.Query, code: str, reason: str) -> None:
+        """Answer on zenoh's thread: nothing is queued for a request refused unread."""
+        try:
+            with query:
+                self._reply_err(query, code, reason)
+        except zenoh.ZError as exc:
+            log.debug("%s %s: could not refuse: %s", self._device, self._verb, exc)
 
     def _reply_err(self, query: zenoh.Query, code: str, reason: str) -> None:
         error = ErrorReply(device=self._device, code=code, reason=reason)
@@ -163,26 +225,44 @@ class Served(Generic[Req]):
                 reader=self._device,
             )
         except ProtocolVersionError as exc:
+            self.drops.add(UNDECODABLE, str(exc))
             self._reply_err(query, ErrorCode.PROTOCOL, str(exc))
             return
         except ValueError as exc:
+            self.drops.add(UNDECODABLE, str(exc))
             self._reply_err(query, ErrorCode.BAD_REQUEST, str(exc))
             return
         try:
             reply = self._handler(request, context)
         except CommandError as exc:
             self._reply_err(query, exc.code, exc.reason)
-        except Exception as exc:
-            log.exception("%s %s: handler raised", self._device, self._verb)
-            self._reply_err(query, ErrorCode.INTERNAL, f"{type(exc).__name__}: {exc}")
+        except Exception:
+            self._reply_err(query, ErrorCode.INTERNAL, self._internal("handler raised"))
         else:
             if self._reply_model is not None and not isinstance(reply, self._reply_model):
-                wrong = f"the handler returned {type(reply).__name__}, not "
-                self._reply_err(query, ErrorCode.INTERNAL, wrong + self._reply_model.__name__)
+                log.error(
+                    "%s %s: the handler returned %s, not %s",
+                    self._device,
+                    self._verb,
+                    type(reply).__name__,
+                    self._reply_model.__name__,
+                )
+                self._reply_err(query, ErrorCode.INTERNAL, self._internal("wrong reply"))
                 return
             query.reply(self.key, encode(reply))
+
+    def _internal(self, what: str) -> str:
+        """Log the traceback here; the reason sent to the querier names only the log line."""
+        reference = secrets.token_hex(3)
+        log.error("%s %s: %s (ref %s)", self._device, self._verb, what, reference, exc_info=True)
+        return (
+            f"internal error in {self._device} {self._verb} (ref {reference}): the agent "
+            "logged it; see its log"
+        )
 
     def close(self) -> None:
         with contextlib.suppress(zenoh.ZError):
             self._queryable.undeclare()
         self._lane.close()
+        with contextlib.suppress(ValueError):
+            self._bus_readers.remove(self.drops)

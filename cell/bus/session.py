@@ -12,12 +12,13 @@ import zenoh
 from pydantic import BaseModel
 
 from cell.bus.client import Client
+from cell.bus.drops import Drops
 from cell.bus.errors import BusClosedError
 from cell.bus.liveliness import AliveWatch, Token
 from cell.bus.publisher import Publisher
 from cell.bus.qos import EVENT, STREAM, Qos
 from cell.bus.service import CommandHandler, Lane, Served
-from cell.bus.subscription import Latest, Queue
+from cell.bus.subscription import Latest, OnDrop, Queue
 from cell.protocol import DeviceId, Keys, command, encode
 
 __all__ = ["Bus"]
@@ -45,6 +46,7 @@ class Bus(Client):
         self._callbacks: Lane | None = None
         self._watch: AliveWatch | None = None
         self._closed = False
+        self._readers: list[Drops] = []
 
     def __enter__(self) -> Bus:
         return self
@@ -88,11 +90,26 @@ class Bus(Client):
         )
 
     # subscribe
-    def latest(self, key: str, model: type[M]) -> Latest[M]:
-        return self._own(lambda: Latest(self, key, model))
+    def latest(self, key: str, model: type[M], on_drop: OnDrop | None = None) -> Latest[M]:
+        return self._own(lambda: Latest(self, key, model, on_drop))
 
-    def queue(self, key: str, model: type[M], capacity: int = 10_000) -> Queue[M]:
-        return self._own(lambda: Queue(self, key, model, capacity))
+    def queue(
+        self,
+        key: str,
+        model: type[M],
+        capacity: int = 10_000,
+        on_drop: OnDrop | None = None,
+    ) -> Queue[M]:
+        return self._own(lambda: Queue(self, key, model, capacity, on_drop))
+
+    def dropped(self) -> dict[str, dict[str, int]]:
+        """What this bus's readers dropped so far: key → reason → count (docs/bus.md)."""
+        totals: dict[str, dict[str, int]] = {}
+        for drops in list(self._readers):
+            for reason, count in drops.counts().items():
+                per_key = totals.setdefault(drops.key, {})
+                per_key[reason] = per_key.get(reason, 0) + count
+        return totals
 
     # query
     # serve
