@@ -19,6 +19,10 @@ QuatWXYZ = Annotated[
 _UNIT_TO_ROUNDING = 4 * sys.float_info.epsilon
 
 
+MAX_POSITION_M = 1e4
+"""No pose of a cell lies 10 km from its origin; a message saying so is out of range."""
+
+
 class PoseModel(BaseModel):
     """Position in metres and a scalar-first unit quaternion (q0, q1, q2, q3)."""
 
@@ -35,6 +39,11 @@ class PoseModel(BaseModel):
     def _finite_position(cls, value: Vector3) -> Vector3:
         if not all(math.isfinite(v) for v in value):
             check_position(value, "position_m")
+        if not all(abs(v) <= MAX_POSITION_M for v in value):
+            raise ValueError(
+                f"position_m {value} lies more than {MAX_POSITION_M:g} m from the origin: "
+                "no pose in a cell does"
+            )
         return value
 
     @field_validator("quat_wxyz")

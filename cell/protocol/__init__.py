@@ -10,6 +10,7 @@ Key tree (``<cell>`` is the cell description's id, e.g. ``lab``)::
     cell/<cell>/
     ├── <kind>/<id>/state        the device's state stream (latest value wins)
     ├── <kind>/<id>/event        the device's events, DeviceEvent (lossless queue)
+    ├── robot/<id>/heartbeat     Heartbeat: the lease holder's cyclic heartbeat to the robot
     ├── <kind>/<id>/cmd/<verb>   a queryable: request → reply, or reply_err(ErrorReply)
     ├── alive/<kind>/<id>        liveliness token of each agent and of the controller
     ├── estop                    EStop, the one key everyone subscribes to
@@ -55,6 +56,7 @@ from cell.protocol.commands import (
     STATE_MODELS,
     Command,
     command,
+    streams,
 )
 from cell.protocol.events import (
     CompensationIteration,
@@ -85,6 +87,7 @@ from cell.protocol.keys import (
     parse_key,
 )
 from cell.protocol.messages import (
+    MAX_TEXT,
     Ack,
     DeviceEvent,
     Empty,
@@ -103,7 +106,11 @@ from cell.protocol.plc import (
     SetOutputs,
 )
 from cell.protocol.robot import (
+    Heartbeat,
     Joints6,
+    LeaseGrant,
+    LeaseRelease,
+    LeaseRequest,
     MotionResult,
     MoveRequest,
     RobotState,
@@ -137,6 +144,7 @@ __all__ = [
     "COMMANDS",
     "DEVICE_KINDS",
     "HEADER_SIZE",
+    "MAX_TEXT",
     "PROTOCOL_VERSION",
     "ROOT",
     "SIM_COMMANDS",
@@ -161,9 +169,13 @@ __all__ = [
     "ErrorCode",
     "ErrorReply",
     "EtherCatState",
+    "Heartbeat",
     "HoleDrilled",
     "Joints6",
     "Keys",
+    "LeaseGrant",
+    "LeaseRelease",
+    "LeaseRequest",
     "Message",
     "ModuleState",
     "MotionResult",
@@ -208,4 +220,5 @@ __all__ = [
     "encode",
     "encode_deadline",
     "parse_key",
+    "streams",
 ]

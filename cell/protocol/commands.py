@@ -4,10 +4,22 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from cell.protocol.messages import Ack, Empty, Message, StreamMessage
+from cell.protocol.events import ControllerEvent
+from cell.protocol.keys import Keys
+from cell.protocol.messages import Ack, DeviceEvent, Empty, Message, StreamMessage
 from cell.protocol.module import ModuleState
 from cell.protocol.plc import EStop, EStopRequest, OutputsApplied, ProcessImage, SetOutputs
-from cell.protocol.robot import MotionResult, MoveRequest, RobotState, SetTool, SoftServo
+from cell.protocol.robot import (
+    Heartbeat,
+    LeaseGrant,
+    LeaseRelease,
+    LeaseRequest,
+    MotionResult,
+    MoveRequest,
+    RobotState,
+    SetTool,
+    SoftServo,
+)
 from cell.protocol.sim import (
     MountReflector,
     MountTool,
@@ -21,7 +33,15 @@ from cell.protocol.sim import (
 )
 from cell.protocol.tracker import SelectTarget, TrackerMeasure, TrackerMeasurement, TrackerSample
 
-__all__ = ["COMMANDS", "SIM_COMMANDS", "SIM_STATE_MODELS", "STATE_MODELS", "Command", "command"]
+__all__ = [
+    "COMMANDS",
+    "SIM_COMMANDS",
+    "SIM_STATE_MODELS",
+    "STATE_MODELS",
+    "Command",
+    "command",
+    "streams",
+]
 
 
 class Command(NamedTuple):
@@ -45,6 +65,8 @@ COMMANDS: dict[tuple[str, str], Command] = {
         Command("robot", "stop", Empty, Ack),
         Command("robot", "set_tool", SetTool, Ack),
         Command("robot", "soft_servo", SoftServo, Ack),
+        Command("robot", "lease", LeaseRequest, LeaseGrant),
+        Command("robot", "release", LeaseRelease, Ack),
         Command("plc", "set_outputs", SetOutputs, OutputsApplied),
         Command("plc", "estop", EStopRequest, EStop),
     )
@@ -81,3 +103,25 @@ def command(kind: str, verb: str) -> Command:
     except KeyError:
         verbs = ", ".join(v for k, v in COMMANDS if k == kind) or "none"
         raise KeyError(f"{kind} has no command {verb!r} (its commands: {verbs})") from None
+
+
+def streams(keys: Keys) -> list[tuple[str, type[Message]]]:
+    """Every published (not queried) key expression of a cell, with its message model.
+
+    Wildcards cover every device of a kind: each kind's state (`STATE_MODELS`) and sim
+    truth (`SIM_STATE_MODELS`), the bodies' true poses, device events, robot heartbeats,
+    the controller's events and the e-stop. A new stream joins this list, and the tests
+    that feed garbage and floods to every reader cover it without being told.
+    """
+    from cell.protocol.sim import BodyPose
+
+    listed: list[tuple[str, type[Message]]] = [
+        (keys.estop(), EStop),
+        (keys.heartbeats(), Heartbeat),
+        (keys.events(), DeviceEvent),
+        (keys.controller_event(), ControllerEvent),
+        (keys.sim_bodies(), BodyPose),
+    ]
+    listed += [(keys.states(kind), model) for kind, model in STATE_MODELS.items()]
+    listed += [(keys.sim_states(kind), model) for kind, model in SIM_STATE_MODELS.items()]
+    return listed

@@ -170,7 +170,9 @@ class RunFinished(Message):
     run_id: str
     status: Literal["completed", "failed", "aborted"]
     reason: str = ""
-    report: str | None = Field(None, description="path of the run's report.json")
+    report: str | None = Field(
+        None, description="the run's report.json, relative to the runs folder (no host paths)"
+    )
 
 
 class PoseSaved(Message):

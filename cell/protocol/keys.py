@@ -81,6 +81,14 @@ class Keys:
     def cmd(self, device: DeviceId, verb: str) -> str:
         return f"{self._device(device)}/cmd/{_check_chunk(verb, 'command verb')}"
 
+    def heartbeat(self, device: DeviceId) -> str:
+        """The lease holder's heartbeat to a robot (`cell.protocol.Heartbeat`)."""
+        return f"{self._device(device)}/heartbeat"
+
+    def heartbeats(self) -> str:
+        """Every robot's heartbeat key."""
+        return f"{self.root}/robot/*/heartbeat"
+
     def alive(self, device: DeviceId) -> str:
         _check_kind(device.kind, ALIVE_KINDS)
         return f"{self.root}/alive/{device.kind}/{_check_chunk(device.id, 'device id')}"
@@ -144,7 +152,7 @@ class ParsedKey(NamedTuple):
     """What a concrete key expression names; ``device`` is None outside device subtrees."""
 
     cell_id: str
-    channel: str  # state, event, cmd, alive, estop, controller_event, sim
+    channel: str  # state, event, heartbeat, cmd, alive, estop, controller_event, sim
     device: DeviceId | None = None
     verb: str | None = None
     body: str | None = None
@@ -161,6 +169,8 @@ def parse_key(key: str) -> ParsedKey:
             return ParsedKey(cell_id, "state", DeviceId(kind, ident))
         case [kind, ident, "event"] if kind in DEVICE_KINDS:
             return ParsedKey(cell_id, "event", DeviceId(kind, ident))
+        case [kind, ident, "heartbeat"] if kind in DEVICE_KINDS:
+            return ParsedKey(cell_id, "heartbeat", DeviceId(kind, ident))
         case [kind, ident, "cmd", verb] if kind in DEVICE_KINDS:
             return ParsedKey(cell_id, "cmd", DeviceId(kind, ident), verb=verb)
         case ["alive", kind, ident] if kind in ALIVE_KINDS:

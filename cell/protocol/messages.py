@@ -2,12 +2,46 @@
 
 from __future__ import annotations
 
+import math
 from enum import StrEnum
-from typing import Literal
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
-__all__ = ["Ack", "DeviceEvent", "Empty", "ErrorCode", "ErrorReply", "Message", "StreamMessage"]
+__all__ = [
+    "MAX_TEXT",
+    "Ack",
+    "DeviceEvent",
+    "Empty",
+    "ErrorCode",
+    "ErrorReply",
+    "Message",
+    "Name",
+    "StreamMessage",
+    "Text",
+    "bounded_vector",
+]
+
+MAX_TEXT = 4000
+"""The longest text a message carries (a reason, an event's words); a longer one is refused
+on decode as out of range, like any other value a sender cannot mean."""
+
+Name = Annotated[str, Field(max_length=128)]
+"""A device, tool, target, body or lease name."""
+Text = Annotated[str, Field(max_length=MAX_TEXT)]
+"""Words for the operator."""
+
+
+def bounded_vector(limit: float, unit: str) -> object:
+    """A 3-vector whose components lie within ±``limit`` (in ``unit``): out-of-range values
+    are refused on decode rather than fed into a model."""
+
+    def check(value: tuple[float, float, float]) -> tuple[float, float, float]:
+        if not all(math.isfinite(v) and abs(v) <= limit for v in value):
+            raise ValueError(f"components must lie within ±{limit:g} {unit}, got {value}")
+        return value
+
+    return Annotated[tuple[float, float, float], AfterValidator(check)]
 
 
 class Message(BaseModel):
@@ -30,7 +64,7 @@ class Empty(Message):
 class Ack(Message):
     """A command done; ``detail`` is for the operator's log."""
 
-    detail: str = ""
+    detail: Text = ""
 
 
 class ErrorCode(StrEnum):
@@ -54,14 +88,17 @@ class ErrorCode(StrEnum):
     OUT_OF_ANGLE = "out_of_angle"
     OUT_OF_RANGE = "out_of_range"
     ACQUIRING = "acquiring"
+    HELD = "held"  # the cell's lease is held by another controller
+    LEASE = "lease"  # a command that needs the cell's lease came without it
+    WATCHDOG = "watchdog"  # a motion stopped: its controller's heartbeat lapsed
 
 
 class ErrorReply(Message):
     """The payload of ``reply_err``: which device refused or failed, and why, for the operator."""
 
-    device: str = Field(description="kind/id of the agent that answered, e.g. robot/r1")
-    code: str = Field(description="an ErrorCode value")
-    reason: str = Field(description="what went wrong and what to do, in words")
+    device: Name = Field(description="kind/id of the agent that answered, e.g. robot/r1")
+    code: str = Field(max_length=64, description="an ErrorCode value")
+    reason: Text = Field(description="what went wrong and what to do, in words")
 
 
 class DeviceEvent(Message):
@@ -69,5 +106,5 @@ class DeviceEvent(Message):
 
     t_s: float
     level: Literal["info", "warning", "fault"] = "info"
-    code: str = ""
-    text: str
+    code: str = Field("", max_length=64)
+    text: Text

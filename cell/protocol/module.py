@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from cell.protocol.messages import StreamMessage
+from cell.protocol.messages import Name, StreamMessage
 
 __all__ = ["ModuleState"]
 
@@ -12,7 +12,7 @@ __all__ = ["ModuleState"]
 class ModuleState(StreamMessage):
     """A passive fixture module (hexapod, pogo stick): docked to the robot, locked in place."""
 
-    id: str
+    id: Name
     kind: Literal["hexapod", "pogo"]
     locked: bool
     docked: bool

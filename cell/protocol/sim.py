@@ -10,8 +10,12 @@ from typing import Literal
 
 from pydantic import Field
 
-from cell.pose_model import PoseModel, Vector3
-from cell.protocol.messages import Message, StreamMessage
+from cell.pose_model import PoseModel
+from cell.protocol.messages import Message, Name, StreamMessage, bounded_vector
+
+Force3 = bounded_vector(1e6, "N")
+Torque3 = bounded_vector(1e6, "N·m")
+Point3 = bounded_vector(1e4, "m")
 
 __all__ = [
     "BodyPose",
@@ -31,7 +35,7 @@ __all__ = [
 class BodyPose(StreamMessage):
     """Simulation truth: the true pose of a body in world (``cell/<cell>/sim/body/<body>``)."""
 
-    body: str = Field(description="flange, c2, chuck.capto, hexapod-1.capto, bushing, ...")
+    body: Name = Field(description="flange, c2, chuck.capto, hexapod-1.capto, bushing, ...")
     T_world_body: PoseModel
     seed: int | None = Field(None, ge=0, description="seed of the simulated cell")
 
@@ -96,10 +100,10 @@ class SimRobotTruth(SimTruth):
     """
 
     chuck_closed: bool
-    chuck_holds: str | None = Field(description="a module id, drill, reflector, or None")
-    tool: str | None = Field(None, description="the tool mounted in the chuck: drill or None")
-    sensors: dict[str, bool] = Field(default_factory=dict)
-    holes: tuple[DrilledHole, ...] = ()
+    chuck_holds: Name | None = Field(description="a module id, drill, reflector, or None")
+    tool: Name | None = Field(None, description="the tool mounted in the chuck: drill or None")
+    sensors: dict[Name, bool] = Field(default_factory=dict, max_length=256)
+    holes: tuple[DrilledHole, ...] = Field((), max_length=10_000)
 
 
 class SimModuleTruth(SimTruth):
@@ -109,28 +113,28 @@ class SimModuleTruth(SimTruth):
     ``at_m``, in world axes; the robot agent applies them to its compliance.
     """
 
-    module: str
+    module: Name
     docked: bool
     locked: bool
-    sensors: dict[str, bool] = Field(default_factory=dict)
-    force_N: Vector3 = (0.0, 0.0, 0.0)
-    torque_Nm: Vector3 = (0.0, 0.0, 0.0)
-    at_m: Vector3 = (0.0, 0.0, 0.0)
-    wind_up_m: float = Field(0.0, ge=0.0, description="elastic deflection of the joints, m")
+    sensors: dict[Name, bool] = Field(default_factory=dict, max_length=256)
+    force_N: Force3 = (0.0, 0.0, 0.0)  # type: ignore[valid-type]
+    torque_Nm: Torque3 = (0.0, 0.0, 0.0)  # type: ignore[valid-type]
+    at_m: Point3 = (0.0, 0.0, 0.0)  # type: ignore[valid-type]
+    wind_up_m: float = Field(0.0, ge=0.0, le=1.0, description="elastic deflection of the joints, m")
 
 
 class SimTrackerTruth(SimTruth):
     """The tracker agent's truth: which body each reflector sits on, and the target it tracks."""
 
-    reflectors: dict[str, str | None] = Field(default_factory=dict)
-    selected: str
+    reflectors: dict[Name, Name | None] = Field(default_factory=dict, max_length=256)
+    selected: Name
 
 
 class SimPlcTruth(SimTruth):
     """The PLC agent's truth: what its I/O terminal drives on each output wire, and the
     robot bridge's enable bit (the hard-wired stop of thesis 7.1.2: off stops the robot)."""
 
-    applied: dict[str, bool] = Field(default_factory=dict)
+    applied: dict[Name, bool] = Field(default_factory=dict, max_length=1024)
     robot_enabled: bool = True
 
 
@@ -141,8 +145,8 @@ class MountReflector(Message):
     sim world carries it out, so that the tracker then sees the reflector there.
     """
 
-    target: str = Field(description="reflector or SMR name, as TrackerSample.target")
-    body: str | None = Field(
+    target: Name = Field(description="reflector or SMR name, as TrackerSample.target")
+    body: Name | None = Field(
         description="where it goes: c1, c2, chuck, a module id, the drill frame id; None "
         "takes it away"
     )
@@ -157,7 +161,7 @@ class MountTool(Message):
 class SimBeamBreak(Message):
     """Sim command ``break_beam``: someone walks through the beam for ``duration_s``."""
 
-    duration_s: float = Field(0.0, ge=0.0)
+    duration_s: float = Field(0.0, ge=0.0, le=3600.0)
 
 
 class SimReset(Message):

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from cell.geometry import Pose, mean_pose
 from cell.pose_model import PoseModel, Vector3
-from cell.protocol.messages import Message, StreamMessage
+from cell.protocol.messages import Message, Name, StreamMessage, Text
 
 __all__ = [
     "SelectTarget",
@@ -40,14 +40,14 @@ class TrackerSample(StreamMessage):
     is not ``ok`` carries neither.
     """
 
-    target: str = Field(description="name of the reflector or SMR being tracked")
+    target: Name = Field(description="name of the reflector or SMR being tracked")
     mode: TrackerMode
     status: TrackerStatus
     T_world_reflector: PoseModel | None = None
     position_m: Vector3 | None = Field(None, description="3DOF: the SMR centre in world, m")
     sigma_position_m: float | None = Field(None, ge=0.0, description="1σ position, m")
     sigma_rotation_rad: float | None = Field(None, ge=0.0, description="1σ rotation, rad")
-    reason: str = Field("", description="why a sample that is not ok carries no reading")
+    reason: Text = Field("", description="why a sample that is not ok carries no reading")
 
     @model_validator(mode="after")
     def _reading_matches_status(self) -> TrackerSample:
@@ -75,9 +75,13 @@ class TrackerMeasure(Message):
     collecting early enough to reply in time and says how many it got.
     """
 
-    samples: int | None = Field(None, gt=0, description="number of ok samples to average")
-    window_s: float | None = Field(None, gt=0.0, description="or: averaging window, s")
-    min_samples: int = Field(1, gt=0, description="fewer ok samples than this is a failure")
+    samples: int | None = Field(
+        None, gt=0, le=100_000, description="number of ok samples to average"
+    )
+    window_s: float | None = Field(None, gt=0.0, le=600.0, description="or: averaging window, s")
+    min_samples: int = Field(
+        1, gt=0, le=100_000, description="fewer ok samples than this is a failure"
+    )
 
     @model_validator(mode="after")
     def _one_of(self) -> TrackerMeasure:
@@ -158,4 +162,4 @@ class TrackerMeasurement(Message):
 class SelectTarget(Message):
     """Command ``select_target``: track another reflector or SMR."""
 
-    target: str
+    target: Name
