@@ -8,6 +8,10 @@ goes last. The children die with the launcher (PR_SET_PDEATHSIG), so none is orp
 if it is killed. This is the one place on the controller side that starts ``devices``
 code, and it does so by module name in subprocesses only.
 
+The PLC agent starts with its e-stop latched (a restart is not a reset). `SimCell` is the
+simulated cell's local operator: once every agent is alive it resets the e-stop at the
+PLC's panel, as the operator does after powering up a cell (`reset_estop` does it again).
+
 `agents_reachable` tells ``cell execute`` whether a cell's agents are already on a router.
 """
 
@@ -17,6 +21,7 @@ import contextlib
 import ctypes
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -32,6 +37,7 @@ import cell as cell_package
 from cell.bus import BusConfigError, deploy_config, free_endpoint, make_config, open_session
 from cell.celldesc import CellDescription, load_cell
 from cell.protocol import DEVICE_KINDS, DeviceId, Keys, parse_key
+from cell.safety.panel import PanelError, request_reset
 
 __all__ = [
     "SimCell",
@@ -74,9 +80,14 @@ def router_command(listen: str) -> list[str]:
 
 
 def agent_command(
-    device: DeviceId, connect: str, cell_file: Path, seed: int | None = None
+    device: DeviceId,
+    connect: str,
+    cell_file: Path,
+    seed: int | None = None,
+    panel: Path | None = None,
 ) -> list[str]:
-    """``cell agent`` for ``device`` from its shipped ``deploy/<kind>.json5``."""
+    """``cell agent`` for ``device`` from its shipped ``deploy/<kind>.json5``; a PLC agent
+    serves its reset panel at ``panel``."""
     command = [
         *_python(),
         "agent",
@@ -92,6 +103,8 @@ def agent_command(
     ]
     if seed is not None:
         command += ["--seed", str(seed)]
+    if panel is not None and device.kind == "plc":
+        command += ["--panel", str(panel)]
     return command
 
 
@@ -202,7 +215,9 @@ class SimCell:
     replaces its ``sim.seed``. ``listen`` is the router's endpoint (default: a free port
     on 127.0.0.1); ``endpoint`` is where the controller connects. Each process's output
     goes to ``<runs_dir or a temporary directory>/simcell-*/<name>.log`` when ``quiet``,
-    to this terminal otherwise.
+    to this terminal otherwise. The PLC's reset panel is ``panel`` (default: a socket in a
+    temporary directory of its own; `cell sim` gives the default path, where
+    ``cell estop --reset`` looks).
     """
 
     def __init__(
@@ -214,6 +229,7 @@ class SimCell:
         runs_dir: Path | None = None,
         quiet: bool = True,
         start_timeout_s: float = START_TIMEOUT_S,
+        panel: Path | None = None,
     ) -> None:
         description = cell if cell is not None else load_cell()
         if seed is not None:
@@ -230,6 +246,11 @@ class SimCell:
         self.logs: dict[str, Path] = {}
         self.startup_s: float | None = None
         self.directory: Path | None = None
+        self._panel_directory: Path | None = None
+        if panel is None:
+            self._panel_directory = Path(tempfile.mkdtemp(prefix="cell-panel-"))
+            panel = self._panel_directory / "plc.panel"
+        self.panel = panel
 
     # -- lifecycle ----------------------------------------------------------------------------
     def __enter__(self) -> SimCell:
@@ -246,8 +267,9 @@ class SimCell:
         try:
             self._start("router", router_command(self.listen))
             for device in cell_devices(self.cell):
-                self._start(str(device), agent_command(device, self.endpoint, self.cell_file))
+                self._start(str(device), self._agent_command(device))
             self.wait_alive([str(d) for d in cell_devices(self.cell)], self.start_timeout_s)
+            self.reset_estop()
         except BaseException:
             self.close()
             raise
@@ -265,6 +287,22 @@ class SimCell:
     def close(self) -> None:
         """Stop every process (SIGINT, SIGTERM, SIGKILL); no orphan survives."""
         stop_processes(self.processes)
+        if self._panel_directory is not None:
+            shutil.rmtree(self._panel_directory, ignore_errors=True)
+
+    def _agent_command(self, device: DeviceId) -> list[str]:
+        return agent_command(device, self.endpoint, self.cell_file, panel=self.panel)
+
+    def reset_estop(self, who: str = "the simulated cell's operator") -> str:
+        """Reset the e-stop at the PLC's panel, as its local operator does; the PLC's answer.
+
+        Raises `SimCellError` when the PLC refuses (the safety chain is open) or its panel
+        does not answer.
+        """
+        try:
+            return request_reset(self.panel, who)
+        except PanelError as exc:
+            raise SimCellError(f"the e-stop could not be reset: {exc}") from exc
 
     def _start(self, name: str, command: Sequence[str]) -> None:
         log = None
@@ -325,5 +363,7 @@ class SimCell:
         if old is not None and old.poll() is None:
             stop_processes({name: old})
         device = DeviceId.parse(name)
-        self._start(name, agent_command(device, self.endpoint, self.cell_file))
+        self._start(name, self._agent_command(device))
         self.wait_alive([name], timeout_s)
+        if device.kind == "plc":
+            self.reset_estop()

@@ -8,9 +8,20 @@ e-stop and holds a liveliness token. The driver behind it is an interface
 (``sim_driver.py``), and a real protocol driver (RSI/EGM, emScon, ADS) slots in beside it
 without touching the agent.
 
-Lifecycle: `start` declares the commands and streams, starts the driver, and declares the
-liveliness token last, so that whoever sees the token can command the agent at once;
-`close` stops the driver's threads, and the bus then undeclares everything.
+Lifecycle: `start` refuses to run if another agent already holds the device's liveliness
+token, declares the commands and streams, starts the driver, and declares the liveliness
+token last, so that whoever sees the token can command the agent at once; `close` stops
+the driver's threads, and the bus then undeclares everything.
+
+Supervision: every thread of an agent (its readers, its publishers, its driver's) is
+critical. One that raises fails the agent, which then exits, so that its token vanishes
+and the controller sees the device lost rather than a half-alive one: no safety function
+hangs on a thread that died silently. The exception's text stays in the agent's log; the
+event on the bus names the thread only.
+
+The e-stop: every agent but the PLC follows the PLC's latched e-stop through a
+`cell.safety.estop.EStopView`: active while the PLC's heartbeat is missing, on
+undecodable data and on a flood, cleared only after a reset at the PLC.
 """
 
 from __future__ import annotations
@@ -24,10 +35,29 @@ from typing import Any, ClassVar
 
 from pydantic import BaseModel
 
-from cell.bus import EVENT, Bus, BusClosedError, CommandContext, CommandError, DeadlineError
+from cell.bus import (
+    EVENT,
+    Bus,
+    BusClosedError,
+    CommandContext,
+    CommandError,
+    DeadlineError,
+    QueueOverflowError,
+)
 from cell.protocol import DeviceEvent, DeviceId, ErrorCode, EStop
+from cell.safety.estop import EStopStatus, EStopView
 
-__all__ = ["Agent", "DriverError", "EventSink", "driver_thread"]
+__all__ = ["DUPLICATE_CHECK_S", "Agent", "AgentError", "DriverError", "EventSink", "driver_thread"]
+
+DUPLICATE_CHECK_S = 1.0
+"""How long an agent asks whether its device's liveliness token is held already."""
+ESTOP_POLL_S = 0.01
+"""The e-stop follower looks at the heartbeat at least this often."""
+
+
+class AgentError(RuntimeError):
+    """An agent that cannot start; the message says why and what to do."""
+
 
 log = logging.getLogger(__name__)
 
@@ -55,9 +85,9 @@ def driver_thread(target: Callable[[], None], name: str, on_event: EventSink) ->
     def run() -> None:
         try:
             target()
-        except Exception as exc:
-            log.exception("%s failed", name)
-            on_event("fault", f"{name} failed: {type(exc).__name__}: {exc}")
+        except Exception:
+            log.exception("%s failed", name)  # the traceback stays in this host's log
+            on_event("fault", f"{name} failed (see the agent's log)")
 
     thread = threading.Thread(target=run, name=name, daemon=True)
     thread.start()
@@ -77,17 +107,33 @@ class Agent:
         self.keys = bus.keys
         self.stopping = threading.Event()
         self._threads: list[threading.Thread] = []
-        self._estop_active = False
+        self._estop_active: bool | None = None  # told to on_estop at the first look
+        self.estop_view = EStopView(time.monotonic())
         self.failed = threading.Event()
         self.failure = ""
 
     # -- lifecycle --------------------------------------------------------------------------
     def start(self) -> None:
-        """Open the driver, serve the commands, follow the e-stop, then declare liveliness."""
+        """Refuse a duplicate, open the driver, serve the commands, follow the e-stop, then
+        declare liveliness. Raises `AgentError` if the device is on the bus already."""
+        self._refuse_duplicate()
         self._open()
-        estop = self.bus.queue(self.keys.estop(), EStop, capacity=100)
-        self.thread(lambda: self._follow_estop(estop), "estop")
+        self._follow()
         self.bus.declare_alive(self.device)
+
+    def _refuse_duplicate(self) -> None:
+        key = self.keys.alive(self.device)
+        replies = self.bus.session.liveliness().get(key, timeout=DUPLICATE_CHECK_S)
+        if any(reply.ok is not None for reply in replies):
+            raise AgentError(
+                f"{self.device} is already on the bus (its liveliness token {key} is held): "
+                f"another agent serves it; stop that one first, or give this one another id"
+            )
+
+    def _follow(self) -> None:
+        """Follow the cell's e-stop (the PLC agent, which owns it, does not)."""
+        estop = self.bus.queue(self.keys.estop(), EStop, capacity=256, on_drop=self._estop_drop)
+        self.thread(lambda: self._follow_estop(estop), "estop")
 
     def _open(self) -> None:
         raise NotImplementedError
@@ -107,16 +153,17 @@ class Agent:
 
     # -- helpers for the kinds --------------------------------------------------------------
     def thread(self, target: Callable[[], None], name: str) -> threading.Thread:
-        """Run ``target`` on a daemon thread; an exception is logged and ends only that thread."""
+        """Run ``target`` on a supervised daemon thread: if it raises, the agent fails."""
 
         def run() -> None:
             try:
                 target()
             except BusClosedError:
                 pass
-            except Exception:
+            except Exception as exc:
                 if not self.stopping.is_set():
                     log.exception("%s: thread %s failed", self.device, name)
+                    self.fail(f"its {name} thread failed", f"{type(exc).__name__}: {exc}")
 
         thread = threading.Thread(target=run, name=f"{self.device} {name}", daemon=True)
         self._threads.append(thread)
@@ -136,10 +183,19 @@ class Agent:
 
     def driver_event(self, level: str, text: str) -> None:
         """The driver's `EventSink`: log it; a ``fault`` ends the agent (it has failed)."""
-        self.event(text, level, "driver_fault" if level == "fault" else "")
         if level == "fault":
-            self.failure = text
-            self.failed.set()
+            self.fail(text)
+        else:
+            self.event(text, level)
+
+    def fail(self, what: str, detail: str = "") -> None:
+        """The agent cannot go on: say so on the bus (without ``detail``, which stays in this
+        host's log and ``failure``) and end it, so that its liveliness token vanishes."""
+        if self.failed.is_set():
+            return
+        self.failure = f"{what}: {detail}" if detail else what
+        self.event(f"{self.device} failed: {what}; the agent exits", "fault", "agent_failed")
+        self.failed.set()
 
     def event(self, text: str, level: str = "info", code: str = "") -> None:
         """Publish a `DeviceEvent` for the operator's log."""
@@ -149,23 +205,39 @@ class Agent:
 
     @property
     def estop_active(self) -> bool:
-        return self._estop_active
+        return self._estop_active is not False
+
+    def estop_status(self) -> EStopStatus:
+        """The e-stop as this agent sees it now."""
+        return self.estop_view.status(time.monotonic())
 
     def refuse_during_estop(self, what: str) -> None:
-        if self._estop_active:
+        status = self.estop_status()
+        if status.active:
             raise DriverError(
-                ErrorCode.ESTOP, f"{what} refused: the cell's e-stop is active; clear it first"
+                ErrorCode.ESTOP,
+                f"{what} refused: the cell's e-stop is active ({status.describe()}); it is "
+                "reset at the PLC",
             )
 
-    def on_estop(self, estop: EStop) -> None:
-        """The cell's e-stop was raised or cleared (subclasses stop motion)."""
+    def on_estop(self, status: EStopStatus) -> None:
+        """The cell's e-stop became active or clear (subclasses stop motion)."""
+
+    def _estop_drop(self, reason: str, detail: str) -> None:
+        """Whatever on the e-stop key cannot be read might have been an e-stop."""
+        self.estop_view.undecodable(time.monotonic(), f"{reason}: {detail[:200]}")
 
     def _follow_estop(self, estop_queue: Any) -> None:
+        view = self.estop_view
         while not self.stopping.is_set():
             try:
-                estop: EStop = estop_queue.get(0.25)
+                estop: EStop = estop_queue.get(ESTOP_POLL_S)
+                view.message(estop, time.monotonic())
             except DeadlineError:
-                continue
-            if estop.active != self._estop_active:
-                self._estop_active = estop.active
-                self.on_estop(estop)
+                pass
+            except QueueOverflowError as exc:
+                view.overflow(time.monotonic(), exc.dropped)
+            status = view.status(time.monotonic())
+            if status.active != self._estop_active:
+                self._estop_active = status.active
+                self.on_estop(status)

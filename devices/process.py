@@ -54,8 +54,16 @@ def check_agent(kind: str, device_id: str, cell: CellDescription, driver: str) -
     return DeviceId(kind, device_id)
 
 
-def build_agent(bus: Bus, kind: str, device_id: str, cell: CellDescription, driver: str) -> Agent:
-    """The agent of ``kind`` with its ``driver`` (only ``sim`` so far)."""
+def build_agent(
+    bus: Bus,
+    kind: str,
+    device_id: str,
+    cell: CellDescription,
+    driver: str,
+    panel: Path | None = None,
+) -> Agent:
+    """The agent of ``kind`` with its ``driver`` (only ``sim`` so far); a PLC agent serves
+    its local reset panel at ``panel`` (none: only `PlcAgent.panel_reset` in-process)."""
     device = check_agent(kind, device_id, cell, driver)
     if kind == "tracker":
         from devices.tracker.agent import TrackerAgent
@@ -71,7 +79,7 @@ def build_agent(bus: Bus, kind: str, device_id: str, cell: CellDescription, driv
         from devices.plc.agent import PlcAgent
         from devices.plc.sim_driver import SimPlcDriver
 
-        return PlcAgent(bus, device, SimPlcDriver(bus, device, cell))
+        return PlcAgent(bus, device, SimPlcDriver(bus, device, cell), panel=panel)
     from devices.module.agent import ModuleAgent
     from devices.module.sim_driver import SimModuleDriver
 
@@ -99,16 +107,21 @@ def run_agent(
     listen: Sequence[str] | None = None,
     seed: int | None = None,
     driver: str = "sim",
+    panel: Path | None = None,
     stop: threading.Event | None = None,
     say: Callable[[str], None] = print,
 ) -> int:
     """Run one agent until ``stop`` is set or SIGINT/SIGTERM arrives; the exit status.
 
-    The status is 1 when the agent's driver failed (the agent then exits, so that its
-    liveliness token vanishes and the controller sees the device lost), else 0.
+    The status is 1 when the agent failed (a driver or one of its threads: the agent then
+    exits, so that its liveliness token vanishes and the controller sees the device lost),
+    else 0. A PLC agent serves its local reset panel at ``panel``, by default
+    `cell.safety.panel.default_panel_path`.
 
     Raises `cell.bus.BusConfigError` when the session cannot open (no router reachable,
-    a bad config), `ValueError` or `KeyError` for a kind, id or driver that does not exist.
+    a bad config), `ValueError` or `KeyError` for a kind, id or driver that does not exist,
+    `AgentError` when the device is on the bus already, `PanelError` when the PLC's panel
+    cannot be opened.
     """
     from devices.sim.truth import with_seed
 
@@ -127,12 +140,18 @@ def run_agent(
         connect=list(connect) if connect else None,
         listen=list(listen) if listen else None,
     )
+    if kind == "plc" and panel is None:
+        from cell.safety.panel import default_panel_path
+
+        panel = default_panel_path(cell.id, device_id)
     with bus:
-        agent = build_agent(bus, kind, device_id, cell, driver)
+        agent = build_agent(bus, kind, device_id, cell, driver, panel)
         try:
             agent.start()
             where = ", ".join(connect or listen or ["the endpoints of " + str(file)])
             say(f"cell agent {device} ({driver}) of cell {cell.id!r} on {where}")
+            if panel is not None and kind == "plc":
+                say(f"cell agent {device}: e-stop latched at start; reset it at the panel {panel}")
             sys.stdout.flush()
             while not stop.wait(0.2) and not agent.failed.is_set():
                 pass

@@ -31,10 +31,19 @@ def agent(
     ] = None,
     seed: Annotated[int | None, typer.Option(min=0, help="seed of the simulated cell")] = None,
     driver: Annotated[str, typer.Option(help="device driver: sim")] = "sim",
+    panel: Annotated[
+        Path | None,
+        typer.Option(
+            help="plc: its local e-stop reset panel, a Unix socket (default: under "
+            "$XDG_RUNTIME_DIR or /tmp/cell-<uid>; `cell estop --reset` finds it there)"
+        ),
+    ] = None,
 ) -> None:
     """Run one device agent until Ctrl-C or SIGTERM."""
     from cell.bus import BusConfigError
     from cell.celldesc import CellDescriptionError
+    from cell.safety.panel import PanelError
+    from devices.agent import AgentError
     from devices.process import load_cell_file, run_agent
 
     try:
@@ -48,13 +57,14 @@ def agent(
             listen=listen,
             seed=seed,
             driver=driver,
+            panel=panel,
             say=typer.echo,
         )
     except (CellDescriptionError, ValueError, KeyError) as exc:
         message = exc.args[0] if isinstance(exc, KeyError) else exc
         typer.echo(f"cell agent {kind}: {message}", err=True)
         raise typer.Exit(2) from None
-    except BusConfigError as exc:
+    except (BusConfigError, AgentError, PanelError) as exc:
         typer.echo(f"cell agent {kind}: {exc}", err=True)
         raise typer.Exit(1) from None
     raise typer.Exit(status)

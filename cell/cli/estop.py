@@ -1,4 +1,4 @@
-"""``cell estop [--clear]``: raise or clear the cell's e-stop through its PLC agent."""
+"""``cell estop [--reset]``: raise the cell's e-stop through its PLC agent, or reset it there."""
 
 from __future__ import annotations
 
@@ -12,8 +12,20 @@ from cell.cli import app
 
 @app.command("estop")
 def estop(
-    clear: Annotated[bool, typer.Option("--clear", help="clear it instead of raising it")] = False,
+    reset: Annotated[
+        bool,
+        typer.Option(
+            "--reset",
+            help="reset it instead, at the PLC's local panel: only on the PLC agent's host, "
+            "as its user or root",
+        ),
+    ] = False,
+    clear: Annotated[bool, typer.Option("--clear", hidden=True)] = False,
     reason: Annotated[str, typer.Option(help="why, for the operators' log")] = "",
+    panel: Annotated[
+        Path | None,
+        typer.Option(help="the PLC agent's panel socket (default: where `cell agent plc` puts it)"),
+    ] = None,
     connect: Annotated[
         list[str] | None, typer.Option(help="router endpoint (default: deploy/controller.json5's)")
     ] = None,
@@ -22,17 +34,41 @@ def estop(
     ] = None,
     timeout_s: Annotated[float, typer.Option(min=0.1, help="how long to wait for the PLC")] = 5.0,
 ) -> None:
-    """Raise the e-stop (every output drops, every agent stops motion), or clear it.
+    """Raise the e-stop (every output drops, every agent stops motion), or reset it.
 
-    This is not a safety function: the hard e-stop belongs to the safety chain.
+    Anyone on the bus may raise the e-stop; nobody on the bus may clear it. It is reset
+    only by a deliberate local action at the PLC (ISO 13850): ``cell estop --reset`` on
+    the PLC agent's host. A reset energises nothing: outputs and motions must be commanded
+    again. This is not a safety function: the hard e-stop belongs to the safety chain.
     """
     from cell.bus import BusConfigError, deploy_config, open_session
     from cell.celldesc import CellDescriptionError, load_cell
     from cell.clients import DeviceError, Plc
     from cell.protocol import DeviceId
+    from cell.safety.panel import PanelError, default_panel_path, request_reset
 
+    if clear:
+        typer.echo(
+            "cell estop: --clear is gone: the e-stop is reset only at the PLC; run "
+            "`cell estop --reset` on the PLC agent's host",
+            err=True,
+        )
+        raise typer.Exit(2)
     try:
         description = load_cell(cell)
+    except CellDescriptionError as exc:
+        typer.echo(f"cell estop: {exc}", err=True)
+        raise typer.Exit(1) from None
+    if reset:
+        where = panel or default_panel_path(description.id, description.plc.id)
+        try:
+            answer = request_reset(where, reason or "operator", timeout_s)
+        except PanelError as exc:
+            typer.echo(f"cell estop: {exc}", err=True)
+            raise typer.Exit(1) from None
+        typer.echo(f"cell estop: {answer}")
+        return
+    try:
         with open_session(
             deploy_config("controller"),
             cell_id=description.id,
@@ -42,18 +78,8 @@ def estop(
         ) as bus:
             plc = Plc(bus, DeviceId("plc", description.plc.id))
             plc.setup(timeout_s)
-            state = (
-                plc.clear_estop()
-                if clear
-                else plc.raise_estop(reason or "cell estop", source="operator")
-            )
-    except (CellDescriptionError, BusConfigError) as exc:
+            state = plc.raise_estop(reason or "cell estop", source="operator")
+    except (BusConfigError, DeviceError) as exc:
         typer.echo(f"cell estop: {exc}", err=True)
         raise typer.Exit(1) from None
-    except DeviceError as exc:
-        typer.echo(f"cell estop: {exc}", err=True)
-        raise typer.Exit(1) from None
-    if state.active:
-        typer.echo(f"cell estop: e-stop ACTIVE (by {state.source}: {state.reason})")
-    else:
-        typer.echo("cell estop: e-stop cleared; outputs stay off until requested again")
+    typer.echo(f"cell estop: e-stop ACTIVE (by {state.source}: {state.reason})")

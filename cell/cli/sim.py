@@ -34,6 +34,7 @@ def sim(
     """
     from cell.celldesc import CellDescriptionError, load_cell
     from cell.launcher import SimCell, SimCellError, cell_devices
+    from cell.safety.panel import default_panel_path
 
     try:
         description = load_cell(cell)
@@ -44,13 +45,18 @@ def sim(
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
     try:
+        panel = default_panel_path(description.id, description.plc.id)
         with SimCell(
-            description, seed=seed, listen=listen, runs_dir=logs, quiet=not verbose
+            description, seed=seed, listen=listen, runs_dir=logs, quiet=not verbose, panel=panel
         ) as cell_:
             devices = ", ".join(str(d) for d in cell_devices(cell_.cell))
             typer.echo(
                 f"cell sim: cell {cell_.cell.id!r} (seed {cell_.cell.sim.seed}) at "
                 f"{cell_.endpoint}: {devices} alive after {cell_.startup_s:.1f} s; Ctrl-C stops"
+            )
+            typer.echo(
+                "cell sim: the e-stop was reset at the PLC's panel at start; after an e-stop, "
+                "reset it with `cell estop --reset`"
             )
             if not verbose:
                 typer.echo(f"cell sim: logs in {cell_.directory}")

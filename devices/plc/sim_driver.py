@@ -76,8 +76,13 @@ class SimPlcDriver:
         self._last_step = time.monotonic()
 
     def reset(self, seed: int) -> None:
+        """A new cell from ``seed``, outputs off. A latched e-stop stays latched: resetting
+        the simulation is not resetting the e-stop, which only the PLC's panel does."""
         with self._lock:
+            latched = self.plc.estop_reason if self.plc.estop_active else None
             self._build(seed)
+            if latched is not None:
+                self.plc.estop(True, latched)
             self._publish_truth(force=True)
         self._on_change()
 

@@ -1,40 +1,56 @@
-"""The robot agent: `RobotState` at 250 Hz while moving and 10 Hz at rest, motion commands.
+"""The robot agent: `RobotState` at 250 Hz while moving and 20 Hz at rest, motion commands.
 
 A motion command (``move_l``, ``move_j``) answers once the motion has finished (a fine
 point: standing still and settled; a zone: within it), or with ``reply_err`` saying why it
 did not: ``unreachable``, ``joint_limit``, ``busy``, ``stopped`` (a ``stop`` command),
-``estop``, ``fault`` (the controller stopped it: a collision, an unreachable correction) or
-``expired`` (the querier's deadline passed, so the robot was stopped: nobody waited for it).
-This is thesis 7.1.1's ordinary program flow, MoveLSync and its "Talk" back, over the bus.
+``estop``, ``watchdog`` (its controller's heartbeat lapsed), ``fault`` (the controller
+stopped it: a collision, an unreachable correction) or ``expired`` (the querier's deadline
+passed, so the robot was stopped: nobody waited for it). This is thesis 7.1.1's ordinary
+program flow, MoveLSync and its "Talk" back, over the bus.
 
-When the last controller's liveliness token vanishes (``alive/controller/*``), a motion
-under way is stopped: nobody is left to close the loop or to stop it.
+One owner (`cell.safety.lease`): a controller takes the cell's lease (``lease``) before
+it moves anything, and a second one is refused, told who holds the cell and since when.
+Motions, the tool and the soft servo need the current lease and a fresh heartbeat. During
+a motion the holder's heartbeat (``robot/<id>/heartbeat``) is a watchdog: silent for
+`cell.safety.lease.WATCHDOG_S`, or the holder's liveliness token gone, the robot stops,
+whatever other controllers hold tokens. ``stop`` needs no lease: anyone may stop. Without
+the PLC's e-stop heartbeat the robot refuses to move (`devices.agent.Agent`).
 """
 
 from __future__ import annotations
 
+import threading
 import time
 
-from cell.bus import STREAM, Bus, CommandContext
+from cell.bus import STREAM, Bus, CommandContext, DeadlineError, QueueOverflowError
 from cell.protocol import (
     Ack,
     DeviceId,
     Empty,
-    EStop,
+    ErrorCode,
+    Heartbeat,
+    LeaseGrant,
+    LeaseRelease,
+    LeaseRequest,
     MotionResult,
     MoveRequest,
     RobotState,
     SetTool,
     SoftServo,
 )
-from devices.agent import Agent
+from cell.safety.estop import EStopStatus
+from cell.safety.lease import HEARTBEAT_PERIOD_S, CellLease, LeaseHeld, LeaseRefused
+from devices.agent import Agent, DriverError
 from devices.poses import matrix_of, pose_model
 from devices.robot.driver import MotionKind, RobotDriver, RobotReport
 
-__all__ = ["REST_PERIOD_S", "RobotAgent"]
+__all__ = ["REST_PERIOD_S", "WATCH_PERIOD_S", "RobotAgent"]
 
-REST_PERIOD_S = 0.1
-"""State period of a robot standing still and settled (10 Hz); every report while moving."""
+REST_PERIOD_S = 0.05
+"""State period of a robot standing still and settled (20 Hz): its state is also its
+heartbeat to the controller. Every report is published while it moves."""
+WATCH_PERIOD_S = 0.005
+"""The motion watchdog looks at the holder's heartbeat this often."""
 
 
 class RobotAgent(Agent):
@@ -46,6 +62,10 @@ class RobotAgent(Agent):
         self._seq = 0
         self._last_t = -1e9
         self._last: RobotReport | None = None
+        self.lease = CellLease()
+        self._motions = 0  # motion commands running now
+        self._motions_lock = threading.Lock()
+        self._halted = False  # the watchdog stopped the motion under way
 
     def _open(self) -> None:
         self._publisher = self.bus.publisher(self.keys.state(self.device), STREAM)
@@ -54,10 +74,14 @@ class RobotAgent(Agent):
         self.serve("stop", self._stop)
         self.serve("set_tool", self._set_tool)
         self.serve("soft_servo", self._soft_servo)
+        self.serve("lease", self._take_lease)
+        self.serve("release", self._release)
+        self._heartbeats = self.bus.queue(self.keys.heartbeat(self.device), Heartbeat, capacity=256)
         self._controllers = self.bus.watch_alive(
             on_vanish=self._controller_vanished, key=self.keys.alive_kind("controller")
         )
         self.driver.open(self._on_report, self.driver_event)
+        self.thread(self._watch_motion, "watchdog")
 
     def _close(self) -> None:
         self.driver.close()
@@ -89,20 +113,103 @@ class RobotAgent(Agent):
         )
         self._seq += 1
 
+    # -- the lease and its watchdog ---------------------------------------------------------
+    def _take_lease(self, request: LeaseRequest, context: CommandContext) -> LeaseGrant:
+        try:
+            lease = self.lease.acquire(
+                request.holder,
+                host=request.host,
+                pid=request.pid,
+                run=request.run,
+                now=time.monotonic(),
+                wall=time.time(),
+            )
+        except LeaseHeld as exc:
+            raise DriverError(ErrorCode.HELD, str(exc)) from None
+        self.event(f"the cell's lease is held by {lease.describe()}", "info", "lease")
+        return LeaseGrant(
+            lease=lease.id,
+            holder=lease.holder,
+            host=lease.host,
+            pid=lease.pid,
+            run=lease.run,
+            since=lease.since,
+            ttl_s=self.lease.ttl_s,
+            heartbeat_s=HEARTBEAT_PERIOD_S,
+            watchdog_s=self.lease.watchdog_s,
+        )
+
+    def _release(self, request: LeaseRelease, context: CommandContext) -> Ack:
+        if not self.lease.release(request.lease):
+            raise DriverError(ErrorCode.LEASE, "release refused: that is not the cell's lease")
+        return Ack(detail="lease released")
+
+    def _authorise(self, lease_id: str, what: str) -> None:
+        try:
+            self.lease.authorise(lease_id, time.monotonic(), what)
+        except LeaseRefused as exc:
+            raise DriverError(ErrorCode.LEASE, str(exc)) from None
+
+    def _watch_motion(self) -> None:
+        """Renew the lease from heartbeats; stop a motion whose heartbeat has lapsed."""
+        while not self.stopping.is_set():
+            try:
+                heartbeat = self._heartbeats.get(WATCH_PERIOD_S)
+                self.lease.heartbeat(heartbeat.lease, time.monotonic())
+            except DeadlineError:
+                pass
+            except QueueOverflowError:
+                pass  # counted by the queue; a flood of heartbeats renews nothing forged
+            moving = self._motions > 0 or (self._last is not None and self._last.moving)
+            if not moving:
+                self._halted = False
+                continue
+            if self._halted:
+                continue
+            lease, silent = self.lease.silence_s(time.monotonic())
+            if lease is None:
+                self._halt("the cell's lease ended (its heartbeat lapsed or was released)")
+            elif silent > self.lease.watchdog_s:
+                self._halt(
+                    f"no heartbeat from {lease.holder} for {silent:.3f} s (watchdog "
+                    f"{self.lease.watchdog_s:g} s)"
+                )
+
+    def _halt(self, why: str) -> None:
+        self._halted = True
+        self.driver.stop(ErrorCode.WATCHDOG, f"{why}: motion stopped")
+        self.event(f"motion stopped: {why}", "warning", "watchdog")
+
+    def _controller_vanished(self, controller: DeviceId) -> None:
+        lease = self.lease.holder_gone(str(controller))
+        if lease is None:
+            return
+        self._halted = True
+        self.driver.stop(ErrorCode.WATCHDOG, f"its controller {controller} vanished")
+        self.event(f"{controller}, the holder of the cell's lease, vanished: motion stopped")
+
     # -- commands ---------------------------------------------------------------------------
     def _move(
         self, kind: MotionKind, request: MoveRequest, context: CommandContext
     ) -> MotionResult:
         self.refuse_during_estop(kind)
-        done = self.driver.move(
-            kind,
-            matrix_of(request.T_base_flange),
-            speed_mps=request.speed_mps,
-            speed_rad_s=request.speed_rad_s,
-            zone_m=request.zone_m,
-            configuration=request.configuration,
-            deadline=context.deadline,
-        )
+        self._authorise(request.lease, kind)
+        with self._motions_lock:
+            self._motions += 1
+            self._halted = False
+        try:
+            done = self.driver.move(
+                kind,
+                matrix_of(request.T_base_flange),
+                speed_mps=request.speed_mps,
+                speed_rad_s=request.speed_rad_s,
+                zone_m=request.zone_m,
+                configuration=request.configuration,
+                deadline=context.deadline,
+            )
+        finally:
+            with self._motions_lock:
+                self._motions -= 1
         return MotionResult(
             T_base_flange=pose_model(done.T_base_flange),
             joints_rad=done.joints_rad,
@@ -114,6 +221,7 @@ class RobotAgent(Agent):
         return Ack(detail="stopped")
 
     def _set_tool(self, request: SetTool, context: CommandContext) -> Ack:
+        self._authorise(request.lease, "set_tool")
         self.driver.set_tool(
             request.name, matrix_of(request.T_flange_tool), request.mass_kg, request.cog_m
         )
@@ -122,16 +230,11 @@ class RobotAgent(Agent):
     def _soft_servo(self, request: SoftServo, context: CommandContext) -> Ack:
         if request.active:
             self.refuse_during_estop("soft_servo")
+            self._authorise(request.lease, "soft_servo")
         self.driver.soft_servo(request.active, request.softness_percent)
         return Ack(detail="soft servo on" if request.active else "soft servo off")
 
-    def _controller_vanished(self, controller: DeviceId) -> None:
-        if self._controllers.alive():
-            return
-        self.driver.stop()
-        self.event(f"{controller} vanished and no controller is left: motion stopped", "warning")
-
-    def on_estop(self, estop: EStop) -> None:
-        self.driver.estop(estop.active)
-        state = "raised" if estop.active else "cleared"
-        self.event(f"e-stop {state} by {estop.source}: {estop.reason}", "warning", "estop")
+    def on_estop(self, status: EStopStatus) -> None:
+        self.driver.estop(status.active)
+        state = "active" if status.active else "clear"
+        self.event(f"e-stop {state}: {status.describe()}", "warning", "estop")

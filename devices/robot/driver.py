@@ -65,14 +65,15 @@ class RobotDriver(Protocol):
         """Run one motion to the end (fine point: settled; zone: within it) and report it.
 
         Raises `DriverError` with code ``unreachable``, ``joint_limit``, ``busy``,
-        ``stopped`` (by `stop`), ``estop``, ``fault`` (the controller stopped it) or
-        ``expired`` (``deadline``, a ``time.monotonic()`` instant, passed: the robot was
-        stopped, since nobody waits for it any more).
+        ``stopped`` (by `stop`, or the code `stop` was given), ``estop``, ``fault`` (the
+        controller stopped it) or ``expired`` (``deadline``, a ``time.monotonic()``
+        instant, passed: the robot was stopped, since nobody waits for it any more).
         """
         ...
 
-    def stop(self) -> None:
-        """Controlled stop on the path; a robot standing still is left alone."""
+    def stop(self, code: str = "stopped", reason: str = "by a stop command") -> None:
+        """Controlled stop on the path; a robot standing still is left alone. A motion it
+        ends answers ``code`` and ``reason`` (the watchdog gives its own)."""
         ...
 
     def set_tool(

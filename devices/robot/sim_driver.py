@@ -363,10 +363,10 @@ class SimRobotDriver:
             code, why = ErrorCode.STOPPED, "stopped"
         return DriverError(code, f"motion stopped{progress}: {why}")
 
-    def stop(self) -> None:
+    def stop(self, code: str = ErrorCode.STOPPED, reason: str = "by a stop command") -> None:
         self._wait(self.robot.latency.write_variable_s())
         with self._lock:
-            self._halt(ErrorCode.STOPPED, "by a stop command")
+            self._halt(code, reason)
 
     def _halt(self, code: str, reason: str) -> None:
         pending = self._pending

@@ -11,13 +11,13 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
+from inprocess import InProcessCell
 
 from cell import protocol as p
-from cell.bus import Bus, deploy_config, free_endpoint, open_session
+from cell.bus import Bus, deploy_config, open_session
 from cell.celldesc import load_cell
 from cell.clients import BeamBroken, CellClients, DeviceRefused
 from cell.geometry import Pose, pose_error
-from cell.launcher import cell_devices
 from devices.agent import Agent
 from devices.process import build_agent, default_id
 from devices.sim.world import READY_T_BASE_FLANGE
@@ -27,27 +27,8 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def cell_agents() -> Iterator[tuple[str, dict[str, Agent]]]:
-    endpoint = free_endpoint()
-    cell = load_cell()
-    with open_session(name="router", mode="router", listen=[endpoint], multicast_scouting=False):
-        buses: list[Bus] = []
-        agents: dict[str, Agent] = {}
-        try:
-            for device in cell_devices(cell):
-                bus = open_session(
-                    deploy_config(device.kind), cell_id=cell.id, name=str(device),
-                    connect=[endpoint],
-                )  # fmt: skip
-                buses.append(bus)
-                agent = build_agent(bus, device.kind, device.id, cell, "sim")
-                agent.start()
-                agents[str(device)] = agent
-            yield endpoint, agents
-        finally:
-            for agent in agents.values():
-                agent.close()
-            for bus in buses:
-                bus.close()
+    with InProcessCell(load_cell()) as cell:
+        yield cell.endpoint, cell.agents
 
 
 @pytest.fixture(scope="module")
@@ -274,7 +255,7 @@ def test_default_ids_come_from_the_cell_description() -> None:
         build_agent(None, "robot", "r1", cell, "ads")  # type: ignore[arg-type]
 
 
-def test_the_robot_stops_when_the_last_controller_vanishes(
+def test_the_robot_stops_when_its_lease_holder_vanishes(
     cell_agents: tuple[str, dict[str, Agent]], fresh: CellClients
 ) -> None:
     import threading
@@ -283,22 +264,30 @@ def test_the_robot_stops_when_the_last_controller_vanishes(
     robot = fresh.robot
     start = robot.state().T_base_flange.to_pose()
     errors: list[Exception] = []
-    with open_session(
-        deploy_config("controller"), cell_id="lab", name="controller/other", connect=[endpoint]
-    ) as other:
-        other.declare_alive(p.DeviceId("controller", "other"))
-        wait_until(lambda: robot.bus.presence().is_alive(p.DeviceId("controller", "other")))
+    robot.release_lease()
+    try:
+        with open_session(
+            deploy_config("controller"), cell_id="lab", name="controller/other",
+            connect=[endpoint],
+        ) as other:  # fmt: skip
+            holder = CellClients.connect(other, load_cell(), stop_robot_on_fault=False)
 
-        def move() -> None:
-            try:
-                robot.move_l(Pose.from_translation([0.0, 0.25, 0.0]) @ start, speed_mps=0.05)
-            except DeviceRefused as exc:
-                errors.append(exc)
+            target = Pose.from_translation([0.0, 0.25, 0.0]) @ start
 
-        mover = threading.Thread(target=move)
-        mover.start()
-        wait_until(lambda: robot.state().moving)
-    mover.join(15.0)  # the controller's session closed: its token is gone
-    [error] = errors
-    assert error.code == "stopped"
-    wait_until(lambda: not robot.state().moving)
+            def move() -> None:
+                try:
+                    holder.robot.move_l(target, speed_mps=0.05)
+                except Exception as exc:  # its session closes under it
+                    errors.append(exc)
+
+            mover = threading.Thread(target=move)
+            mover.start()
+            wait_until(lambda: robot.state().moving)
+        mover.join(15.0)  # the holder's session closed: its token is gone
+        wait_until(lambda: not robot.state().moving)
+        end = robot.state().T_base_flange.to_pose()
+        assert pose_error(end, target).position_m > 0.1  # stopped well short
+    finally:
+        assert fresh.holder is not None
+        wait_until(lambda: fresh.robot.present)
+        fresh.robot.take_lease(fresh.holder)

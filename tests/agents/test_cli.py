@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -16,7 +17,8 @@ from cell.bus import free_endpoint
 pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parents[2]
-ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
+PANELS = Path(tempfile.mkdtemp(prefix="cell-panels-"))  # the PLC's panel, this module's own
+ENV = {**os.environ, "PYTHONPATH": str(ROOT), "XDG_RUNTIME_DIR": str(PANELS)}
 
 
 def children_of(pid: int) -> list[int]:
@@ -75,8 +77,11 @@ def test_cell_sim_serves_cell_estop_and_stops_on_ctrl_c_even_with_a_hung_agent()
         assert raised.returncode == 0, raised.stderr
         assert "e-stop ACTIVE (by operator: test)" in raised.stdout
         cleared = cell("estop", "--clear", "--connect", endpoint)
-        assert cleared.returncode == 0, cleared.stderr
-        assert "e-stop cleared" in cleared.stdout
+        assert cleared.returncode == 2  # nobody on the bus clears it
+        assert "reset only at the PLC" in cleared.stderr
+        reset = cell("estop", "--reset")  # the local panel, on the PLC agent's host
+        assert reset.returncode == 0, reset.stderr
+        assert "cell estop: e-stop reset" in reset.stdout
 
         hung = children[-1]
         os.kill(hung, signal.SIGSTOP)  # an agent that will not answer SIGINT or SIGTERM

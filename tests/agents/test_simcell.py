@@ -76,6 +76,7 @@ def reset(clients: CellClients, seed: int) -> None:
     assert clients.sim is not None
     clients.sim.reset(seed)
     clients.tracker.wait_ok(15.0)
+    wait_until(lambda: not clients.plc.estop_status().active)
 
 
 def test_every_agent_is_a_process_started_from_the_deploy_configs(simcell: SimCell) -> None:
@@ -160,7 +161,7 @@ def test_a_beam_break_is_a_status_and_the_tracker_reacquires(clients: CellClient
 
 
 def test_the_e_stop_stops_motion_drops_outputs_and_is_reported(
-    clients: CellClients, faults: list[DeviceError]
+    simcell: SimCell, clients: CellClients, faults: list[DeviceError]
 ) -> None:
     reset(clients, 9)
     plc = clients.plc
@@ -178,7 +179,7 @@ def test_the_e_stop_stops_motion_drops_outputs_and_is_reported(
             clients.robot.move_l(Pose.from_translation([0, 0, 0.01]) @ start, speed_mps=0.05)
         assert refused.value.code == "estop"
     finally:
-        plc.clear_estop()
+        simcell.reset_estop()  # at the PLC's panel: no bus client may clear it
     wait_until(lambda: not plc.image().estop)
     assert not plc.image().outputs["spindle_on"]  # clearing energises nothing
 
