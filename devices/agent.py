@@ -131,9 +131,14 @@ class Agent:
             )
 
     def _follow(self) -> None:
-        """Follow the cell's e-stop (the PLC agent, which owns it, does not)."""
+        """Follow the cell's e-stop (the PLC agent, which owns it, does not); a PLC whose
+        token vanishes has no heartbeat left, whatever its last message said."""
         estop = self.bus.queue(self.keys.estop(), EStop, capacity=256, on_drop=self._estop_drop)
+        self.bus.watch_alive(on_vanish=self._plc_vanished, key=self.keys.alive_kind("plc"))
         self.thread(lambda: self._follow_estop(estop), "estop")
+
+    def _plc_vanished(self, plc: DeviceId) -> None:
+        self.estop_view.lost(time.monotonic(), f"{plc} vanished: its e-stop heartbeat is gone")
 
     def _open(self) -> None:
         raise NotImplementedError

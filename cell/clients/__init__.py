@@ -6,9 +6,11 @@ are local or remote, simulated or real.
 """
 
 from cell.clients.base import DEFAULT_STALE_S, DeviceClient
-from cell.clients.cell import CellClients
+from cell.clients.cell import CellClients, controller_id
 from cell.clients.errors import (
     BeamBroken,
+    CellHeld,
+    ControllerFault,
     DeviceDeadline,
     DeviceError,
     DeviceLost,
@@ -26,6 +28,8 @@ __all__ = [
     "DEFAULT_STALE_S",
     "BeamBroken",
     "CellClients",
+    "CellHeld",
+    "ControllerFault",
     "DeviceClient",
     "DeviceDeadline",
     "DeviceError",
@@ -38,5 +42,6 @@ __all__ = [
     "Robot",
     "SimOperator",
     "Tracker",
+    "controller_id",
     "simulated",
 ]

@@ -10,6 +10,7 @@ proxy serves a simulated or a real agent, local or across the plant network.
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 from typing import ClassVar, Generic, TypeVar
 
@@ -24,12 +25,14 @@ from cell.bus import (
     QueryCancelledError,
 )
 from cell.clients.errors import (
+    ControllerFault,
     DeviceDeadline,
     DeviceError,
     DeviceLost,
     DeviceRefused,
     DeviceStalled,
 )
+from cell.clients.freeze import awake
 from cell.protocol import STATE_MODELS, DeviceId, Message, StreamMessage
 
 __all__ = ["DEFAULT_STALE_S", "DeviceClient"]
@@ -163,17 +166,31 @@ class DeviceClient(Generic[S]):
     def fault(self) -> DeviceError | None:
         return self._fault
 
-    def stale_fault(self) -> DeviceStalled | None:
-        """A `DeviceStalled` when the state stream is older than its limit, else None."""
+    def stale_fault(self) -> DeviceError | None:
+        """A `DeviceStalled` when the state stream is older than its limit, else None.
+
+        When this process was itself frozen a moment ago, the stream looks old for that
+        reason: the fault is then this controller's (`ControllerFault`, code ``frozen``).
+        """
         assert self._state is not None
         age = self._state.age_s()
         if age is None or age <= self.stale_after_s:
             return None
+        frozen = awake.frozen_for(time.monotonic(), self.stale_after_s)
+        if frozen is not None:
+            return ControllerFault(
+                self.bus.name,
+                "frozen",
+                f"this controller was frozen for {_seconds(frozen)} s, so {self.name}'s state "
+                f"looks {_seconds(age)} s old: the pause was the controller's, not the device's",
+            )
+        dropped = self._state.drops.last
+        why = f"; its stream's last dropped sample: {dropped}" if dropped else ""
         return DeviceStalled(
             self.name,
             "stalled",
             f"its state is {_seconds(age)} s old (limit {_seconds(self.stale_after_s)} s): "
-            "the agent is frozen, overloaded or cut off from the router",
+            f"the agent is frozen, overloaded or cut off from the router{why}",
         )
 
     def _cancel_inflight(self) -> None:
@@ -199,7 +216,9 @@ class DeviceClient(Generic[S]):
             raise stale
         state = self._state.latest()
         if state is None:
-            raise DeviceStalled(self.name, "stalled", "has published no state yet")
+            dropped = self._state.drops.last
+            why = f" that decodes ({dropped})" if dropped else " yet"
+            raise DeviceStalled(self.name, "stalled", f"has published no state{why}")
         return state
 
     def _wait_state(self, wait: Callable[[Latest[S]], S], what: str, timeout_s: float) -> S:

@@ -2,17 +2,27 @@
 
 `CellClients.connect` waits for every device of the cell description to hold its
 liveliness token and publish its state, and raises `DeviceLost` naming the ones missing.
-From then on one monitor thread watches the cell: a device that vanishes (`DeviceLost`),
-a state stream gone stale (`DeviceStalled`) and the e-stop (`EStopActive`) are reported,
-in order and off zenoh's threads, to the ``on_fault`` callbacks; with
-``stop_robot_on_fault`` (the default) the robot is first told to stop, so the cell fails
-safe even before the controller reacts. `check` raises the oldest fault not yet raised.
+With ``lease`` (the default) it then takes the cell's lease for its ``holder``, under that
+holder's own liveliness token, and a second controller is refused (`CellHeld`, naming who
+holds the cell and since when). From then on one monitor thread watches the cell: a
+device that vanishes (`DeviceLost`), a state stream gone stale (`DeviceStalled`), the
+e-stop (`EStopActive`) and this controller's own freeze (`ControllerFault`, code
+``frozen``: every state looks old because the controller was stopped, not the devices)
+are reported, in order and off zenoh's threads, to the ``on_fault`` callbacks. With
+``stop_robot_on_fault`` (the default) the robot is first told to stop, and when the robot
+agent itself is lost or frozen, the e-stop is raised through the PLC, the second stop
+path. The monitor is supervised: if it fails, that is a fault too. `check` raises the
+oldest fault not yet raised.
 """
 
 from __future__ import annotations
 
+import itertools
 import logging
+import os
 import queue
+import re
+import socket
 import threading
 import time
 from collections import deque
@@ -21,7 +31,15 @@ from collections.abc import Callable
 from cell.bus import Bus, DeadlineError
 from cell.celldesc import CellDescription
 from cell.clients.base import DEFAULT_STALE_S, DeviceClient
-from cell.clients.errors import DeviceError, DeviceLost, DeviceStalled, EStopActive
+from cell.clients.errors import (
+    CellHeld,
+    ControllerFault,
+    DeviceError,
+    DeviceLost,
+    DeviceStalled,
+    EStopActive,
+)
+from cell.clients.freeze import awake
 from cell.clients.module import Module
 from cell.clients.plc import Plc
 from cell.clients.robot import Robot
@@ -29,12 +47,24 @@ from cell.clients.sim import SimOperator, simulated
 from cell.clients.tracker import Tracker
 from cell.protocol import DeviceId
 
-__all__ = ["MONITOR_PERIOD_S", "CellClients"]
+__all__ = ["MONITOR_PERIOD_S", "CellClients", "controller_id"]
 
 log = logging.getLogger(__name__)
 
-MONITOR_PERIOD_S = 0.1
+MONITOR_PERIOD_S = 0.05
 """How often the monitor looks at the state streams' age and the e-stop."""
+ESTOP_SETTLE_S = 2.0
+"""How long `CellClients.connect` waits for the PLC's e-stop heartbeat to say what it is."""
+
+_instances = itertools.count(1)
+
+
+def controller_id() -> DeviceId:
+    """A controller id of its own for this process: ``controller/<host>-<pid>[-n]``."""
+    host = re.sub(r"[^A-Za-z0-9_.\-]+", "-", socket.gethostname())[:40] or "host"
+    number = next(_instances)
+    suffix = "" if number == 1 else f"-{number}"
+    return DeviceId("controller", f"{host}-{os.getpid()}{suffix}")
 
 
 class CellClients:
@@ -47,9 +77,12 @@ class CellClients:
         *,
         stale_after_s: float = DEFAULT_STALE_S,
         stop_robot_on_fault: bool = True,
+        holder: DeviceId | None = None,
     ) -> None:
         self.bus = bus
         self.cell = cell
+        self.holder = holder
+        """Who this controller is on the bus: the lease's holder, or None without a lease."""
         options = {"stale_after_s": stale_after_s}
         self.tracker = Tracker(bus, DeviceId("tracker", cell.tracker.id), **options)
         self.robot = Robot(bus, DeviceId("robot", cell.robot.id), **options)
@@ -65,6 +98,7 @@ class CellClients:
         self._closed = threading.Event()
         self._monitor: threading.Thread | None = None
         self._estop_reported = False
+        self._blind_until = 0.0  # after a freeze, streams get time to refill before stalls
 
     @property
     def devices(self) -> list[DeviceClient]:
@@ -80,20 +114,33 @@ class CellClients:
         timeout_s: float = 10.0,
         stale_after_s: float = DEFAULT_STALE_S,
         stop_robot_on_fault: bool = True,
+        lease: bool = True,
+        holder: DeviceId | None = None,
+        run: str = "",
     ) -> CellClients:
-        """Wait for every device's token and first state; raises `DeviceLost` naming the
-        missing ones, `DeviceStalled` for one that is there but publishes nothing."""
+        """Wait for every device's token and first state, then (``lease``) take the cell's
+        lease for ``holder`` (default: `controller_id`) and ``run``.
+
+        Raises `DeviceLost` naming the missing devices, `DeviceStalled` for one that is
+        there but publishes nothing, `CellHeld` when another controller holds the cell.
+        """
+        if lease and holder is None:
+            holder = controller_id()
         clients = cls(
-            bus, cell, stale_after_s=stale_after_s, stop_robot_on_fault=stop_robot_on_fault
+            bus,
+            cell,
+            stale_after_s=stale_after_s,
+            stop_robot_on_fault=stop_robot_on_fault,
+            holder=holder if lease else None,
         )
         try:
-            clients._connect(timeout_s)
+            clients._connect(timeout_s, run)
         except BaseException:
             clients.close()
             raise
         return clients
 
-    def _connect(self, timeout_s: float) -> None:
+    def _connect(self, timeout_s: float, run: str) -> None:
         deadline = time.monotonic() + timeout_s
         for device in self.devices:
             device.subscribe()
@@ -116,15 +163,34 @@ class CellClients:
             )
         for device in self.devices:
             device.wait_present(max(deadline - time.monotonic(), 0.5))
+        if self.holder is not None:
+            self._hold(run)
+        self.plc.wait_estop_known(ESTOP_SETTLE_S)
         if simulated(self.bus):
             self.sim = SimOperator(self.bus)
-        self._monitor = threading.Thread(target=self._watch, name="cell faults", daemon=True)
+        awake.started()
+        self._monitor = threading.Thread(target=self._supervise, name="cell faults", daemon=True)
         self._monitor.start()
+
+    def _hold(self, run: str) -> None:
+        """Declare the holder's token (refusing a duplicate id) and take the cell's lease."""
+        assert self.holder is not None
+        key = self.bus.keys.alive(self.holder)
+        if any(r.ok is not None for r in self.bus.session.liveliness().get(key, timeout=1.0)):
+            raise CellHeld(
+                str(self.holder),
+                "duplicate",
+                f"{self.holder} is already on the bus (its token {key} is held): another "
+                "controller uses this id",
+            )
+        self.bus.declare_alive(self.holder)
+        self.robot.take_lease(self.holder, run)
 
     def close(self) -> None:
         self._closed.set()
         if self._monitor is not None and self._monitor is not threading.current_thread():
             self._monitor.join(2.0)
+        self.robot.release_lease()
         for device in self.devices:
             device.close()
         if self.sim is not None:
@@ -147,37 +213,85 @@ class CellClients:
 
         return changed
 
+    @property
+    def name(self) -> str:
+        return str(self.holder) if self.holder is not None else self.bus.name
+
+    def _supervise(self) -> None:
+        """The monitor thread: if the monitor itself fails, that is a fault of its own."""
+        try:
+            self._watch()
+        except Exception as exc:
+            log.exception("the cell's fault monitor failed")
+            reason = f"the fault monitor failed ({type(exc).__name__}; see the log)"
+            self._dispatch(ControllerFault(self.name, "monitor", reason))
+        finally:
+            awake.stopped()
+
     def _watch(self) -> None:
         """The monitor: report faults in order; look at streams and the e-stop periodically."""
         next_look = time.monotonic()
         while not self._closed.is_set():
+            now = time.monotonic()
+            frozen = awake.tick(now)
+            if frozen is not None:
+                self._blind_until = now + self.tracker.stale_after_s
+                self._dispatch(self._frozen(frozen))
             try:
-                fault = self._faults.get(timeout=max(next_look - time.monotonic(), 0.0))
+                fault = self._faults.get(timeout=max(next_look - now, 0.0))
             except queue.Empty:
                 fault = None
             if fault is not None:
                 self._dispatch(fault)
                 continue
-            next_look = time.monotonic() + MONITOR_PERIOD_S
+            now = time.monotonic()
+            next_look = now + MONITOR_PERIOD_S
+            self._look(now)
+
+    def _frozen(self, gap_s: float) -> ControllerFault:
+        return ControllerFault(
+            self.name,
+            "frozen",
+            f"this controller was frozen for {gap_s:.1f} s (stopped by a signal or a debugger, "
+            "or starved by an overloaded machine): it could not watch the cell, so the robot "
+            "stopped on its heartbeat watchdog; the devices' states looked old because of "
+            "the controller's pause, not theirs",
+        )
+
+    def _look(self, now: float) -> None:
+        heartbeat = self.robot._heartbeat
+        if heartbeat is not None and heartbeat.failed:
+            self._dispatch(
+                ControllerFault(
+                    self.name, "heartbeat", "the heartbeat to the robot failed (see the log)"
+                )
+            )
+            heartbeat.failed = None
+        if now >= self._blind_until:
             for device in self.devices:
                 stale = device.stale_fault()
                 if stale is not None and device.fault is None and device.present:
                     device.report(stale)
                 elif stale is None and isinstance(device.fault, DeviceStalled):
                     device.clear_stall()
-            estop = self.plc.estop()
-            if estop is not None and estop.active and not self._estop_reported:
-                self._estop_reported = True
-                why = f"e-stop raised by {estop.source}"
-                if estop.reason:
-                    why += f": {estop.reason}"
-                self._dispatch(EStopActive(self.plc.name, "estop", why))
-            elif estop is not None and not estop.active:
-                self._estop_reported = False
+        # A missing heartbeat is the PLC's stall or loss, which the stream checks report
+        # with their own words; here only what the key says (or garbage and floods on it).
+        status = self.plc.estop_status()
+        latched = status.active and status.cause in ("raised", "undecodable", "flood")
+        if latched and not self._estop_reported and self.plc.present:
+            self._estop_reported = True
+            self._dispatch(EStopActive(self.plc.name, "estop", f"e-stop {status.describe()}"))
+        elif not status.active:
+            self._estop_reported = False
 
     def _dispatch(self, fault: DeviceError) -> None:
         self._pending.append(fault)
-        if self._stop_robot_on_fault and fault.device != self.robot.name and self.robot.present:
+        robot_down = fault.device == self.robot.name and isinstance(
+            fault, DeviceLost | DeviceStalled
+        )
+        if self._stop_robot_on_fault and robot_down:
+            self._estop_through_plc(fault)
+        elif self._stop_robot_on_fault and self.robot.present:
             try:
                 self.robot.stop(timeout_s=2.0)
             except DeviceError as exc:
@@ -187,3 +301,13 @@ class CellClients:
                 listener(fault)
             except Exception:
                 log.exception("a fault listener failed on %s", fault)
+
+    def _estop_through_plc(self, fault: DeviceError) -> None:
+        """The robot agent cannot be told to stop: the second stop path is the PLC's."""
+        if not self.plc.present:
+            log.error("%s, and the PLC is gone too: no way left to stop the robot", fault)
+            return
+        try:
+            self.plc.raise_estop(f"{fault}"[:1000], source=self.name)
+        except DeviceError as exc:
+            log.error("could not raise the e-stop after %s: %s", fault, exc)

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 __all__ = [
     "BeamBroken",
+    "CellHeld",
+    "ControllerFault",
     "DeviceDeadline",
     "DeviceError",
     "DeviceLost",
@@ -53,3 +55,13 @@ class BeamBroken(DeviceError):
 
 class EStopActive(DeviceError):
     """The cell's e-stop is active."""
+
+
+class CellHeld(DeviceError):
+    """Another controller holds the cell's lease: the reason says who, and since when."""
+
+
+class ControllerFault(DeviceError):
+    """This controller itself failed: ``device`` is the controller, ``code`` ``frozen`` (it
+    was stopped or starved, so every device looked stale) or ``monitor`` (its fault
+    monitor failed)."""

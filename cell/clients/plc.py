@@ -1,13 +1,20 @@
-"""The PLC proxy: the process image, outputs through the interlocks, the cell's e-stop."""
+"""The PLC proxy: the process image, outputs through the interlocks, the cell's e-stop.
+
+The e-stop is followed as every agent follows it (`cell.safety.estop.EStopView`): active
+while the PLC's heartbeat is missing, on undecodable data and on a flood, cleared only
+after a reset at the PLC. A bus client may raise it; none may clear it.
+"""
 
 from __future__ import annotations
 
+import threading
 import time
 
-from cell.bus import DeadlineError, Latest
+from cell.bus import DeadlineError, QueueOverflowError
 from cell.clients.base import DeviceClient
 from cell.clients.errors import DeviceDeadline
 from cell.protocol import EStop, EStopRequest, OutputsApplied, ProcessImage, SetOutputs
+from cell.safety.estop import EStopStatus, EStopView
 
 __all__ = ["Plc"]
 
@@ -22,12 +29,19 @@ class Plc(DeviceClient[ProcessImage]):
         first = self._watch is None
         super().subscribe()
         if first:
-            self._estop: Latest[EStop] = self.bus.latest(self.bus.keys.estop(), EStop)
+            self._estop_view = EStopView(time.monotonic())
+            self._estop_lock = threading.Lock()
+            self._estop_queue = self.bus.queue(
+                self.bus.keys.estop(), EStop, capacity=256, on_drop=self._estop_dropped
+            )
 
     def close(self) -> None:
         super().close()
         if self._watch is not None:
-            self._estop.close()
+            self._estop_queue.close()
+
+    def _estop_dropped(self, reason: str, detail: str) -> None:
+        self._estop_view.undecodable(time.monotonic(), f"{reason}: {detail[:200]}")
 
     def image(self) -> ProcessImage:
         """The latest process image; raises `DeviceStalled` if it is older than its limit."""
@@ -87,19 +101,41 @@ class Plc(DeviceClient[ProcessImage]):
                 self._raise_if_gone()
         return image
 
+    def estop_status(self) -> EStopStatus:
+        """The cell's e-stop as this client sees it now (`cell.safety.estop`)."""
+        with self._estop_lock:
+            view = self._estop_view
+            while True:
+                try:
+                    message = self._estop_queue.get_nowait()
+                except QueueOverflowError as exc:
+                    view.overflow(time.monotonic(), exc.dropped)
+                    continue
+                if message is None:
+                    break
+                view.message(message, time.monotonic())
+            return view.status(time.monotonic())
+
     def estop(self) -> EStop | None:
-        """The latest e-stop state published on ``cell/<cell>/estop`` (None before any)."""
-        return self._estop.latest()
+        """The latest valid message on ``cell/<cell>/estop`` (None before any); whether the
+        e-stop counts as active is `estop_status`."""
+        self.estop_status()
+        return self._estop_view.last
+
+    def wait_estop_known(self, timeout_s: float) -> EStopStatus:
+        """The e-stop once the PLC's heartbeat has said what it is (or after ``timeout_s``)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            status = self.estop_status()
+            if status.cause not in ("heartbeat", "unconfirmed") or time.monotonic() > deadline:
+                return status
+            time.sleep(0.02)
 
     def raise_estop(self, reason: str, source: str = "controller", timeout_s: float = 5.0) -> EStop:
-        """Raise the cell's e-stop: the PLC drops every output, every agent stops motion."""
+        """Raise the cell's e-stop: the PLC drops every output, every agent stops motion.
+
+        Only the PLC's local operator resets it (``cell estop --reset`` on its host)."""
         request = EStopRequest(active=True, source=source, reason=reason)
         reply = self._call("estop", request, timeout_s)
-        assert isinstance(reply, EStop)
-        return reply
-
-    def clear_estop(self, source: str = "operator", timeout_s: float = 5.0) -> EStop:
-        """Clear the e-stop; outputs stay off until requested again."""
-        reply = self._call("estop", EStopRequest(active=False, source=source), timeout_s)
         assert isinstance(reply, EStop)
         return reply

@@ -1,13 +1,37 @@
-"""The robot proxy: its reported state, motions that answer when they have finished."""
+"""The robot proxy: its reported state, motions that answer when they have finished.
+
+Before it moves anything a controller takes the cell's lease (`take_lease`); from then on
+a thread of its own sends the robot a heartbeat every 50 ms, which renews the lease and,
+during a motion, is its watchdog (`cell.safety.lease`). Motions, the tool and the soft
+servo carry the lease; ``stop`` needs none.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import logging
+import os
+import socket
+import threading
+import time
+
+import zenoh
+
+from cell.bus import Bus, BusClosedError, Qos
 from cell.clients.base import DeviceClient
+from cell.clients.errors import CellHeld, DeviceError, DeviceRefused
+from cell.clients.freeze import awake
 from cell.geometry import Pose
 from cell.pose_model import PoseModel
 from cell.protocol import (
     Ack,
+    DeviceId,
     Empty,
+    ErrorCode,
+    Heartbeat,
+    LeaseGrant,
+    LeaseRelease,
+    LeaseRequest,
     MotionResult,
     MoveRequest,
     RobotState,
@@ -15,7 +39,57 @@ from cell.protocol import (
     SoftServo,
 )
 
-__all__ = ["Robot"]
+__all__ = ["HEARTBEAT", "HeartbeatSender", "Robot"]
+
+log = logging.getLogger(__name__)
+
+HEARTBEAT = Qos(zenoh.CongestionControl.DROP, zenoh.Priority.REAL_TIME, express=True)
+"""The heartbeat: first in every queue, unbatched, and dropped rather than queued when the
+link is congested (a late heartbeat is worth nothing; the next one comes 50 ms later)."""
+
+
+class HeartbeatSender:
+    """A daemon thread publishing the lease holder's `Heartbeat` every ``period_s``."""
+
+    def __init__(self, bus: Bus, key: str, grant: LeaseGrant) -> None:
+        self.grant = grant
+        self._session = bus.session
+        self._publisher = bus.publisher(key, HEARTBEAT)
+        self._stop = threading.Event()
+        self.failed: str | None = None
+        self._thread = threading.Thread(target=self._run, name="cell heartbeat", daemon=True)
+        awake.started()
+        self._thread.start()
+
+    def _run(self) -> None:
+        period, seq = self.grant.heartbeat_s, 0
+        try:
+            while not self._stop.is_set():
+                now = time.monotonic()
+                awake.tick(now)
+                self._publisher.put(
+                    Heartbeat(seq=seq, t_s=now, lease=self.grant.lease, holder=self.grant.holder)
+                )
+                seq += 1
+                self._stop.wait(period)
+        except BusClosedError:
+            pass
+        except zenoh.ZError as exc:
+            if not self._session.is_closed():  # else: the session closed under it, as it may
+                log.exception("the heartbeat to the robot failed")
+                self.failed = f"{type(exc).__name__}: {exc}"
+        except Exception as exc:  # the robot stops on the silence; say why here
+            log.exception("the heartbeat to the robot failed")
+            self.failed = f"{type(exc).__name__}: {exc}"
+        finally:
+            awake.stopped()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join(1.0)
+        self._publisher.close()
+
 
 Softness = tuple[float, float, float, float, float, float]
 THESIS_SOFTNESS: Softness = (70.0, 100.0, 100.0, 100.0, 100.0, 100.0)
@@ -26,6 +100,55 @@ class Robot(DeviceClient[RobotState]):
     """An IRB4400 agent: ``state`` is the report R; ``move_l``/``move_j`` block until done."""
 
     kind = "robot"
+    _lease: LeaseGrant | None = None
+    _heartbeat: HeartbeatSender | None = None
+
+    # -- the cell's lease ---------------------------------------------------------------------
+    def take_lease(self, holder: DeviceId, run: str = "", timeout_s: float = 5.0) -> LeaseGrant:
+        """Take the cell's exclusive lease and start its heartbeat.
+
+        Raises `CellHeld` naming who holds the cell and since when.
+        """
+        request = LeaseRequest(
+            holder=str(holder), host=socket.gethostname()[:128], pid=os.getpid(), run=run
+        )
+        try:
+            grant = self._call("lease", request, timeout_s)
+        except DeviceRefused as exc:
+            if exc.code == ErrorCode.HELD:
+                raise CellHeld(self.name, exc.code, exc.reason.removeprefix("lease: ")) from None
+            raise
+        assert isinstance(grant, LeaseGrant)
+        if self._lease is not None and self._heartbeat is not None:
+            if grant.lease == self._lease.lease:  # its holder asked again (a run's id)
+                self._lease = self._heartbeat.grant = grant
+                return grant
+            self.release_lease()
+        self._lease = grant
+        self._heartbeat = HeartbeatSender(self.bus, self.bus.keys.heartbeat(self.device), grant)
+        return grant
+
+    @property
+    def lease(self) -> LeaseGrant | None:
+        """The lease this client holds, or None."""
+        return self._lease
+
+    def release_lease(self, timeout_s: float = 2.0) -> None:
+        """Stop the heartbeat and give the lease back (best effort: it lapses anyway)."""
+        heartbeat, self._heartbeat = self._heartbeat, None
+        lease, self._lease = self._lease, None
+        if heartbeat is not None:
+            heartbeat.close()
+        if lease is not None and self.present:
+            with contextlib.suppress(DeviceError, BusClosedError):
+                self._call("release", LeaseRelease(lease=lease.lease), timeout_s)
+
+    def close(self) -> None:
+        self.release_lease()
+        super().close()
+
+    def _lease_id(self) -> str:
+        return "" if self._lease is None else self._lease.lease
 
     def state(self) -> RobotState:
         """The latest report; raises `DeviceStalled` if it is older than its limit."""
@@ -70,6 +193,7 @@ class Robot(DeviceClient[RobotState]):
             speed_rad_s=speed_rad_s,
             zone_m=zone_m,
             configuration=configuration,
+            lease=self._lease_id(),
         )
         result = self._call(verb, request, timeout_s)
         assert isinstance(result, MotionResult)
@@ -127,6 +251,7 @@ class Robot(DeviceClient[RobotState]):
             T_flange_tool=PoseModel.from_pose(T_flange_tool),
             mass_kg=mass_kg,
             cog_m=cog_m,
+            lease=self._lease_id(),
         )
         reply = self._call("set_tool", request, timeout_s)
         assert isinstance(reply, Ack)
@@ -135,6 +260,7 @@ class Robot(DeviceClient[RobotState]):
         self, active: bool, softness_percent: Softness = THESIS_SOFTNESS, timeout_s: float = 5.0
     ) -> None:
         """SoftAct / SoftDeact; returns once the servo has reached it (0.5 s, thesis app. A)."""
-        self._call(
-            "soft_servo", SoftServo(active=active, softness_percent=softness_percent), timeout_s
+        request = SoftServo(
+            active=active, softness_percent=softness_percent, lease=self._lease_id()
         )
+        self._call("soft_servo", request, timeout_s)

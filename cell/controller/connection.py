@@ -4,8 +4,10 @@
 With ``--connect`` it goes where it is told; without, it looks for agents of the cell at
 the router of the shipped config, and if none answer (and ``--no-sim`` is not given) it
 starts the simulated cell itself (`cell.launcher.SimCell`), so that a fresh clone's
-``cell execute tasks/hexapod.xml`` just works. The controller holds its own liveliness
-token, ``alive/controller/<id>``, so that agents notice a controller that vanished.
+``cell execute tasks/hexapod.xml`` just works. The controller holds a liveliness token of
+its own, ``alive/controller/<host>-<pid>``, and the cell's lease (`cell.safety.lease`)
+before anything moves: a second ``cell execute`` is refused at once, told who holds the
+cell and since when.
 """
 
 from __future__ import annotations
@@ -21,7 +23,6 @@ from cell.bus import BusConfigError, deploy_config, make_config, open_session
 from cell.controller.clock import Clock
 from cell.controller.errors import ControllerError
 from cell.controller.events import BusEvents
-from cell.protocol import DeviceId
 
 if TYPE_CHECKING:
     from cell.bus import Bus
@@ -29,7 +30,6 @@ if TYPE_CHECKING:
     from cell.clients import CellClients
     from cell.simtruth import TruthMonitor
 
-CONTROLLER = DeviceId("controller", "main")
 PROBE_TIMEOUT_S = 1.5
 """How long to look for agents already running before starting the simulated cell."""
 CONNECT_TIMEOUT_S = 20.0
@@ -69,9 +69,11 @@ def connect_cell(
     seed: int | None,
     runs_dir: Path,
     say: Callable[[str], None],
+    run: str = "",
 ) -> Iterator[ConnectedCell]:
-    """Open the bus to the cell's agents (or a simulated cell started here) and the clients."""
-    from cell.clients import CellClients, DeviceError
+    """Open the bus to the cell's agents (or a simulated cell started here) and the clients,
+    holding the cell's lease for ``run``."""
+    from cell.clients import CellClients, CellHeld, DeviceError
     from cell.launcher import SimCell, agents_reachable
 
     with ExitStack() as stack:
@@ -107,9 +109,10 @@ def connect_cell(
             )
         except BusConfigError as exc:
             raise ConnectError(str(exc)) from exc
-        bus.declare_alive(CONTROLLER)
         try:
-            clients = CellClients.connect(bus, cell, timeout_s=CONNECT_TIMEOUT_S)
+            clients = CellClients.connect(bus, cell, timeout_s=CONNECT_TIMEOUT_S, run=run)
+        except CellHeld as exc:
+            raise ConnectError(f"cell {cell.id!r} at {', '.join(endpoints)}: {exc.reason}") from exc
         except DeviceError as exc:
             raise ConnectError(f"cell {cell.id!r} at {', '.join(endpoints)}: {exc}") from exc
         stack.callback(clients.close)

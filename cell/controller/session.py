@@ -10,15 +10,25 @@ The run goes on a worker thread so that the main thread can take the operator's 
 at once even while a command waits on a device: the first Ctrl-C stops the robot and
 aborts the run, which then ends cleanly (journal, report); a second exits at once (the
 journal is still consistent, each event being its own transaction).
+
+Disks fill up (`cell.controller.disk`): a run starts only with room for its journal and
+report (else it exits 1 before anything connects), a recording only with room for it, and
+a recording that would take the journal's room is dropped with a warning while the run
+goes on. The command never ends in a traceback: a defect prints one line and writes the
+traceback to a file it names.
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import os
 import shutil
 import signal
 import sys
+import tempfile
 import threading
+import traceback
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass, field
@@ -31,11 +41,23 @@ from rich.console import Console
 from cell.controller.clock import WallClock
 from cell.controller.connection import ConnectedCell, ConnectError, connect_cell
 from cell.controller.context import ControllerSettings
+from cell.controller.disk import (
+    RECORDING_MIN_FREE_BYTES,
+    RUN_MIN_FREE_BYTES,
+    RecordingGuard,
+    free_bytes,
+    megabytes,
+)
 from cell.controller.events import Events, EventSink
 from cell.controller.executor import Executor, RunResult, SetupError
 from cell.controller.handlers import bind_core_handlers
 from cell.controller.progress import PausingOperator, Progress, terminal_console
-from cell.controller.recording import RecordingOptions, finish_recording, start_recording
+from cell.controller.recording import (
+    RECORDING_NAME,
+    RecordingOptions,
+    finish_recording,
+    start_recording,
+)
 from cell.controller.watchdog import Watchdog
 
 if TYPE_CHECKING:
@@ -81,7 +103,27 @@ def execute(
     """Run ``cell execute`` and return its exit status.
 
     ``connector`` reaches the cell (default `connect_cell`); tests give an in-process one.
+    A defect of this program prints one line (the traceback goes to a file) and exits 1.
     """
+    try:
+        return _execute(options, console, connector)
+    except Exception as exc:  # a defect: one line for the operator, the traceback in a file
+        _error(f"cell execute: internal error: {type(exc).__name__}: {exc}")
+        _error(f"cell execute: this is a defect; its traceback is in {_save_traceback()}")
+        return EXIT_FAILED
+
+
+def _save_traceback() -> str:
+    try:
+        fd, path = tempfile.mkstemp(prefix="cell-execute-", suffix=".traceback.txt")
+        with os.fdopen(fd, "w", encoding="utf-8") as out:
+            traceback.print_exc(file=out)
+    except OSError as exc:
+        return f"(nowhere: {exc})"
+    return path
+
+
+def _execute(options: ExecuteOptions, console: Console | None, connector: Connector | None) -> int:
     console = console or terminal_console()
     connector = connector or connect_cell
     from cell.store import DATABASE_NAME, Store, StoreError
@@ -93,6 +135,17 @@ def execute(
     except (InvalidInput, StoreError) as exc:
         lines = exc.lines if isinstance(exc, InvalidInput) else [str(exc)]
         return _invalid([f"cell execute: {line}" for line in lines])
+    free = free_bytes(options.runs_dir)
+    if free < RUN_MIN_FREE_BYTES:
+        if store is not None:
+            store.close()
+        _error(
+            f"cell execute: {options.runs_dir}: {megabytes(free)} free on the disk that holds "
+            f"it; a run needs {megabytes(RUN_MIN_FREE_BYTES)} for its journal and report: free "
+            "some space, or pass --runs-dir on another disk"
+        )
+        _error(f"{options.file}: nothing was run")
+        return EXIT_FAILED
     try:
         registry = bind_core_handlers(_registry())
         sequence = _sequence(options, cell, store, registry)
@@ -279,7 +332,18 @@ def _run(
                 console.print(f"new simulated cell, done again: {line}", markup=False)
     except SetupError as exc:
         raise InvalidInput([str(exc)]) from exc
+    _name_the_run(connected, executor.run_id)
     run_dir = store.run_dir(executor.run_id)
+    saved_to = recording.save or run_dir / RECORDING_NAME
+    if recording.wanted() and not recording.off:
+        free = free_bytes(saved_to)
+        if free < RECORDING_MIN_FREE_BYTES:
+            recording = dataclasses.replace(recording, off=True, save=None)
+            _error(
+                f"warning: no recording: {megabytes(free)} free where it would go "
+                f"({saved_to.parent}), less than the {megabytes(RECORDING_MIN_FREE_BYTES)} "
+                "a recording needs; the run goes on without it"
+            )
     recorder, line = start_recording(
         recording,
         endpoints=connected.endpoints,
@@ -290,14 +354,27 @@ def _run(
         bus=connected.bus,
     )
     console.print(line, markup=False, soft_wrap=True)
+    guard = None
+    if recorder is not None and not recording.off:
+        guard = RecordingGuard(saved_to, recorder.process.kill, _error)
     try:
         with progress, _interruptible(watchdog, console):
             result = _in_worker(executor.run)
     finally:
-        problem = finish_recording(recorder)
-        if problem is not None:
-            _error(f"warning: {problem}")
+        if guard is not None:
+            guard.close()
+        if guard is None or guard.dropped is None:
+            problem = finish_recording(recorder)
+            if problem is not None:
+                _error(f"warning: {problem}")
+            with contextlib.suppress(OSError):
+                os.chmod(saved_to, 0o640)
     progress.summary(result.report)
+    if result.problem is not None:
+        _error(f"cell execute: {result.problem}")
+    if not result.report_written:
+        _error(f"cell execute: no report at {result.report_path}; the summary above is all")
+        return EXIT_FAILED
     console.print(f"report: {result.report_path}", markup=False, soft_wrap=True)
     if options.report is not None:
         try:
@@ -308,6 +385,17 @@ def _run(
         else:
             console.print(f"report copied to {options.report}", markup=False, soft_wrap=True)
     return EXIT_COMPLETED if result.report.status == "completed" else EXIT_FAILED
+
+
+def _name_the_run(connected: ConnectedCell, run_id: str) -> None:
+    """The cell's lease says which run holds it, for a second controller's refusal."""
+    from cell.clients import DeviceError
+
+    clients = connected.clients
+    holder = getattr(clients, "holder", None)
+    if holder is not None:
+        with contextlib.suppress(DeviceError):
+            clients.robot.take_lease(holder, run_id)
 
 
 def make_executor(

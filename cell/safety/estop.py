@@ -39,8 +39,11 @@ __all__ = [
 
 HEARTBEAT_PERIOD_S = 0.05
 """The PLC publishes its e-stop this often (20 Hz), and on every change."""
-HEARTBEAT_TIMEOUT_S = 0.25
-"""No valid e-stop message for this long is an active e-stop (five heartbeats)."""
+HEARTBEAT_TIMEOUT_S = 0.5
+"""No valid e-stop message for this long is an active e-stop (ten heartbeats). A PLC agent
+that is killed is noticed at once by its liveliness token (`EStopView.lost`); this bound
+is for one that freezes or is cut off, and leaves room for a loaded host's pauses (0.35 and
+0.53 s were seen with the whole simulated cell on 2 busy cores)."""
 CONFIRM_S = 0.15
 """A clear needs the PLC's inactive heartbeat this long, uninterrupted (three heartbeats)."""
 
@@ -101,6 +104,13 @@ class EStopView:
                 self._run = None  # no PLC of protocol 1.4 says inactive before a reset
             elif run is None or run[:2] != (estop.session, estop.resets):
                 self._run = (estop.session, estop.resets, now)
+
+    def lost(self, now: float, why: str) -> None:
+        """The PLC's liveliness token vanished: its heartbeat is gone, whatever came last."""
+        with self._lock:
+            if self._latch is None or self._latch.cause != "raised":
+                self._latch = EStopStatus(True, "heartbeat", "", why[:500])
+            self._run = None
 
     def undecodable(self, now: float, why: str) -> None:
         """Data on the e-stop key that does not decode: it might have been an e-stop."""

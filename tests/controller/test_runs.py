@@ -118,7 +118,9 @@ def test_the_events_tell_the_whole_run_in_order(hexapod: tuple[Cell, RunResult])
         ("location", "hexapod-1.as-found", "hexapod-1"),
         ("calibration", "T_c2_capto", "hexapod-1"),
     ]
-    assert events[-1].report == str(result.report_path)
+    # the bus carries no host paths: the report relative to the runs folder, the file's name
+    assert result.report_path == result.report_path.parents[1] / events[-1].report
+    assert start.task_file == "hexapod.xml"
     for event in events:  # every event survives the wire
         assert decode(encode(event), ControllerEvent).root == event
 
