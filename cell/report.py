@@ -122,7 +122,9 @@ def write_report(report: RunReport, runs_dir: str | Path) -> Path:
     and replaces the report by rename, which POSIX makes atomic.
     """
     path = report_path(runs_dir, report.run_id)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if not path.parent.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        os.chmod(path.parent, 0o750)  # a run's folder is for the cell's operators only
     text = report.model_dump_json(by_alias=True, indent=2)
     fd, tmp = tempfile.mkstemp(prefix=".report-", suffix=".json.tmp", dir=path.parent)
     try:
@@ -130,7 +132,7 @@ def write_report(report: RunReport, runs_dir: str | Path) -> Path:
             out.write(text + "\n")
             out.flush()
             os.fsync(out.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes it 0600; a report is for everyone who may read runs/
+        os.chmod(tmp, 0o640)  # mkstemp makes it 0600; a report is for the operators' group
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -15,19 +15,31 @@ robot did; events come at most a few per second, so the fsync is affordable
 A task row is inserted when the task starts and completed in one update when it
 ends; a CHECK constraint keeps ``running`` and ``finished_at IS NULL``
 equivalent, so no task is ever half-written.
+
+Disks fill up. The store keeps a reserve, ``<runs-dir>/.reserve`` (`RESERVE_BYTES`), that
+it gives back the moment a write finds the disk full, and then writes again: a run whose
+disk fills up can still journal its end and write its report. When even that fails the
+write raises `StoreFullError`, which says so; nothing committed before is lost.
+
+Files are for the cell's operators only: the runs folder and each run's folder are made
+0750, the database (and its WAL) 0640.
 """
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import json
+import logging
 import os
 import re
 import secrets
+import shutil
 import socket
 import sqlite3
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -38,9 +50,16 @@ from cell.compensation import Iteration
 from cell.geometry import Pose
 from cell.pose_model import PoseModel
 
+log = logging.getLogger(__name__)
+
 DEFAULT_RUNS_DIR = Path("runs")
 DATABASE_NAME = "cell.sqlite"
 SCHEMA_VERSION = 1
+RESERVE_NAME = ".reserve"
+RESERVE_BYTES = 4 << 20
+"""Space the store holds back for the end of a run (journal and report) on a full disk."""
+DIRECTORY_MODE = 0o750
+FILE_MODE = 0o640
 
 RunState = Literal["running", "completed", "failed", "aborted"]
 SavedKind = Literal["calibration", "location"]
@@ -134,6 +153,51 @@ class StoreError(RuntimeError):
 
 class ResumeRefusedError(StoreError):
     """``--resume`` of a run that cannot be resumed: finished, unknown, or its file changed."""
+
+
+class StoreFullError(StoreError):
+    """The disk holding the store is full, its reserve spent: the write did not happen."""
+
+
+def make_directory(path: Path) -> None:
+    """``path`` and its missing parents, the ones made here 0750 (whatever the umask)."""
+    missing = [p for p in (path, *path.parents) if not p.exists()]
+    path.mkdir(parents=True, exist_ok=True)
+    for made in missing:
+        with contextlib.suppress(OSError):
+            os.chmod(made, DIRECTORY_MODE)
+
+
+def _disk_full(exc: BaseException) -> bool:
+    if isinstance(exc, sqlite3.Error):
+        code = getattr(exc, "sqlite_errorcode", None)
+        return code == sqlite3.SQLITE_FULL or "full" in str(exc)
+    return isinstance(exc, OSError) and exc.errno == 28  # ENOSPC
+
+
+def _journal_write(method: Callable[..., Any]) -> Callable[..., Any]:
+    """A write that, on a full disk, spends the store's reserve and tries once more."""
+
+    @functools.wraps(method)
+    def write(self: Store, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return method(self, *args, **kwargs)
+        except (sqlite3.Error, OSError) as exc:
+            if not _disk_full(exc):
+                raise StoreError(f"{self.path}: {exc}") from exc
+            if self.release_reserve():
+                log.warning("%s: the disk is full; the reserve is spent to go on", self.path)
+                if self.on_full is not None:
+                    self.on_full()
+                try:
+                    return method(self, *args, **kwargs)
+                except (sqlite3.Error, OSError) as again:
+                    if not _disk_full(again):
+                        raise StoreError(f"{self.path}: {again}") from again
+                    exc = again
+            raise StoreFullError(self.full_message()) from exc
+
+    return write
 
 
 def _ts(value: float) -> datetime:
@@ -267,6 +331,9 @@ class Store:
         self._db = connection
         self._lock = threading.RLock()
         self.runs_dir = runs_dir
+        self.on_full: Callable[[], None] | None = None
+        """Called once the reserve had to be spent: the disk is full, a run must end now,
+        while what is left of the reserve still holds its end."""
 
     @classmethod
     def open(
@@ -286,7 +353,10 @@ class Store:
         if not create and not path.exists():
             raise StoreError(f"{path}: no store here; pass --runs-dir with the runs folder")
         try:
-            folder.mkdir(parents=True, exist_ok=True)
+            make_directory(folder)
+            if not path.exists():  # made by us with its mode, so that SQLite's WAL inherits it
+                os.close(os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, FILE_MODE))
+                os.chmod(path, FILE_MODE)
             connection = sqlite3.connect(
                 path, timeout=10.0, isolation_level=None, check_same_thread=False
             )
@@ -294,7 +364,46 @@ class Store:
             raise StoreError(f"{path}: cannot open the store: {exc}") from exc
         store = cls(connection, folder)
         store._prepare(path, synchronous)
+        store.make_reserve()
         return store
+
+    # -- the reserve for a full disk ---------------------------------------------------------
+    @property
+    def reserve_path(self) -> Path:
+        return self.runs_dir / RESERVE_NAME
+
+    def make_reserve(self) -> bool:
+        """Hold `RESERVE_BYTES` back (allocated, not sparse); False if the disk cannot."""
+        path = self.reserve_path
+        with contextlib.suppress(OSError):
+            if path.stat().st_size >= RESERVE_BYTES:
+                return True
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_WRONLY, FILE_MODE)
+            try:
+                os.posix_fallocate(fd, 0, RESERVE_BYTES)
+            finally:
+                os.close(fd)
+        except OSError:
+            path.unlink(missing_ok=True)
+            return False
+        return True
+
+    def release_reserve(self) -> bool:
+        """Give the reserve back to the disk; False if there was none left."""
+        try:
+            self.reserve_path.unlink()
+        except FileNotFoundError:
+            return False
+        return True
+
+    def full_message(self) -> str:
+        free = shutil.disk_usage(self.runs_dir).free
+        return (
+            f"{self.path}: the disk is full ({free / 1e6:.1f} MB free, the store's reserve "
+            "spent): the journal could not be written; what it held before is kept; free "
+            "some space, or use another --runs-dir"
+        )
 
     def _prepare(self, path: Path, synchronous: str) -> None:
         db = self._db
@@ -324,7 +433,7 @@ class Store:
         return self.runs_dir / DATABASE_NAME
 
     def close(self) -> None:
-        with self._lock:
+        with self._lock, contextlib.suppress(sqlite3.Error):
             self._db.close()
 
     def __enter__(self) -> Store:
@@ -340,10 +449,11 @@ class Store:
             self._db.execute("BEGIN IMMEDIATE")
             try:
                 yield self._db
+                self._db.execute("COMMIT")
             except BaseException:
-                self._db.execute("ROLLBACK")
+                with contextlib.suppress(sqlite3.Error):
+                    self._db.execute("ROLLBACK")
                 raise
-            self._db.execute("COMMIT")
 
     def _query(self, sql: str, args: tuple[Any, ...] = ()) -> list[dict[str, Any]]:
         with self._lock:
@@ -360,6 +470,7 @@ class Store:
         return "; ".join(str(next(iter(r.values()))) for r in rows)
 
     # -- runs --------------------------------------------------------------------------
+    @_journal_write
     def start_run(
         self,
         task_file: str | Path,
@@ -389,9 +500,10 @@ class Store:
                     "running",
                 ),
             )
-        self.run_dir(run_id).mkdir(parents=True, exist_ok=True)
+        make_directory(self.run_dir(run_id))
         return run_id
 
+    @_journal_write
     def finish_run(self, run_id: str, status: RunState, error: str | None = None) -> None:
         if status == "running":
             raise ValueError("finish_run needs a final status: completed, failed or aborted")
@@ -436,6 +548,7 @@ class Store:
         raise StoreError(f"{reference!r} matches {len(rows)} runs ({matches}): give more of the id")
 
     # -- tasks ---------------------------------------------------------------------------
+    @_journal_write
     def start_task(
         self,
         run_id: str,
@@ -459,6 +572,7 @@ class Store:
             )
         return int(attempt)
 
+    @_journal_write
     def finish_task(
         self,
         run_id: str,
@@ -502,6 +616,7 @@ class Store:
         }
         return next((i for i in range(run.task_count) if i not in done), None)
 
+    @_journal_write
     def resume_run(self, run_id: str, task_sha256: str) -> int:
         """Reopen a run for ``--resume``; returns the index of the first task to run.
 
@@ -536,6 +651,7 @@ class Store:
         return first
 
     # -- events ------------------------------------------------------------------------
+    @_journal_write
     def record_iteration(
         self,
         run_id: str,
@@ -584,6 +700,7 @@ class Store:
         rows = self._query(sql + " ORDER BY task_index, attempt, iteration", args)
         return [_iteration(r) for r in rows]
 
+    @_journal_write
     def record_fault(
         self, run_id: str, device: str, code: str, reason: str, task_index: int | None = None
     ) -> None:
@@ -601,6 +718,7 @@ class Store:
             for r in rows
         ]
 
+    @_journal_write
     def record_acknowledgement(
         self,
         run_id: str,
@@ -673,6 +791,7 @@ class Store:
             detail,
         )
 
+    @_journal_write
     def _save(
         self,
         kind: SavedKind,

@@ -272,17 +272,17 @@ def test_a_refusal_carries_the_agents_reason(
     assert str(info.value) == (
         "robot/r1 refused cmd/move_l: unreachable: no faster than 1 m/s in this cell"
     )
-    with pytest.raises(cb.CommandError, match=r"internal: internal error in robot/r1 cmd/move_l"):
+    with pytest.raises(
+        cb.CommandError, match=r"internal: internal error in robot/r1 cmd/move_l"
+    ) as e:
         ctl.call(R1, "move_l", _move(speed_mps=0.8), 5.0)
     # the exception's text stays on the agent's host, in its log, under the reference sent
-    [record] = [r for r in caplog.records if "handler raised" in r.getMessage()]
-    assert record.exc_info is not None and "servo amplifier" in str(record.exc_info[1])
-    reference = record.getMessage().rsplit("ref ", 1)[1].rstrip(")")
-    with pytest.raises(cb.CommandError) as again:
-        ctl.call(R1, "move_l", _move(speed_mps=0.8), 5.0)
-    assert "servo amplifier" not in str(again.value)
-    assert "RuntimeError" not in str(again.value)
-    assert reference and "(ref " in str(again.value)
+    assert "servo amplifier" not in str(e.value)
+    assert "RuntimeError" not in str(e.value)
+    reference = str(e.value).split("(ref ", 1)[1].split(")", 1)[0]
+    [record] = [r for r in caplog.records if f"(ref {reference})" in r.getMessage()]
+    assert record.exc_info is not None
+    assert "servo amplifier" in str(record.exc_info[1])
 
 
 def test_no_queryable_is_a_deadline_error(pair: tuple[cb.Bus, cb.Bus]) -> None:

@@ -85,7 +85,7 @@ def test_report_round_trips_through_json(tmp_path: Path) -> None:
     assert data["tasks"][1]["truth_residual"]["position_m"] == 3.9e-5
     assert data["tasks"][2]["truth_hole_position_error_m"] == 1.2e-4
     assert read_report(written) == report()
-    assert written.stat().st_mode & 0o777 == 0o644  # readable by whoever reads runs/
+    assert written.stat().st_mode & 0o777 == 0o640  # the operators (owner and group) only
 
 
 def test_a_crash_while_writing_leaves_the_previous_report(

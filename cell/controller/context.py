@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
@@ -25,6 +26,8 @@ if TYPE_CHECKING:
     from cell.operator import Operator
     from cell.simtruth import TruthMonitor
     from cell.store import SavedPose, Store
+
+log = logging.getLogger(__name__)
 
 REFLECTOR = "reflector"
 """The 6DOF reflector's name as the tracker and the simulation's operator know it."""
@@ -202,8 +205,14 @@ class ControllerContext:
 
     # -- journal and events ---------------------------------------------------------------
     def fault(self, error: DeviceError, task_index: int | None) -> None:
-        """Journal a device fault or refusal and publish it."""
-        self.store.record_fault(self.run_id, error.device, error.code, error.reason, task_index)
+        """Journal a device fault or refusal and publish it (a full disk costs the journal
+        line, never the event or the run's end)."""
+        from cell.store import StoreError
+
+        try:
+            self.store.record_fault(self.run_id, error.device, error.code, error.reason, task_index)
+        except StoreError as exc:
+            log.error("the fault %s could not be journalled: %s", error, exc)
         self.events.publish(
             DeviceFault(
                 t_s=self.events.now(),

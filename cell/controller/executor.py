@@ -7,14 +7,22 @@ up to the last event. A run stops at the first task that does not complete; the 
 after it are reported ``not_run``. ``resume`` continues a run at its first unfinished task
 (`Store.resume_run` refuses a task file that changed) and reports the earlier tasks from
 the journal. Every run ends with ``runs/<run-id>/report.json``, written atomically.
+
+A journal that cannot be written (the disk filled up, `cell.store.StoreFullError`) ends the
+run: the robot is stopped, the task fails saying so, the run's end is journalled if the
+store's reserve allows and its report written, and ``run_finished`` is published whatever
+the disk; `RunResult.problem` says what could not be kept.
 """
 
 from __future__ import annotations
 
+import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from typing import TYPE_CHECKING, Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from cell.clients import DeviceError
 from cell.controller.chain import Relations
@@ -34,21 +42,24 @@ from cell.protocol import (
     TaskStarted,
 )
 from cell.report import CalibrationUsed, RunReport, TaskReport, write_report
-from cell.store import new_run_id
+from cell.store import StoreError, new_run_id
 from cell.tasks import TaskHandler, TaskRegistry, TaskStatus
 from cell.tasks.core import DockTask, LockTask, MessageTask, UndockTask, UnlockTask
 from cell.tasks.model import TaskModel
 from cell.tasks.sequence import TaskSequence
 
 if TYPE_CHECKING:
-    from pathlib import Path
-
     from cell.celldesc import CellDescription
     from cell.clients import CellClients
     from cell.controller.clock import Clock
     from cell.operator import Operator
     from cell.simtruth import TruthMonitor
     from cell.store import Store, TaskRecord
+
+
+log = logging.getLogger(__name__)
+
+T = TypeVar("T")
 
 
 class SetupError(ControllerError):
@@ -62,6 +73,9 @@ class RunResult:
     report: RunReport
     report_path: Path
     context: ControllerContext
+    problem: str | None = None
+    """What of the run's record could not be kept (a full disk), or None."""
+    report_written: bool = True
 
 
 class Executor:
@@ -107,7 +121,20 @@ class Executor:
         self.first = 0
         self.resumed: str | None = None
         self._new_run_id: str | None = None
+        self.journal_error: str | None = None
+        self._started_at = datetime.now(UTC)
         watchdog.on_fault(self._outside_fault)
+        store.on_full = self._disk_full
+
+    def _disk_full(self) -> None:
+        """The store spent its reserve: stop now, while the rest still holds the run's end."""
+        if self.journal_error is None:
+            self.journal_error = (
+                f"the disk holding {self.store.runs_dir} is full: the run stops, so that its "
+                "journal and report still fit"
+            )
+            log.error("%s", self.journal_error)
+            self.watchdog.abort(self.journal_error)
 
     def rebuild_simulation(self) -> list[str]:
         """On a simulated cell new to this run, carry out again the instructions of the
@@ -179,24 +206,27 @@ class Executor:
     def run(self) -> RunResult:
         """Run from the first task; returns the report, also written to the run's folder."""
         store, context, sequence = self.store, self.context, self.sequence
+        self._started_at = datetime.now(UTC)
+        context.run_id = self.run_id
         if self.resumed is not None:
-            self.first = store.resume_run(self.resumed, sequence.sha256)
-            run_id = self.resumed
+            first = self._journal(lambda: store.resume_run(self.run_id, sequence.sha256))
+            self.first = self.first if first is None else first
         else:
-            run_id = store.start_run(
-                sequence.source,
-                sequence.sha256,
-                cell_id=self.cell.id,
-                simulation=context.simulation,
-                task_count=len(sequence.tasks),
-                run_id=self.run_id,
+            self._journal(
+                lambda: store.start_run(
+                    sequence.source,
+                    sequence.sha256,
+                    cell_id=self.cell.id,
+                    simulation=context.simulation,
+                    task_count=len(sequence.tasks),
+                    run_id=self.run_id,
+                )
             )
-        context.run_id = run_id
         self._publish_start()
         failed: TaskHandler[Any] | None = None
         for index in range(self.first, len(sequence.tasks)):
             handler = self.handlers[index]
-            if failed is not None:
+            if failed is not None or (self.journal_error is not None and index > self.first):
                 break
             self.current = index
             self._run_task(handler)
@@ -205,18 +235,31 @@ class Executor:
         self.current = None
         return self._finish(failed)
 
+    def _journal(self, write: Callable[[], T]) -> T | None:
+        """A journal write; when the disk refuses it, the run stops (the robot first)."""
+        try:
+            return write()
+        except StoreError as exc:
+            if self.journal_error is None:
+                self.journal_error = f"the journal could not be written: {exc}"
+                log.error("%s", self.journal_error)
+                self.watchdog.abort(self.journal_error)
+            return None
+
     def _should_stop(self) -> str | None:
         return self.watchdog.reason() if self.watchdog.aborted else None
 
     def _run_task(self, handler: TaskHandler[Any]) -> None:
         context, task, index = self.context, handler.task, handler.index
         task_id = context.task_id(index)
-        self.store.start_task(
-            context.run_id,
-            index,
-            type=task.type_name(),
-            task_id=task.id,
-            sourceline=task.sourceline,
+        self._journal(
+            lambda: self.store.start_task(
+                context.run_id,
+                index,
+                type=task.type_name(),
+                task_id=task.id,
+                sourceline=task.sourceline,
+            )
         )
         self.events.publish(
             TaskStarted(
@@ -244,13 +287,18 @@ class Executor:
         code = getattr(handler, "error_code", None) or (
             "aborted" if handler.status is TaskStatus.ABORTED else "failed"
         )
+        if code == "journal" and self.journal_error is None:  # a handler's write failed
+            self.journal_error = report.error or "the journal could not be written"
+            self.watchdog.abort(self.journal_error)
         result = report.model_dump(mode="json", exclude_none=True) | {"error_code": code}
-        self.store.finish_task(
-            context.run_id,
-            index,
-            status,
-            error=report.error,
-            result=result,  # type: ignore[arg-type]
+        self._journal(
+            lambda: self.store.finish_task(
+                context.run_id,
+                index,
+                status,
+                error=report.error,
+                result=result,  # type: ignore[arg-type]
+            )
         )
         if handler.status is TaskStatus.COMPLETED:
             residual = report.residual
@@ -297,7 +345,7 @@ class Executor:
                 t_s=self.events.now(),
                 run_id=context.run_id,
                 cell_id=self.cell.id,
-                task_file=str(self.sequence.source),
+                task_file=Path(self.sequence.source).name,  # no host paths on the bus
                 tasks=tuple(
                     RunTask(
                         id=context.task_id(i),
@@ -322,32 +370,53 @@ class Executor:
     def _finish(self, failed: TaskHandler[Any] | None) -> RunResult:
         store, context = self.store, self.context
         run_id = context.run_id
-        if failed is None and self.watchdog.reason() is None:
+        if failed is None and self.watchdog.reason() is None and self.journal_error is None:
             status, error = "completed", None
         elif failed is not None:
             status = "aborted" if failed.status is TaskStatus.ABORTED else "failed"
             error = f"{failed.task.label} ({self.sequence.where(failed.task)}): {failed.error}"
         else:
             status = "aborted" if self.watchdog.aborted else "failed"
-            error = self.watchdog.reason()
-        store.finish_run(run_id, status, error)  # type: ignore[arg-type]
+            error = self.watchdog.reason() or self.journal_error
+        if self.journal_error is not None:
+            status = "failed"
+        self._journal(lambda: store.finish_run(run_id, status, error))  # type: ignore[arg-type]
         report = self._report(status, error)
-        path = write_report(report, store.runs_dir)
+        path, problem = self._write_report(report)
         self.events.publish(
             RunFinished(
                 t_s=self.events.now(),
                 run_id=run_id,
                 status=status,  # type: ignore[arg-type]
                 reason=error or "",
-                report=str(path),
+                report=f"{run_id}/report.json",  # relative to the runs folder: no host paths
             )
         )
-        return RunResult(report, path, context)
+        problem = "; ".join(p for p in (self.journal_error, problem) if p) or None
+        return RunResult(report, path, context, problem, report_written=path.exists())
+
+    def _write_report(self, report: RunReport) -> tuple[Path, str | None]:
+        """Write the report; on a full disk spend the store's reserve and try again."""
+        from cell.report import report_path
+
+        for attempt in range(2):
+            try:
+                return write_report(report, self.store.runs_dir), None
+            except OSError as exc:
+                if attempt == 0 and self.store.release_reserve():
+                    continue
+                problem = f"the report could not be written: {exc}"
+                log.error("%s", problem)
+                return report_path(self.store.runs_dir, report.run_id), problem
+        raise AssertionError("unreachable")
 
     def _report(self, status: str, error: str | None) -> RunReport:
         store, context = self.store, self.context
-        run = store.run(context.run_id)
-        journal = {record.task_index: record for record in store.tasks(context.run_id)}
+        try:
+            started_at = store.run(context.run_id).started_at
+            journal = {record.task_index: record for record in store.tasks(context.run_id)}
+        except StoreError:  # the run's start never reached the journal
+            started_at, journal = self._started_at, {}
         tasks: list[TaskReport] = []
         for index, handler in enumerate(self.handlers):
             record = journal.get(index)
@@ -363,9 +432,9 @@ class Executor:
             task_sha256=self.sequence.sha256,
             cell_id=self.cell.id,
             simulation=context.simulation,
-            started_at=run.started_at,
+            started_at=started_at,
             finished_at=finished,
-            duration_s=max(0.0, (finished - run.started_at).total_seconds()),
+            duration_s=max(0.0, (finished - started_at).total_seconds()),
             tasks=tasks,
             calibrations=[CalibrationUsed.from_saved(s) for s in context.relations.used],
             error=error,

@@ -11,6 +11,7 @@ from cell.clients import DeviceError, EStopActive
 from cell.controller.context import ControllerContext
 from cell.controller.errors import AbortError, ControllerError
 from cell.report import Residual
+from cell.store import StoreError
 from cell.tasks.handler import TaskContext, TaskHandler, TaskStatus
 from cell.tasks.model import TaskModel
 
@@ -62,6 +63,9 @@ class ControllerHandler(TaskHandler[T]):
             return TaskStatus.COMPLETED
         except (DeviceError, ControllerError) as exc:
             return self._stopped_by(exc)
+        except StoreError as exc:  # the disk filled up: the run must end, journalled
+            self.error, self.error_code = f"the journal could not be written: {exc}", "journal"
+            return TaskStatus.FAILED
         except Exception as exc:  # a defect, not the cell: its traceback goes to the log
             log.exception("%s: internal error", self.task.label)
             self.error = f"internal error: {type(exc).__name__}: {exc} (traceback in the log)"
