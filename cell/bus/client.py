@@ -76,16 +76,21 @@ class Client:
                 raise QueryCancelledError(f"query to {source} cancelled")
             if remaining <= 0:
                 raise DeadlineError(self._no_reply(key, source, timeout_s))
-            replies = self.session.get(
-                key,
-                payload=payload,
-                attachment=encode_deadline(remaining),
-                timeout=remaining,
-                congestion_control=qos.congestion_control,
-                priority=qos.priority,
-                express=qos.express,
-                cancellation_token=cancel,
-            )
+            try:
+                replies = self.session.get(
+                    key,
+                    payload=payload,
+                    attachment=encode_deadline(remaining),
+                    timeout=remaining,
+                    congestion_control=qos.congestion_control,
+                    priority=qos.priority,
+                    express=qos.express,
+                    cancellation_token=cancel,
+                )
+            except zenoh.ZError:
+                if cancel is not None and cancel.is_cancelled:  # cancelled as it was sent
+                    raise QueryCancelledError(f"query to {source} cancelled") from None
+                raise
             reply = next(iter(replies), None)
             if reply is None:  # finalised with no reply: no queryable took it, or cancelled
                 if cancel is None or not cancel.is_cancelled:

@@ -114,6 +114,32 @@ class AliveWatch:
                     except Exception:
                         log.exception("%s: a liveliness callback failed on %s", self.key, device)
 
+    def resync(self, timeout_s: float = 0.5) -> frozenset[DeviceId]:
+        """Ask the router which tokens exist and take in those this watch missed.
+
+        A session that lost its router and came back may not be told again of tokens that
+        did not change meanwhile; a watcher that misses a device calls this (off zenoh's
+        threads: it waits for the answer). Only appearances are taken from the answer,
+        since an answer cut short by ``timeout_s`` proves nothing gone. Returns those found.
+        """
+        found = set()
+        for reply in self._bus.session.liveliness().get(self.key, timeout=timeout_s):
+            if reply.ok is None:
+                continue
+            try:
+                device = parse_key(str(reply.ok.key_expr)).device
+            except ValueError:
+                continue
+            if device is not None:
+                found.add(device)
+        for device in found:
+            with self._cond:
+                missed = device not in self._alive
+            if missed:
+                log.warning("%s: %s holds a token this watch had missed", self.key, device)
+                self._on_sample(_Resynced(self._bus.keys.alive(device)))
+        return frozenset(found)
+
     def alive(self) -> frozenset[DeviceId]:
         with self._cond:
             return frozenset(self._alive)
@@ -148,3 +174,12 @@ class AliveWatch:
             self._subscriber.undeclare()
         with contextlib.suppress(ValueError):
             self._bus._readers.remove(self.drops)
+
+
+class _Resynced:
+    """A token's appearance learnt by `AliveWatch.resync`, shaped as zenoh's sample."""
+
+    kind = zenoh.SampleKind.PUT
+
+    def __init__(self, key: str) -> None:
+        self.key_expr = key

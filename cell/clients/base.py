@@ -107,6 +107,12 @@ class DeviceClient(Generic[S]):
                 f"holds a liveliness token but published no state within {_seconds(timeout_s)} s",
             ) from None
 
+    def resync(self) -> bool:
+        """Ask the router whether the device holds its token (see `AliveWatch.resync`)."""
+        if self._watch is None:
+            return False
+        return self.device in self._watch.resync()
+
     @property
     def present(self) -> bool:
         """Whether the device holds its liveliness token now."""

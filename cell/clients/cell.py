@@ -28,7 +28,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 
-from cell.bus import Bus, DeadlineError
+from cell.bus import Bus, BusError, DeadlineError
 from cell.celldesc import CellDescription
 from cell.clients.base import DEFAULT_STALE_S, DeviceClient
 from cell.clients.errors import (
@@ -53,6 +53,11 @@ log = logging.getLogger(__name__)
 
 MONITOR_PERIOD_S = 0.05
 """How often the monitor looks at the state streams' age and the e-stop."""
+FROZEN_FAULT_S = 1.0
+"""A freeze of the controller this long is a fault: longer than its own liveliness lease,
+every device looked gone or stale to it."""
+RESYNC_S = 1.0
+"""While a device is missing, the router is asked this often whether it holds its token."""
 ESTOP_SETTLE_S = 2.0
 """How long `CellClients.connect` waits for the PLC's e-stop heartbeat to say what it is."""
 
@@ -99,6 +104,7 @@ class CellClients:
         self._monitor: threading.Thread | None = None
         self._estop_reported = False
         self._blind_until = 0.0  # after a freeze, streams get time to refill before stalls
+        self._resynced_at = 0.0
 
     @property
     def devices(self) -> list[DeviceClient]:
@@ -232,21 +238,33 @@ class CellClients:
         """The monitor: report faults in order; look at streams and the e-stop periodically."""
         next_look = time.monotonic()
         while not self._closed.is_set():
-            now = time.monotonic()
-            frozen = awake.tick(now)
-            if frozen is not None:
-                self._blind_until = now + self.tracker.stale_after_s
-                self._dispatch(self._frozen(frozen))
+            now = self._tick()
             try:
                 fault = self._faults.get(timeout=max(next_look - now, 0.0))
             except queue.Empty:
                 fault = None
-            if fault is not None:
+            self._tick()  # a freeze is told before the faults it caused (a router that
+            if fault is not None:  # dropped the frozen session: every device "lost")
                 self._dispatch(fault)
                 continue
             now = time.monotonic()
             next_look = now + MONITOR_PERIOD_S
             self._look(now)
+
+    def _tick(self) -> float:
+        """A freeze of this process blinds the stall checks until the streams refill; one
+        longer than `FROZEN_FAULT_S` is a fault of its own (a shorter one is only logged:
+        what it cost, a motion stopped on its watchdog, is blamed on it where it shows)."""
+        now = time.monotonic()
+        awake.tick(now)
+        frozen = awake.take_freeze()
+        if frozen is not None:
+            self._blind_until = now + self.tracker.stale_after_s
+            if frozen >= FROZEN_FAULT_S:
+                self._dispatch(self._frozen(frozen))
+            else:
+                log.warning("this controller was starved for %.2f s", frozen)
+        return now
 
     def _frozen(self, gap_s: float) -> ControllerFault:
         return ControllerFault(
@@ -267,6 +285,11 @@ class CellClients:
                 )
             )
             heartbeat.failed = None
+        missing = [d for d in self.devices if not d.present]
+        if missing and now - self._resynced_at > RESYNC_S:
+            self._resynced_at = now
+            for device in missing:
+                device.resync()
         if now >= self._blind_until:
             for device in self.devices:
                 stale = device.stale_fault()
@@ -289,13 +312,15 @@ class CellClients:
         robot_down = fault.device == self.robot.name and isinstance(
             fault, DeviceLost | DeviceStalled
         )
-        if self._stop_robot_on_fault and robot_down:
-            self._estop_through_plc(fault)
-        elif self._stop_robot_on_fault and self.robot.present:
-            try:
+        try:  # whatever goes wrong here, the monitor goes on
+            if self._stop_robot_on_fault and robot_down:
+                self._estop_through_plc(fault)
+            elif self._stop_robot_on_fault and self.robot.present:
                 self.robot.stop(timeout_s=2.0)
-            except DeviceError as exc:
-                log.warning("could not stop the robot after %s: %s", fault, exc)
+        except (DeviceError, BusError) as exc:
+            log.warning("could not stop the robot after %s: %s", fault, exc)
+        except Exception:
+            log.exception("stopping the robot after %s failed", fault)
         for listener in self._listeners:
             try:
                 listener(fault)
@@ -309,5 +334,5 @@ class CellClients:
             return
         try:
             self.plc.raise_estop(f"{fault}"[:1000], source=self.name)
-        except DeviceError as exc:
+        except (DeviceError, BusError) as exc:
             log.error("could not raise the e-stop after %s: %s", fault, exc)

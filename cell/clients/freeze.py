@@ -25,6 +25,7 @@ class Wakefulness:
         self._last: float | None = None
         self._gap: tuple[float, float] | None = None  # length, when it ended
         self._tickers = 0
+        self._untold: float | None = None  # a freeze nobody has reported yet
 
     def started(self) -> None:
         """A ticking thread starts (the gaps count only while one runs)."""
@@ -43,8 +44,15 @@ class Wakefulness:
             last, self._last = self._last, max(now, self._last or now)
             if last is not None and now - last > FROZEN_S:
                 self._gap = (now - last, now)
+                self._untold = now - last
                 return now - last
             return None
+
+    def take_freeze(self) -> float | None:
+        """The length of a freeze not reported yet (once), or None."""
+        with self._lock:
+            untold, self._untold = self._untold, None
+            return untold
 
     def frozen_for(self, now: float, within_s: float) -> float | None:
         """How long the process was frozen, if it is waking now (the tickers have not run

@@ -17,9 +17,9 @@ import time
 
 import zenoh
 
-from cell.bus import Bus, BusClosedError, Qos
+from cell.bus import Bus, BusClosedError, CommandError, Qos
 from cell.clients.base import DeviceClient
-from cell.clients.errors import CellHeld, DeviceError, DeviceRefused
+from cell.clients.errors import CellHeld, ControllerFault, DeviceError, DeviceRefused
 from cell.clients.freeze import awake
 from cell.geometry import Pose
 from cell.pose_model import PoseModel
@@ -42,6 +42,9 @@ from cell.protocol import (
 __all__ = ["HEARTBEAT", "HeartbeatSender", "Robot"]
 
 log = logging.getLogger(__name__)
+
+FROZEN_WINDOW_S = 10.0
+"""A watchdog stop up to this long after this process was frozen is blamed on the freeze."""
 
 HEARTBEAT = Qos(zenoh.CongestionControl.DROP, zenoh.Priority.REAL_TIME, express=True)
 """The heartbeat: first in every queue, unbatched, and dropped rather than queued when the
@@ -149,6 +152,20 @@ class Robot(DeviceClient[RobotState]):
 
     def _lease_id(self) -> str:
         return "" if self._lease is None else self._lease.lease
+
+    def _refused(self, verb: str, exc: CommandError) -> DeviceError:
+        """A motion the robot stopped on its watchdog because this controller was frozen is
+        the controller's fault, and says so."""
+        if exc.code == ErrorCode.WATCHDOG:
+            frozen = awake.frozen_for(time.monotonic(), FROZEN_WINDOW_S)
+            if frozen is not None:
+                return ControllerFault(
+                    self.bus.name,
+                    "frozen",
+                    f"this controller was frozen for {frozen:.1f} s, so the robot stopped its "
+                    f"motion: {verb}: {exc.reason}",
+                )
+        return super()._refused(verb, exc)
 
     def state(self) -> RobotState:
         """The latest report; raises `DeviceStalled` if it is older than its limit."""

@@ -33,13 +33,13 @@ __all__ = [
     "LeaseRefused",
 ]
 
-HEARTBEAT_PERIOD_S = 0.05
-"""The lease holder's heartbeat period (20 Hz)."""
-WATCHDOG_S = 0.15
-"""A motion stops when the heartbeat has been silent this long (three heartbeats). With
-the robot's stop (the WebWare write, 5 ms, and a 50 ms ramp from 0.1 m/s) the robot
-stands still within the 250 ms the cell allows after a fault; the issue's ceiling is
-200 ms."""
+HEARTBEAT_PERIOD_S = 0.04
+"""The lease holder's heartbeat period (25 Hz)."""
+WATCHDOG_S = 0.2
+"""A motion stops when the heartbeat has been silent this long: five heartbeats, the
+issue's ceiling. The robot then stands still 55 ms later (the WebWare write, 5 ms, and a
+50 ms ramp from 0.1 m/s). 160 ms tripped falsely during a full run on this loaded 2-core
+host (a heartbeat thread starved for 161 ms)."""
 LEASE_TTL_S = 3.0
 """A lease whose heartbeat has been silent this long lapses; another controller may then
 take the cell."""

@@ -462,8 +462,9 @@ def test_every_reader_survives_garbage_on_every_stream(
     for subscriber in subscribers:
         subscriber.undeclare()
     for wildcard, _ in streams:  # streams nobody publishes while the cell is idle
+        pattern = zenoh.KeyExpr(wildcard)
+        published = any(pattern.intersects(zenoh.KeyExpr(k)) for k in concrete)
         for suffix, message in EXTRA_SAMPLES.items():
-            published = any(p.parse_key(k).channel == wildcard.split("/")[-1] for k in concrete)
             if wildcard.endswith(suffix) and not published:
                 concrete[wildcard] = p.encode(message)
     owned: dict[str | None, list[str]] = {}

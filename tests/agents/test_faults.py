@@ -134,8 +134,8 @@ def test_a_frozen_robot_is_noticed_within_its_lease_and_silence_is_a_deadline(
     robot.state()
     frozen = time.monotonic()
     simcell.kill("robot/r1", signal.SIGSTOP)
-    try:
-        with pytest.raises(DeviceDeadline, match="robot/r1"):
+    try:  # silent, or already gone: its lease (150 ms) may run out before the deadline
+        with pytest.raises((DeviceDeadline, DeviceLost), match="robot/r1"):
             robot.set_tool("tool0", Pose.identity(), timeout_s=0.3)
         seen = faults.wait("robot/r1", (DeviceLost, DeviceStalled), LEASE_S + MARGIN_S)
         assert seen - frozen < LEASE_S + MARGIN_S
