@@ -10,93 +10,35 @@ namespaces made here, and every one of them is deleted afterwards, also on failu
 from __future__ import annotations
 
 import json
-import os
-import random
-import shutil
 import subprocess
 import sys
-from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
+from cell.bench.netns import Network, namespaces, netns_available
+from cell.bench.partition import run_partition
 from cell.celldesc import load_cell
 from cell.launcher import agent_command, cell_devices, router_command, spawn, stop_processes
 
 pytestmark = [pytest.mark.netns, pytest.mark.slow]
 
 HERE = Path(__file__).resolve().parent
-LETTERS = {"router": "r", "tracker": "t", "robot": "b", "controller": "c"}  # for short names
-
-
-def _ip(*args: str) -> None:
-    subprocess.run(["ip", *args], check=True, capture_output=True, text=True, timeout=30)
-
-
-def _namespaces() -> set[str]:
-    listing = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True, timeout=30)
-    return {line.split()[0] for line in listing.stdout.splitlines() if line.strip()}
-
-
-@dataclass
-class Network:
-    """Namespaces joined by veth pairs to a bridge in the router's namespace."""
-
-    tag: str
-    subnet: str  # the first three octets
-    hosts: dict[str, str] = field(default_factory=dict)  # role -> namespace
-    addresses: dict[str, str] = field(default_factory=dict)  # role -> IPv4 address
-
-    def namespace(self, role: str) -> str:
-        return f"c{LETTERS[role]}{self.tag}"
-
-    def create(self, roles: Sequence[str]) -> None:
-        router = self.namespace("router")
-        _ip("netns", "add", router)
-        self.hosts["router"] = router
-        bridge = f"br{self.tag}"
-        _ip("-n", router, "link", "set", "lo", "up")
-        _ip("-n", router, "link", "add", bridge, "type", "bridge")
-        self.addresses["router"] = f"{self.subnet}.1"
-        _ip("-n", router, "addr", "add", f"{self.subnet}.1/24", "dev", bridge)
-        _ip("-n", router, "link", "set", bridge, "up")
-        for number, role in enumerate(roles, start=2):
-            host = self.namespace(role)
-            _ip("netns", "add", host)
-            self.hosts[role] = host
-            near, far = f"v{LETTERS[role]}{self.tag}", f"e{LETTERS[role]}{self.tag}"
-            _ip("link", "add", near, "netns", router, "type", "veth", "peer", "name", far,
-                "netns", host)  # fmt: skip
-            _ip("-n", router, "link", "set", near, "master", bridge)
-            _ip("-n", router, "link", "set", near, "up")
-            self.addresses[role] = f"{self.subnet}.{number}"
-            _ip("-n", host, "addr", "add", f"{self.subnet}.{number}/24", "dev", far)
-            _ip("-n", host, "link", "set", far, "up")
-            _ip("-n", host, "link", "set", "lo", "up")
-
-    def delete(self) -> None:
-        for host in self.hosts.values():
-            subprocess.run(["ip", "netns", "delete", host], capture_output=True, timeout=30)
-
-    def run_in(self, role: str, command: Sequence[str]) -> list[str]:
-        return ["ip", "netns", "exec", self.hosts[role], *command]
 
 
 @pytest.fixture
 def network() -> Iterator[Network]:
-    if sys.platform != "linux" or os.geteuid() != 0:
-        pytest.skip("network namespaces need Linux and root (ip netns)")
-    if shutil.which("ip") is None:
-        pytest.skip("the ip command (iproute2) is not installed")
-    tag = f"{os.getpid() % 1000:03d}{random.randrange(16**3):03x}"
-    net = Network(tag, f"10.{random.randrange(200, 250)}.{random.randrange(1, 250)}")
+    missing = netns_available()
+    if missing is not None:
+        pytest.skip(missing)
+    net = Network.make()
     try:
         net.create(["tracker", "robot", "controller"])
         yield net
     finally:
         net.delete()
-        assert not set(net.hosts.values()) & _namespaces(), "a namespace was left behind"
+        assert not set(net.hosts.values()) & namespaces(), "a namespace was left behind"
 
 
 def test_a_compensated_move_across_network_namespaces(network: Network, tmp_path: Path) -> None:
@@ -134,3 +76,17 @@ def test_a_compensated_move_across_network_namespaces(network: Network, tmp_path
         stop_processes(processes)
     for name, process in processes.items():
         assert process.poll() is not None, f"{name} still runs"
+
+
+def test_a_partition_mid_move_stops_the_robot_on_its_watchdog(
+    network: Network, tmp_path: Path
+) -> None:
+    """The controller's host is cut off mid-move (its link goes down silently, as when a
+    cable is pulled): the robot stops on its heartbeat watchdog, not at the end of a lease."""
+    result = run_partition(network, tmp_path, speed_mps=0.1, cut_s=1.5)
+    logs = (tmp_path / "mover.log").read_text()[-3000:] if result.error else ""
+    assert result.error is None, (result.error, logs)
+    assert result.travel_m is not None
+    # at 0.1 m/s the robot went on until the controller's lease ran out, about 0.12 m; its
+    # 150 ms watchdog and 50 ms ramp now leave about 0.02 m
+    assert result.travel_m < 0.06, result
