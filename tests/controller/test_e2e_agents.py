@@ -121,6 +121,8 @@ def fresh(sim: object) -> object:
         deploy_config("controller"), cell_id=cell.id, name="test", connect=[sim.endpoint]
     ) as bus:
         SimOperator(bus).reset(cell.sim.seed)
+    sim.reset_estop()  # a test may have left it raised (a lost robot raises it)
+    time.sleep(0.3)  # the agents' views confirm the reset (150 ms)
     return sim
 
 
@@ -209,3 +211,59 @@ def test_without_agents_no_sim_and_a_dead_router_say_where_they_looked(tmp_path:
     assert dead.returncode == 1
     assert "cell execute: controller: cannot open a zenoh session" in dead.stderr
     assert nowhere in dead.stderr
+
+
+@pytest.mark.slow
+def test_a_second_cell_execute_is_refused_at_once_naming_who_holds_the_cell(
+    fresh: object, tmp_path: Path
+) -> None:
+    sim = fresh
+    path = tmp_path / "moves.xml"
+    path.write_text(MOVES)
+    first = start_until(
+        [sys.executable, "-m", "cell", "execute", str(path), "--yes", "--connect", sim.endpoint,
+         "--no-recording"],
+        cwd=tmp_path, env=dict(os.environ, PYTHONPATH=str(ROOT)), marker="iteration 0",
+    )  # fmt: skip
+    try:
+        second = execute(
+            str(path), "--yes", "--connect", sim.endpoint, "--no-recording",
+            "--runs-dir", str(tmp_path / "second"), cwd=tmp_path, timeout=120,
+        )  # fmt: skip
+        assert second.returncode == 1, second.stdout + second.stderr
+        assert "the cell is held by controller/" in second.stderr
+        assert f"(pid {first.pid} on " in second.stderr
+        assert " since " in second.stderr
+        assert not list((tmp_path / "second").glob("*/report.json"))  # nothing ran
+    finally:
+        first.send_signal(signal.SIGINT)
+        first.communicate(timeout=120)
+
+
+@pytest.mark.slow
+def test_a_frozen_controller_is_named_as_such_and_the_robot_stops(
+    fresh: object, tmp_path: Path
+) -> None:
+    """SIGSTOP mid-move for longer than every lease: the robot stops on its watchdog, and
+    the run names the controller's freeze, not the tracker whose state looked old."""
+    sim = fresh
+    path = tmp_path / "moves.xml"
+    path.write_text(MOVES)
+    process = start_until(
+        [sys.executable, "-m", "cell", "execute", str(path), "--yes", "--connect", sim.endpoint,
+         "--no-recording"],
+        cwd=tmp_path, env=dict(os.environ, PYTHONPATH=str(ROOT)), marker="iteration 0",
+    )  # fmt: skip
+    process.send_signal(signal.SIGSTOP)
+    time.sleep(2.1)
+    process.send_signal(signal.SIGCONT)
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == 1, out + err
+    assert "Traceback" not in out + err
+    report = read_report(only_report(tmp_path / "runs"))
+    assert report.status in ("failed", "aborted")
+    assert "frozen" in (report.error or ""), report.error
+    assert "s old" not in (report.error or "")
+    with Store.open(tmp_path / "runs", create=False) as store:
+        assert "frozen" in [f.code for f in store.faults(report.run_id)]
+    assert _robot_still(sim.endpoint)
