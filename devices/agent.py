@@ -51,8 +51,8 @@ __all__ = ["DUPLICATE_CHECK_S", "Agent", "AgentError", "DriverError", "EventSink
 
 DUPLICATE_CHECK_S = 1.0
 """How long an agent asks whether its device's liveliness token is held already."""
-ESTOP_POLL_S = 0.01
-"""The e-stop follower looks at the heartbeat at least this often."""
+ESTOP_POLL_S = 0.05
+"""The e-stop follower looks at the heartbeat at least this often (its period)."""
 
 
 class AgentError(RuntimeError):

@@ -239,7 +239,8 @@ class Bench:
         time.sleep(WATCH_S)
         at_fault = self.reports.at(t0)
         self.cell.processes["router"] = spawn(
-            router_command(self.cell.listen), self.cell.logs.get("router")
+            router_command(self.cell.listen, self.cell.cell_file, self.cell.keys),
+            self.cell.logs.get("router"),
         )
         robot = self.clients.robot
 

@@ -1,6 +1,7 @@
 """A controller in a process of its own, for faults that hit the controller: kill, freeze, cut.
 
-``python -m cell.bench.mover --connect tcp/10.0.0.1:7447`` connects through `cell.clients`
+``python -m cell.bench.mover --connect tls/10.0.0.1:7447 --keys DIR`` connects through
+`cell.clients` (with the controller's certificate from ``--keys`` on a tls/ endpoint)
 (taking the cell's lease), prints ``ready`` and then answers lines on stdin:
 
 - ``move DY SPEED``: a MoveL of the flange by DY metres along the base's y axis at SPEED m/s,
@@ -23,6 +24,7 @@ import json
 import sys
 import threading
 import time
+from pathlib import Path
 
 from cell.bus import deploy_config, open_session
 from cell.celldesc import load_cell
@@ -56,11 +58,17 @@ class _History:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m cell.bench.mover")
     parser.add_argument("--connect", required=True)
+    parser.add_argument("--keys", type=Path, help="the cell's keys, for a tls/ endpoint")
     args = parser.parse_args(argv)
     cell = load_cell()
     say = lambda text: print(text, flush=True)  # noqa: E731
     with open_session(
-        deploy_config("controller"), cell_id=cell.id, name="mover", connect=[args.connect]
+        deploy_config("controller"),
+        cell_id=cell.id,
+        name="mover",
+        connect=[args.connect],
+        keys=args.keys,
+        identity="controller",
     ) as bus:
         clients = CellClients.connect(bus, cell, timeout_s=60.0)
         history = _History()

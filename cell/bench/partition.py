@@ -1,7 +1,8 @@
 """A network partition mid-move: the controller's host is cut off from the cell.
 
 The router and every agent run in one network namespace, the controller
-(`cell.bench.mover`) in another, joined by a veth pair (`cell.bench.netns`). Mid-move the
+(`cell.bench.mover`) in another, joined by a veth pair (`cell.bench.netns`), over mutual
+TLS with keys made for the run (`cell.certificates`), as the bus requires off loopback. Mid-move the
 controller's link goes down silently, as when a cable is pulled; after ``cut_s`` it comes
 back, the controller's session reconnects by itself, and the controller says how far the
 robot went after the cut. Before issue 15 the robot went on until the controller's
@@ -21,8 +22,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from cell.bench.netns import Network
-from cell.celldesc import load_cell
-from cell.launcher import agent_command, cell_devices, router_command, spawn, stop_processes
+from cell.celldesc import cell_devices, load_cell
+from cell.certificates import issue
+from cell.launcher import agent_command, router_command, spawn, stop_processes
+from cell.protocol.access import identities
 from cell.safety.panel import request_reset
 
 __all__ = ["PartitionResult", "run_partition"]
@@ -45,15 +48,19 @@ def run_partition(
     cell_file.write_text(json.dumps(cell.model_dump(mode="json", by_alias=True)))
     panels = Path(tempfile.mkdtemp(prefix="cell-panel-"))
     panel = panels / "plc.panel"
-    endpoint = f"tcp/{network.addresses['router']}:7447"
+    keys = logs / "keys"
+    router_address = network.addresses["router"]
+    issue(keys, cell.id, identities(cell_devices(cell)), router_hosts=[router_address])
+    endpoint = f"tls/{router_address}:7447"
     processes: dict[str, subprocess.Popen[bytes]] = {}
     mover: subprocess.Popen[str] | None = None
     try:
         processes["router"] = spawn(
-            network.run_in("router", router_command(endpoint)), logs / "router.log"
+            network.run_in("router", router_command(endpoint, cell_file, keys)),
+            logs / "router.log",
         )
         for device in cell_devices(cell):
-            command = agent_command(device, endpoint, cell_file, panel=panel)
+            command = agent_command(device, endpoint, cell_file, keys=keys, panel=panel)
             log = logs / f"{device.kind}-{device.id}.log"
             processes[str(device)] = spawn(network.run_in("router", command), log)
         deadline = time.monotonic() + 120.0
@@ -66,7 +73,15 @@ def run_partition(
             mover = subprocess.Popen(
                 network.run_in(
                     "controller",
-                    [sys.executable, "-m", "cell.bench.mover", "--connect", endpoint],
+                    [
+                        sys.executable,
+                        "-m",
+                        "cell.bench.mover",
+                        "--connect",
+                        endpoint,
+                        "--keys",
+                        str(keys),
+                    ],
                 ),
                 stdin=subprocess.PIPE,
                 stdout=subprocess.PIPE,

@@ -3,15 +3,21 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from cell.cli import app
+from cell.cli.bus_options import bus_options
+
+if TYPE_CHECKING:
+    from cell.bus import BusOptions
 
 
 @app.command("estop")
+@bus_options("estop")
 def estop(
+    bus: BusOptions,
     reset: Annotated[
         bool,
         typer.Option(
@@ -26,9 +32,6 @@ def estop(
         Path | None,
         typer.Option(help="the PLC agent's panel socket (default: where `cell agent plc` puts it)"),
     ] = None,
-    connect: Annotated[
-        list[str] | None, typer.Option(help="router endpoint (default: deploy/controller.json5's)")
-    ] = None,
     cell: Annotated[
         Path | None, typer.Option(help="cell description, TOML (default: the shipped cell)")
     ] = None,
@@ -36,15 +39,18 @@ def estop(
 ) -> None:
     """Raise the e-stop (every output drops, every agent stops motion), or reset it.
 
-    Anyone on the bus may raise the e-stop; nobody on the bus may clear it. It is reset
-    only by a deliberate local action at the PLC (ISO 13850): ``cell estop --reset`` on
-    the PLC agent's host. A reset energises nothing: outputs and motions must be commanded
-    again. This is not a safety function: the hard e-stop belongs to the safety chain.
+    Anyone allowed on the bus may raise the e-stop; nobody on the bus may clear it. It is
+    reset only by a deliberate local action at the PLC (ISO 13850): ``cell estop --reset``
+    on the PLC agent's host. A reset energises nothing: outputs and motions must be
+    commanded again. This is not a safety function: the hard e-stop belongs to the safety
+    chain. Only the controller's identity may command the PLC, so over TLS raising presents
+    the controller's certificate from --keys.
     """
     from cell.bus import BusConfigError, deploy_config, open_session
     from cell.celldesc import CellDescriptionError, load_cell
     from cell.clients import DeviceError, Plc
     from cell.protocol import DeviceId
+    from cell.protocol.access import CONTROLLER
     from cell.safety.panel import PanelError, default_panel_path, request_reset
 
     if clear:
@@ -70,13 +76,13 @@ def estop(
         return
     try:
         with open_session(
-            deploy_config("controller"),
+            bus.config or deploy_config("controller"),
             cell_id=description.id,
             name="operator",
-            connect=connect or None,
+            **bus.session_args(CONTROLLER),
             options={"connect/timeout_ms": max(1, round(timeout_s * 1000))},
-        ) as bus:
-            plc = Plc(bus, DeviceId("plc", description.plc.id))
+        ) as session:
+            plc = Plc(session, DeviceId("plc", description.plc.id))
             plc.setup(timeout_s)
             state = plc.raise_estop(reason or "cell estop", source="operator")
     except (BusConfigError, DeviceError) as exc:

@@ -17,6 +17,7 @@ from cell.clients.errors import (
     DeviceRefused,
     DeviceStalled,
     EStopActive,
+    ProvenanceError,
 )
 from cell.clients.module import Module
 from cell.clients.plc import Plc
@@ -39,6 +40,7 @@ __all__ = [
     "EStopActive",
     "Module",
     "Plc",
+    "ProvenanceError",
     "Robot",
     "SimOperator",
     "Tracker",

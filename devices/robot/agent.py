@@ -39,7 +39,13 @@ from cell.protocol import (
     SoftServo,
 )
 from cell.safety.estop import EStopStatus
-from cell.safety.lease import HEARTBEAT_PERIOD_S, CellLease, LeaseHeld, LeaseRefused
+from cell.safety.lease import (
+    HEARTBEAT_PERIOD_S,
+    WATCHDOG_S,
+    CellLease,
+    LeaseHeld,
+    LeaseRefused,
+)
 from devices.agent import Agent, DriverError
 from devices.poses import matrix_of, pose_model
 from devices.robot.driver import MotionKind, RobotDriver, RobotReport
@@ -49,20 +55,24 @@ __all__ = ["REST_PERIOD_S", "WATCH_PERIOD_S", "RobotAgent"]
 REST_PERIOD_S = 0.05
 """State period of a robot standing still and settled (20 Hz): its state is also its
 heartbeat to the controller. Every report is published while it moves."""
-WATCH_PERIOD_S = 0.005
+WATCH_PERIOD_S = 0.02
 """The motion watchdog looks at the holder's heartbeat this often."""
 
 
 class RobotAgent(Agent):
     kind = "robot"
 
-    def __init__(self, bus: Bus, device: DeviceId, driver: RobotDriver) -> None:
+    def __init__(
+        self, bus: Bus, device: DeviceId, driver: RobotDriver, *, watchdog_s: float = WATCHDOG_S
+    ) -> None:
+        """``watchdog_s``: how long a motion's heartbeat may be silent (a test that runs a
+        robot emulator, the agent and its controller in one process, one GIL, gives more)."""
         super().__init__(bus, device)
         self.driver = driver
         self._seq = 0
         self._last_t = -1e9
         self._last: RobotReport | None = None
-        self.lease = CellLease()
+        self.lease = CellLease(watchdog_s=watchdog_s)
         self._motions = 0  # motion commands running now
         self._motions_lock = threading.Lock()
         self._halted = False  # the watchdog stopped the motion under way
