@@ -108,6 +108,7 @@ class Agent:
         self.stopping = threading.Event()
         self._threads: list[threading.Thread] = []
         self._estop_active: bool | None = None  # told to on_estop at the first look
+        self._estop_lock = threading.Lock()
         self.estop_view = EStopView(time.monotonic())
         self.failed = threading.Event()
         self.failure = ""
@@ -218,6 +219,7 @@ class Agent:
 
     def refuse_during_estop(self, what: str) -> None:
         status = self.estop_status()
+        self._apply_estop(status)  # a clear the follower has not told the driver yet
         if status.active:
             raise DriverError(
                 ErrorCode.ESTOP,
@@ -242,7 +244,12 @@ class Agent:
                 pass
             except QueueOverflowError as exc:
                 view.overflow(time.monotonic(), exc.dropped)
-            status = view.status(time.monotonic())
-            if status.active != self._estop_active:
-                self._estop_active = status.active
-                self.on_estop(status)
+            self._apply_estop(view.status(time.monotonic()))
+
+    def _apply_estop(self, status: EStopStatus) -> None:
+        """Tell `on_estop` when the e-stop becomes active or clear, once per change."""
+        with self._estop_lock:
+            if status.active == self._estop_active:
+                return
+            self._estop_active = status.active
+            self.on_estop(status)

@@ -431,4 +431,5 @@ def open_session(
         ) from exc
     bus = Bus(session, cell_id=cell_id, name=name)
     bus.transport = transport_summary(config)
+    bus.config = config  # a helper process may open a session like it (the lease's heartbeat)
     return bus

@@ -42,6 +42,7 @@ class Bus(Client):
         self.keys = Keys(cell_id)
         self.name = name
         self.transport = ""  # how the session talks, e.g. "mutual TLS as robot-r1" (open_session)
+        self.config: zenoh.Config | None = None  # what it was opened with (open_session)
         self._owned: list[Any] = []
         self._lock = threading.Lock()
         self._callbacks: Lane | None = None

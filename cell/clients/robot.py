@@ -1,9 +1,10 @@
 """The robot proxy: its reported state, motions that answer when they have finished.
 
 Before it moves anything a controller takes the cell's lease (`take_lease`); from then on
-a thread of its own sends the robot a heartbeat every 50 ms, which renews the lease and,
-during a motion, is its watchdog (`cell.safety.lease`). Motions, the tool and the soft
-servo carry the lease; ``stop`` needs none.
+a sidecar process (`cell.clients.heartbeat`) sends the robot a heartbeat every 40 ms,
+which renews the lease and, during a motion, is its watchdog (`cell.safety.lease`); it
+stops at once when the controller stops or dies. Motions, the tool and the soft servo
+carry the lease; ``stop`` needs none.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import os
 import socket
 import threading
 import time
+from typing import TYPE_CHECKING
 
 import zenoh
 
@@ -38,6 +40,9 @@ from cell.protocol import (
     SetTool,
     SoftServo,
 )
+
+if TYPE_CHECKING:
+    from cell.clients.heartbeat import HeartbeatSidecar
 
 __all__ = ["HEARTBEAT", "HeartbeatSender", "Robot"]
 
@@ -104,7 +109,7 @@ class Robot(DeviceClient[RobotState]):
 
     kind = "robot"
     _lease: LeaseGrant | None = None
-    _heartbeat: HeartbeatSender | None = None
+    _heartbeat: HeartbeatSender | HeartbeatSidecar | None = None
 
     # -- the cell's lease ---------------------------------------------------------------------
     def take_lease(self, holder: DeviceId, run: str = "", timeout_s: float = 5.0) -> LeaseGrant:
@@ -128,7 +133,14 @@ class Robot(DeviceClient[RobotState]):
                 return grant
             self.release_lease()
         self._lease = grant
-        self._heartbeat = HeartbeatSender(self.bus, self.bus.keys.heartbeat(self.device), grant)
+        key = self.bus.keys.heartbeat(self.device)
+        config = getattr(self.bus, "config", None)
+        if config is None:  # a Bus made by hand: no config to open a sidecar's session
+            self._heartbeat = HeartbeatSender(self.bus, key, grant)
+        else:
+            from cell.clients.heartbeat import HeartbeatSidecar
+
+            self._heartbeat = HeartbeatSidecar(config, key, grant)
         return grant
 
     @property

@@ -177,6 +177,8 @@ class RobotAgent(Agent):
             if self._halted:
                 continue
             lease, silent = self.lease.silence_s(time.monotonic())
+            if lease is not None and silent > self.lease.watchdog_s:
+                lease, silent = self._heard_late()
             if lease is None:
                 self._halt("the cell's lease ended (its heartbeat lapsed or was released)")
             elif silent > self.lease.watchdog_s:
@@ -184,6 +186,17 @@ class RobotAgent(Agent):
                     f"no heartbeat from {lease.holder} for {silent:.3f} s (watchdog "
                     f"{self.lease.watchdog_s:g} s)"
                 )
+
+    def _heard_late(self) -> tuple[object, float]:
+        """Before a stop, let a heartbeat that this busy process has not taken in yet arrive
+        (zenoh hands it over on a thread that waits for the same interpreter)."""
+        for _ in range(2):
+            try:
+                heartbeat = self._heartbeats.get(0.005)
+            except (DeadlineError, QueueOverflowError):
+                continue
+            self.lease.heartbeat(heartbeat.lease, time.monotonic())
+        return self.lease.silence_s(time.monotonic())
 
     def _halt(self, why: str) -> None:
         self._halted = True

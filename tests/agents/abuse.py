@@ -66,8 +66,15 @@ def _verdicts(router: str, keys: Path) -> dict[str, bool]:
         here = PoseModel(
             position_m=state.T_base_flange.position_m, quat_wxyz=state.T_base_flange.quat_wxyz
         )
-        move = p.MoveRequest(T_base_flange=here, speed_mps=0.05)
-        result = controller.call(R1, "move_l", move, 30.0)
+        from cell.clients import Robot
+
+        robot = Robot(controller, R1)  # with the cell's lease: one owner moves the robot
+        robot.setup(20.0)
+        robot.take_lease(p.DeviceId("controller", "abuse"))
+        try:
+            result = robot.move_l(here.to_pose(), speed_mps=0.05, timeout_s=30.0)
+        finally:
+            robot.close()
         out["controller moves the robot"] = isinstance(result, p.MotionResult)
     return out
 

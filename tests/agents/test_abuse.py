@@ -77,7 +77,11 @@ def fresh(cell: InProcessCell, clients: CellClients, faults: Faults) -> Iterator
         if device.name not in cell.agents:
             cell.start(device.name)
     cell.reset_estop()
-    wait_until(lambda: all(d.present for d in clients.devices), 20.0, "every device present")
+    wait_until(
+        lambda: all(d.present and d.fault is None for d in clients.devices),
+        20.0,
+        "every device present",
+    )
     wait_until(lambda: not (clients.plc.estop() or p.EStop(active=True, source="")).active)
     wait_until(lambda: not clients.robot.state().moving)
     assert clients.holder is not None

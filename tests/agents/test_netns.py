@@ -15,6 +15,8 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -27,6 +29,7 @@ from cell.celldesc import load_cell
 from cell.certificates import issue
 from cell.launcher import agent_command, cell_devices, router_command, spawn, stop_processes
 from cell.protocol.access import identities
+from cell.safety.panel import request_reset
 
 pytestmark = [pytest.mark.netns, pytest.mark.slow]
 
@@ -62,6 +65,7 @@ def test_a_compensated_move_across_network_namespaces_over_mutual_tls(
     issue(keys, cell.id, identities(cell_devices(cell)), router_hosts=[router_address])
     endpoint = f"tls/{router_address}:7447"
     where = {"tracker": "tracker", "robot": "robot"}  # the rest: the router's namespace
+    panel = Path(tempfile.mkdtemp(prefix="cell-panel-")) / "plc.panel"
     processes: dict[str, subprocess.Popen[bytes]] = {}
     try:
         processes["router"] = spawn(
@@ -71,8 +75,13 @@ def test_a_compensated_move_across_network_namespaces_over_mutual_tls(
         for device in cell_devices(cell):
             role = where.get(device.kind, "router")
             log = tmp_path / f"{device.kind}-{device.id}.log"
-            command = agent_command(device, endpoint, cell_file, keys=keys)
+            command = agent_command(device, endpoint, cell_file, keys=keys, panel=panel)
             processes[str(device)] = spawn(network.run_in(role, command), log)
+        deadline = time.monotonic() + 120.0
+        while not panel.exists():  # the PLC starts latched: its operator resets it
+            assert time.monotonic() < deadline, _logs(tmp_path)
+            time.sleep(0.2)
+        request_reset(panel, "test operator")
         move = [sys.executable, str(HERE / "compensated_move.py"), "--connect", endpoint]
         controller = subprocess.run(
             network.run_in("controller", [*move, "--keys", str(keys)]),

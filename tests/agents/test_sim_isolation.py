@@ -30,6 +30,7 @@ MAY_READ_TRUTH = {
     "cell/launcher.py",
     *PROTOCOL,
     "cell/bench/dashboard.py",  # publishes synthetic truth for the dashboard to draw
+    "cell/bench/faults.py",  # times the robot's true travel after each fault, floods sim keys
 }
 MAY_COMMAND_THE_SIM = {"cell/clients/sim.py", *PROTOCOL}
 
