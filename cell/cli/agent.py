@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from cell.cli import app
-from cell.cli.bus_options import bus_options
+from cell.cli.bus_options import PanelOption, bus_options
 
 if TYPE_CHECKING:
     from cell.bus import BusOptions
@@ -37,13 +37,7 @@ def agent(
     list_drivers: Annotated[
         bool, typer.Option("--list-drivers", help="list the installed drivers and exit")
     ] = False,
-    panel: Annotated[
-        Path | None,
-        typer.Option(
-            help="plc: its local e-stop reset panel, a Unix socket (default: under "
-            "$XDG_RUNTIME_DIR or /tmp/cell-<uid>; `cell estop --reset` finds it there)"
-        ),
-    ] = None,
+    panel: PanelOption = None,
 ) -> None:
     """Run one device agent until Ctrl-C or SIGTERM.
 

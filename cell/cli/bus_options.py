@@ -12,6 +12,9 @@ signature and hands the command one `cell.bus.BusOptions`:
 - ``--tls-ca``, ``--tls-cert``, ``--tls-key``: the TLS files one by one instead;
 - ``--user`` and ``--password-file``: zenoh's user/password authentication (for the
   router, ``--password-file`` is its dictionary of ``user:password`` lines).
+
+Beside them `PanelOption`, ``--panel SOCKET``: the PLC's local e-stop panel, which is not
+on the bus (`cell agent plc`, `cell estop --reset`).
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ import typer
 if TYPE_CHECKING:
     from cell.bus.config import BusOptions
 
-__all__ = ["PANEL", "bus_options"]
+__all__ = ["PANEL", "PanelOption", "bus_options"]
 
 PANEL = "Bus (zenoh)"
 
@@ -138,6 +141,20 @@ _OPTIONS: dict[str, tuple[Any, Any]] = {
         None,
     ),
 }
+
+PanelOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--panel",
+        metavar="SOCKET",
+        help="the PLC's local e-stop reset panel, a Unix socket on the PLC agent's host "
+        "(default: under $XDG_RUNTIME_DIR or /tmp/cell-<uid>, where `cell agent plc` puts it "
+        "and `cell estop --reset` looks)",
+        rich_help_panel="E-stop panel (local, not the bus)",
+    ),
+]
+"""The PLC's panel (`cell.safety.panel`), declared once beside the bus options for the two
+commands that use it: `cell agent plc` serves it, `cell estop --reset` presses it."""
 
 _SECURITY = ("keys", "role", "tls_ca", "tls_cert", "tls_key")
 SETS = {

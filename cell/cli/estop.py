@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from cell.cli import app
-from cell.cli.bus_options import bus_options
+from cell.cli.bus_options import PanelOption, bus_options
 
 if TYPE_CHECKING:
     from cell.bus import BusOptions
@@ -28,10 +28,7 @@ def estop(
     ] = False,
     clear: Annotated[bool, typer.Option("--clear", hidden=True)] = False,
     reason: Annotated[str, typer.Option(help="why, for the operators' log")] = "",
-    panel: Annotated[
-        Path | None,
-        typer.Option(help="the PLC agent's panel socket (default: where `cell agent plc` puts it)"),
-    ] = None,
+    panel: PanelOption = None,
     cell: Annotated[
         Path | None, typer.Option(help="cell description, TOML (default: the shipped cell)")
     ] = None,
