@@ -120,6 +120,7 @@ from cell.protocol.robot import (
 from cell.protocol.sim import (
     BodyPose,
     DrilledHole,
+    ModuleContact,
     MountReflector,
     MountTool,
     SimBeamBreak,
@@ -137,6 +138,7 @@ from cell.protocol.tracker import (
     TrackerMode,
     TrackerSample,
     TrackerStatus,
+    TrackerUncertainty,
 )
 
 __all__ = [
@@ -177,6 +179,7 @@ __all__ = [
     "LeaseRelease",
     "LeaseRequest",
     "Message",
+    "ModuleContact",
     "ModuleState",
     "MotionResult",
     "MountReflector",
@@ -211,6 +214,7 @@ __all__ = [
     "TrackerMode",
     "TrackerSample",
     "TrackerStatus",
+    "TrackerUncertainty",
     "UnknownEvent",
     "command",
     "decode",

@@ -6,9 +6,9 @@ Simulation only: the controller's control path never reads these (docs/simulatio
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Annotated, Literal
 
-from pydantic import Field
+from pydantic import AfterValidator, Field
 
 from cell.pose_model import PoseModel
 from cell.protocol.messages import Message, Name, StreamMessage, bounded_vector
@@ -20,6 +20,7 @@ Point3 = bounded_vector(1e4, "m")
 __all__ = [
     "BodyPose",
     "DrilledHole",
+    "ModuleContact",
     "MountReflector",
     "MountTool",
     "SimBeamBreak",
@@ -106,11 +107,46 @@ class SimRobotTruth(SimTruth):
     holes: tuple[DrilledHole, ...] = Field((), max_length=10_000)
 
 
+def _bounded6(low: float, high: float, unit: str) -> object:
+    """Six components (three linear, three angular) within [``low``, ``high``] (``unit``):
+    out-of-range values are refused on decode rather than fed into the robot's model."""
+
+    def check(value: tuple[float, ...]) -> tuple[float, ...]:
+        if not all(math.isfinite(v) and low <= v <= high for v in value):
+            raise ValueError(f"components must lie within [{low:g}, {high:g}] {unit}, got {value}")
+        return value
+
+    return Annotated[tuple[float, float, float, float, float, float], AfterValidator(check)]
+
+
+Gains6 = _bounded6(0.0, 1e10, "N/m, N·m/rad or N·s/m, N·m·s/rad")
+Wrench6 = _bounded6(-1e6, 1e6, "N, N·m")
+Flags6 = tuple[bool, bool, bool, bool, bool, bool]
+
+
+class ModuleContact(Message):
+    """A docked module's contact law as it stands (`devices.sim.modules.ContactLaw`): per
+    axis of its base frame (``axes``), a spring about ``rest`` where it sticks, the Coulomb
+    force where it slides, viscous friction. The robot agent evaluates it at the chuck's
+    pose in each of its ticks and solves it with its own compliance."""
+
+    rest: PoseModel = Field(description="where the capto would be with no wind-up, world")
+    axes: PoseModel = Field(description="the module's base axes in world (rotation only)")
+    stiffness: Gains6 = Field(description="N/m ×3, N·m/rad ×3")  # type: ignore[valid-type]
+    sticking: Flags6
+    sliding_wrench: Wrench6 = Field(  # type: ignore[valid-type]
+        description="N ×3, N·m ×3, on the chuck, module axes"
+    )
+    viscous: Gains6 = Field(description="N·s/m ×3, N·m·s/rad ×3")  # type: ignore[valid-type]
+    at_end_stop: bool = False
+
+
 class SimModuleTruth(SimTruth):
     """A module agent's truth: brake, docking, the wrench it puts on the chuck.
 
     ``force_N`` and ``torque_Nm`` act on the chuck at the module's capto origin
-    ``at_m``, in world axes; the robot agent applies them to its compliance.
+    ``at_m``, in world axes, as the module felt them at the chuck's last pose; ``contact``
+    is the law the robot agent couples with its compliance (protocol 1.4).
     """
 
     module: Name
@@ -121,6 +157,7 @@ class SimModuleTruth(SimTruth):
     torque_Nm: Torque3 = (0.0, 0.0, 0.0)  # type: ignore[valid-type]
     at_m: Point3 = (0.0, 0.0, 0.0)  # type: ignore[valid-type]
     wind_up_m: float = Field(0.0, ge=0.0, le=1.0, description="elastic deflection of the joints, m")
+    contact: ModuleContact | None = Field(None, description="while docked: the contact law")
 
 
 class SimTrackerTruth(SimTruth):

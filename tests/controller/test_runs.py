@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import math
 import sqlite3
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
+from cell.clients import DeviceRefused
 from cell.compensation import LoopStatus
 from cell.controller.executor import RunResult, SetupError
-from cell.geometry import pose_error
+from cell.geometry import Pose, pose_error
+from cell.pose_model import PoseModel
 from cell.protocol import (
     CompensationIteration,
     ControllerEvent,
@@ -60,6 +63,12 @@ def test_the_hexapod_sequence_completes_within_tolerance(hexapod: tuple[Cell, Ru
             assert task.residual.position_m <= A_P
             assert task.residual.rotation_rad <= A_R
             assert task.truth_residual is not None
+            # U(P) at the capto, 152 mm from the reflector at 4 m, the 1.5 s window
+            assert task.decision_rule == "simple"
+            assert task.uncertainty is not None
+            assert 50e-6 < task.uncertainty.position_m < 65e-6
+            assert task.uncertainty.window_s == 1.5
+    assert report.modules_left == []  # locked and released
     assert report.tasks[1].saved == ["hexapod-1.as-found"]
     assert report.tasks[3].saved == ["T_c2_capto"]
     assert read_report(result.report_path) == report
@@ -77,6 +86,9 @@ def test_the_journal_holds_every_iteration_as_the_events_show_it(
         assert (row.task_index, row.iteration) == (event.task_index, event.iteration)
         assert row.eps_p_m == event.eps_p_m
         assert row.eps_r_rad == event.eps_r_rad
+        assert row.u_p_m is not None
+        assert row.u_p_m == event.uncertainty_position_m
+        assert row.u_r_rad == event.uncertainty_rotation_rad
         assert pose_error(row.V, event.V.to_pose()).position_m < 1e-9
         if row.S is None:  # the step that ended the loop commanded nothing: S is R
             assert event.S == event.R
@@ -145,6 +157,7 @@ def test_a_plant_refusal_fails_the_task_with_the_interlock_reason(tmp_path: Path
 
 
 def test_the_loop_gives_up_at_its_iteration_limit(tmp_path: Path) -> None:
+    """Guarded acceptance 2 µm inside U(P) = 56 µm: decidable, but not within two steps."""
     cell = Cell(tmp_path / "runs")
     text = """<?xml version="1.0"?>
 <tasks xmlns="urn:cell:tasks:1" version="1">
@@ -154,7 +167,7 @@ def test_the_loop_gives_up_at_its_iteration_limit(tmp_path: Path) -> None:
   </references>
   <sequence>
     <move id="tight" to="here" point="flange" compensated="true" speed="100"
-          position-tolerance="0.0001" max-iterations="2"/>
+          position-tolerance="0.058" decision-rule="guarded" max-iterations="2"/>
   </sequence>
 </tasks>"""
     result = cell.run(cell.load(text, tmp_path / "tight.xml"))
@@ -162,6 +175,8 @@ def test_the_loop_gives_up_at_its_iteration_limit(tmp_path: Path) -> None:
     assert task.status == "failed"
     assert "no convergence after 2 steps" in task.error
     assert task.iterations == 2
+    assert task.decision_rule == "guarded"
+    assert task.uncertainty.position_m < 58e-6  # decidable: validation let it through
     steps = cell.store.iterations(result.report.run_id, 0)
     assert task.residual.position_m == steps[-1].eps_p_m  # the last measured, not the one before
     failed = cell.recorder.of(TaskFailed)[0]
@@ -201,7 +216,19 @@ def test_a_device_lost_mid_adjust_fails_the_run_and_stops_the_robot(tmp_path: Pa
     assert [t.status for t in cell.store.tasks(run_id)] == ["completed"] * 5 + ["failed"]
     with sqlite3.connect(cell.store.path) as db:
         assert db.execute("PRAGMA integrity_check").fetchone() == ("ok",)
-    # The run resumes at the adjust once the tracker is back.
+    # Stopped between unlock and lock, the controller locked the module where it stands.
+    assert cell.clients.world.modules["hexapod-1"].locked
+    [left] = report.modules_left
+    assert (left.module, left.docked, left.locked, left.locked_by_controller) == (
+        "hexapod-1",
+        True,
+        True,
+        True,
+    )
+    assert "docked and locked where it stood when the run stopped: undock it" in left.action
+    notes = [e.text for e in cell.recorder.of(ControllerNote)]
+    assert "hexapod-1 locked where it stands: the run stopped while it was unlocked" in notes
+    # The run resumes at the adjust once the tracker is back, with the module unlocked again.
     cell.clients.faults.lost.clear()
     cell.recorder.hooks.clear()
     resumed = cell.run(cell.load(HEXAPOD), resume=run_id)
@@ -209,9 +236,94 @@ def test_a_device_lost_mid_adjust_fails_the_run_and_stops_the_robot(tmp_path: Pa
     assert resumed.report.run_id == run_id
     assert [t.status for t in resumed.report.tasks] == ["completed"] * 8
     assert resumed.report.tasks[5].residual.position_m <= A_P
+    assert resumed.report.modules_left == []
+    notes = [e.text for e in cell.recorder.of(ControllerNote)]
+    assert "hexapod-1 was locked when the run stopped; unlocking it again" in notes
     assert [t.attempt for t in cell.store.tasks(run_id)][5] == 2
     started = [e for e in cell.recorder.of(RunStarted) if e.run_id == run_id]
     assert started[-1].first_task == 5
+
+
+def test_a_module_that_cannot_be_locked_is_reported_unlocked(tmp_path: Path) -> None:
+    """The PLC vanishes mid-adjust: the module stays docked and unlocked, and the report and
+    the summary say so, with what the operator must do."""
+    cell = Cell(tmp_path / "runs")
+    _lose_on(cell, "plc/p1", task_index=5)
+    result = cell.run(cell.load(HEXAPOD))
+    assert result.report.status == "failed"
+    assert not cell.clients.world.modules["hexapod-1"].locked
+    [left] = result.report.modules_left
+    assert left.locked is None  # the lost PLC cannot say
+    assert not left.locked_by_controller
+    assert "whether it is locked is unknown" in left.action
+    assert "check its locked.hexapod-1 sensor before the chuck is opened" in left.action
+    notes = [e.text for e in cell.recorder.of(ControllerNote) if e.level == "warning"]
+    assert any(n.startswith("could not lock hexapod-1 after the stop") for n in notes)
+
+
+def test_the_approach_beyond_the_travel_is_refused_before_it_moves(tmp_path: Path) -> None:
+    """The reference turned 177° (radians read as degrees), past what validation saw: the
+    controller's own check refuses the approach, and the module is locked where it was."""
+    cell = Cell(tmp_path / "runs")
+    sequence = cell.load(HEXAPOD)
+    [reference] = sequence.references.locations
+    turned = reference.pose.to_pose() @ Pose.from_rotvec([0, 0, 0], [0, 0, math.radians(-177)])
+    wrong = reference.model_copy(update={"pose": PoseModel.from_pose(turned)})
+    references = sequence.references.model_copy(update={"locations": (wrong,)})
+    sequence = sequence.model_copy(update={"references": references})
+    world = cell.clients.world
+    result = cell.run(sequence)
+    adjust = result.report.tasks[5]
+    assert adjust.status == "failed"
+    assert "the approach would take hexapod-1 beyond its travel" in adjust.error
+    assert "rz -3.0" in adjust.error  # where the tracker sees it going, in the file's unit
+    assert "(±0.08727 rad)" in adjust.error
+    assert "nothing moved" in adjust.error
+    failed = cell.recorder.of(TaskFailed)[-1]
+    assert failed.code == "travel"
+    assert adjust.iterations is None  # the loop never started
+    assert world.modules["hexapod-1"].locked
+    assert result.report.modules_left[0].locked_by_controller
+
+
+MOVE_B = """<?xml version="1.0"?>
+<tasks xmlns="urn:cell:tasks:1" version="1">
+  <references>
+    <location id="b"><position x="4040" y="-60" z="-210"/>
+      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
+  </references>
+  <sequence>
+    <move id="to-b" to="b" point="c2" compensated="true"/>
+  </sequence>
+</tasks>"""
+
+
+def test_the_tracker_states_the_model_U_is_computed_from(tmp_path: Path) -> None:
+    cell = Cell(tmp_path / "runs")
+    result = cell.run(cell.load(MOVE_B, tmp_path / "b.xml"))
+    move = result.report.tasks[0]
+    assert move.status == "completed", move.error
+    assert move.uncertainty is not None
+    notes = [e.text for e in cell.recorder.of(ControllerNote)]
+    assert not any("states no uncertainty model" in n for n in notes)
+
+
+def test_a_tracker_that_states_no_model_is_taken_at_its_datasheet(tmp_path: Path) -> None:
+    """A tracker agent of protocol 1.3 has no ``uncertainty`` verb."""
+    cell = Cell(tmp_path / "runs")
+
+    def refused(timeout_s: float = 5.0) -> None:
+        raise DeviceRefused("tracker/t1", "bad_request", "no command 'uncertainty'")
+
+    cell.clients.tracker.uncertainty_model = refused  # type: ignore[method-assign]
+    result = cell.run(cell.load(MOVE_B, tmp_path / "b.xml"))
+    move = result.report.tasks[0]
+    assert move.status == "completed", move.error
+    assert move.uncertainty is not None  # from the LTD800's datasheet
+    notes = [e.text for e in cell.recorder.of(ControllerNote)]
+    assert any(
+        "the tracker states no uncertainty model" in n and "LTD800 datasheet" in n for n in notes
+    )
 
 
 def test_the_operator_abort_stops_the_robot_and_ends_the_run_aborted(tmp_path: Path) -> None:
@@ -245,6 +357,23 @@ def test_the_e_stop_aborts_the_run(tmp_path: Path) -> None:
     result = cell.run(cell.load(HEXAPOD))
     assert result.report.status == "aborted"
     assert "light curtain" in result.report.tasks[3].error
+
+
+def test_the_e_stop_mid_adjust_brakes_the_module_and_says_so(tmp_path: Path) -> None:
+    cell = Cell(tmp_path / "runs")
+
+    def hook(event: Message) -> None:
+        if isinstance(event, CompensationIteration) and event.task_index == 5:
+            cell.clients.press_estop("light curtain")
+
+    cell.recorder.hooks.append(hook)
+    result = cell.run(cell.load(HEXAPOD))
+    assert result.report.status == "aborted"
+    cell.clients.world.step(0.5)  # the brake's 0.2 s
+    assert cell.clients.world.modules["hexapod-1"].locked  # the PLC dropped unlock
+    [left] = result.report.modules_left
+    assert "the e-stop dropped the PLC's outputs" in left.action
+    assert "confirm locked.hexapod-1 before the chuck is opened" in left.action
 
 
 def test_a_broken_beam_mid_adjust_pauses_the_loop_and_converges(tmp_path: Path) -> None:
@@ -384,7 +513,8 @@ def test_a_beam_break_pauses_the_loops_clock(tmp_path: Path) -> None:
       <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
   </references>
   <sequence>
-    <move id="to-b" to="b" point="c2" compensated="true" timeout="4" position-tolerance="0.02"/>
+    <move id="to-b" to="b" point="c2" compensated="true" timeout="4" position-tolerance="0.02"
+          window="0.5"/>
   </sequence>
 </tasks>"""
     result = cell.run(cell.load(text, tmp_path / "pause.xml"))
