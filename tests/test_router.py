@@ -60,6 +60,49 @@ def test_cell_router_carries_traffic_and_stops_on_sigterm() -> None:
         router.wait(10)
 
 
+def test_cell_router_drops_a_message_above_its_cap_and_keeps_the_senders_link() -> None:
+    """The shipped router takes at most 1 MiB of payload plus zenoh's headers
+    (`transport/link/rx/max_message_size`): a larger message goes no further, and the
+    sender's next message does."""
+    from cell.bus.drops import MAX_PAYLOAD_BYTES
+
+    endpoint = cb.free_endpoint()
+    router = _start_router("--listen", endpoint)
+    try:
+        assert router.stdout is not None
+        assert f"listening on {endpoint}" in router.stdout.readline()
+        key = "cell/lab/robot/r1/event"
+        got: list[int] = []
+        with (
+            cb.open_session(
+                cb.deploy_config("robot"), name="robot/r1", connect=[endpoint], **PLAIN
+            ) as sender,
+            cb.open_session(
+                cb.deploy_config("controller"), name="controller", connect=[endpoint], **PLAIN
+            ) as reader,
+        ):
+            subscriber = reader.session.declare_subscriber(
+                key, lambda sample: got.append(len(sample.payload.to_bytes()))
+            )
+            deadline = time.monotonic() + 10.0
+            while not got and time.monotonic() < deadline:  # until the route stands
+                sender.session.put(key, b"ready")
+                time.sleep(0.05)
+            assert got, "no route through the router"
+            got.clear()
+            sender.session.put(key, b"x" * (2 * MAX_PAYLOAD_BYTES))
+            sender.session.put(key, b"x" * (MAX_PAYLOAD_BYTES // 2))
+            deadline = time.monotonic() + 10.0
+            while not got and time.monotonic() < deadline:
+                time.sleep(0.05)
+            time.sleep(0.5)
+            subscriber.undeclare()
+        assert got == [MAX_PAYLOAD_BYTES // 2]  # the oversized one never arrived
+    finally:
+        router.kill()
+        router.wait(10)
+
+
 def test_cell_router_reports_a_bad_config(tmp_path: Path) -> None:
     bad = tmp_path / "router.json5"
     bad.write_text("{ mode: 'router', listen: { endpoints: 7 } }")
