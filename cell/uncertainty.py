@@ -67,12 +67,15 @@ class TrackerModel(BaseModel):
     same split.
     """
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    # It arrives over the bus (the tracker's ``uncertainty`` answer): finite, bounded values.
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
-    model: str = Field(min_length=1, description="the tracker model, e.g. LTD800")
+    model: str = Field(min_length=1, max_length=128, description="the tracker model, e.g. LTD800")
     dof: Literal[3, 6]
-    source: str = Field(min_length=1, description="where the figures come from")
-    sample_rate_hz: float = Field(gt=0.0, description="each sample covers one period")
+    source: str = Field(min_length=1, max_length=4000, description="where the figures come from")
+    sample_rate_hz: float = Field(
+        gt=0.0, le=1e5, description="each sample covers one period (a window's samples)"
+    )
     radial_sigma_m: float = Field(ge=0.0, description="a of σ = a + b·R along the beam")
     radial_sigma_ppm: float = Field(ge=0.0, description="b, µm per m of range")
     lateral_sigma_m: float = Field(ge=0.0, description="a across the beam")

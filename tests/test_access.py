@@ -60,7 +60,7 @@ def _key_methods() -> list[str]:
 def test_every_key_of_the_tree_has_a_writer_or_is_a_pattern_to_read() -> None:
     """A key family added to `Keys` without a grant fails here (or is listed as read-only)."""
     read_patterns = {"alive_all", "alive_kind", "states", "events", "sim_states", "sim_bodies",
-                     "sim_alive_all", "sim_all"}  # fmt: skip
+                     "sim_alive_all", "sim_all", "heartbeats"}  # fmt: skip
     sim_grants = grants(CELL.id, DEVICES, simulation=True)
     for name in _key_methods():
         method = getattr(KEYS, name)

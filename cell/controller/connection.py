@@ -7,8 +7,10 @@ shipped config (over TLS, when this host has the keys) and at a ``cell sim`` on 
 host (`cell.launcher.SIM_ENDPOINT`); if none answer, and neither ``--no-sim`` nor keys
 were given, it starts the simulated cell itself (`cell.launcher.SimCell`, on loopback
 without TLS, and says so), so that a fresh clone's ``cell execute tasks/hexapod.xml``
-just works. The controller holds its own liveliness token, ``alive/controller/<id>``, so
-that agents notice a controller that vanished.
+just works. The controller holds a liveliness token of its own,
+``alive/controller/<host>-<pid>``, and the cell's lease (`cell.safety.lease`) before
+anything moves: a second ``cell execute`` is refused at once, told who holds the cell and
+since when.
 """
 
 from __future__ import annotations
@@ -36,8 +38,8 @@ if TYPE_CHECKING:
     from cell.clients import CellClients
     from cell.simtruth import TruthMonitor
 
-CONTROLLER = DeviceId("controller", "main")
-IDENTITY = identity(CONTROLLER)
+IDENTITY = identity(DeviceId("controller", "main"))
+"""Every controller presents the controller's certificate; its liveliness id is its own."""
 PROBE_TIMEOUT_S = 1.5
 """How long to look for agents already running before starting the simulated cell."""
 CONNECT_TIMEOUT_S = 20.0
@@ -91,9 +93,11 @@ def connect_cell(
     seed: int | None,
     runs_dir: Path,
     say: Callable[[str], None],
+    run: str = "",
 ) -> Iterator[ConnectedCell]:
-    """Open the bus to the cell's agents (or a simulated cell started here) and the clients."""
-    from cell.clients import CellClients, DeviceError
+    """Open the bus to the cell's agents (or a simulated cell started here) and the clients,
+    holding the cell's lease for ``run``."""
+    from cell.clients import CellClients, CellHeld, DeviceError
     from cell.launcher import SimCell
 
     with ExitStack() as stack:
@@ -122,9 +126,10 @@ def connect_cell(
             raise ConnectError(str(exc)) from exc
         if not started_here:
             say(f"controller on {', '.join(endpoints)}: {session.transport}")
-        session.declare_alive(CONTROLLER)
         try:
-            clients = CellClients.connect(session, cell, timeout_s=CONNECT_TIMEOUT_S)
+            clients = CellClients.connect(session, cell, timeout_s=CONNECT_TIMEOUT_S, run=run)
+        except CellHeld as exc:
+            raise ConnectError(f"cell {cell.id!r} at {', '.join(endpoints)}: {exc.reason}") from exc
         except DeviceError as exc:
             raise ConnectError(f"cell {cell.id!r} at {', '.join(endpoints)}: {exc}") from exc
         stack.callback(clients.close)

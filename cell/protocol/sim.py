@@ -6,12 +6,16 @@ Simulation only: the controller's control path never reads these (docs/simulatio
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Annotated, Literal
 
-from pydantic import Field
+from pydantic import AfterValidator, Field
 
-from cell.pose_model import PoseModel, Vector3
-from cell.protocol.messages import Message, StreamMessage
+from cell.pose_model import PoseModel
+from cell.protocol.messages import Message, Name, StreamMessage, bounded_vector
+
+Force3 = bounded_vector(1e6, "N")
+Torque3 = bounded_vector(1e6, "N·m")
+Point3 = bounded_vector(1e4, "m")
 
 __all__ = [
     "BodyPose",
@@ -33,7 +37,7 @@ __all__ = [
 class BodyPose(StreamMessage):
     """Simulation truth: the true pose of a body in world (``cell/<cell>/sim/body/<body>``)."""
 
-    body: str = Field(description="flange, c2, chuck.capto, hexapod-1.capto, bushing, ...")
+    body: Name = Field(description="flange, c2, chuck.capto, hexapod-1.capto, bushing, ...")
     T_world_body: PoseModel
     seed: int | None = Field(None, ge=0, description="seed of the simulated cell")
 
@@ -98,13 +102,26 @@ class SimRobotTruth(SimTruth):
     """
 
     chuck_closed: bool
-    chuck_holds: str | None = Field(description="a module id, drill, reflector, or None")
-    tool: str | None = Field(None, description="the tool mounted in the chuck: drill or None")
-    sensors: dict[str, bool] = Field(default_factory=dict)
-    holes: tuple[DrilledHole, ...] = ()
+    chuck_holds: Name | None = Field(description="a module id, drill, reflector, or None")
+    tool: Name | None = Field(None, description="the tool mounted in the chuck: drill or None")
+    sensors: dict[Name, bool] = Field(default_factory=dict, max_length=256)
+    holes: tuple[DrilledHole, ...] = Field((), max_length=10_000)
 
 
-Vector6 = tuple[float, float, float, float, float, float]
+def _bounded6(low: float, high: float, unit: str) -> object:
+    """Six components (three linear, three angular) within [``low``, ``high``] (``unit``):
+    out-of-range values are refused on decode rather than fed into the robot's model."""
+
+    def check(value: tuple[float, ...]) -> tuple[float, ...]:
+        if not all(math.isfinite(v) and low <= v <= high for v in value):
+            raise ValueError(f"components must lie within [{low:g}, {high:g}] {unit}, got {value}")
+        return value
+
+    return Annotated[tuple[float, float, float, float, float, float], AfterValidator(check)]
+
+
+Gains6 = _bounded6(0.0, 1e10, "N/m, N·m/rad or N·s/m, N·m·s/rad")
+Wrench6 = _bounded6(-1e6, 1e6, "N, N·m")
 Flags6 = tuple[bool, bool, bool, bool, bool, bool]
 
 
@@ -116,10 +133,12 @@ class ModuleContact(Message):
 
     rest: PoseModel = Field(description="where the capto would be with no wind-up, world")
     axes: PoseModel = Field(description="the module's base axes in world (rotation only)")
-    stiffness: Vector6 = Field(description="N/m ×3, N·m/rad ×3")
+    stiffness: Gains6 = Field(description="N/m ×3, N·m/rad ×3")  # type: ignore[valid-type]
     sticking: Flags6
-    sliding_wrench: Vector6 = Field(description="N ×3, N·m ×3, on the chuck, module axes")
-    viscous: Vector6 = Field(description="N·s/m ×3, N·m·s/rad ×3")
+    sliding_wrench: Wrench6 = Field(  # type: ignore[valid-type]
+        description="N ×3, N·m ×3, on the chuck, module axes"
+    )
+    viscous: Gains6 = Field(description="N·s/m ×3, N·m·s/rad ×3")  # type: ignore[valid-type]
     at_end_stop: bool = False
 
 
@@ -131,30 +150,30 @@ class SimModuleTruth(SimTruth):
     is the law the robot agent couples with its compliance (protocol 1.4).
     """
 
-    module: str
+    module: Name
     docked: bool
     locked: bool
-    sensors: dict[str, bool] = Field(default_factory=dict)
-    force_N: Vector3 = (0.0, 0.0, 0.0)
-    torque_Nm: Vector3 = (0.0, 0.0, 0.0)
-    at_m: Vector3 = (0.0, 0.0, 0.0)
-    wind_up_m: float = Field(0.0, ge=0.0, description="elastic deflection of the joints, m")
+    sensors: dict[Name, bool] = Field(default_factory=dict, max_length=256)
+    force_N: Force3 = (0.0, 0.0, 0.0)  # type: ignore[valid-type]
+    torque_Nm: Torque3 = (0.0, 0.0, 0.0)  # type: ignore[valid-type]
+    at_m: Point3 = (0.0, 0.0, 0.0)  # type: ignore[valid-type]
+    wind_up_m: float = Field(0.0, ge=0.0, le=1.0, description="elastic deflection of the joints, m")
     contact: ModuleContact | None = Field(None, description="while docked: the contact law")
 
 
 class SimTrackerTruth(SimTruth):
     """The tracker agent's truth: which body each reflector sits on, and the target it tracks."""
 
-    reflectors: dict[str, str | None] = Field(default_factory=dict)
-    selected: str
-    smr: str | None = Field(None, description="where the ball prism rests (1.4)")
+    reflectors: dict[Name, Name | None] = Field(default_factory=dict, max_length=256)
+    selected: Name
+    smr: Name | None = Field(None, description="where the ball prism rests (1.4)")
 
 
 class SimPlcTruth(SimTruth):
     """The PLC agent's truth: what its I/O terminal drives on each output wire, and the
     robot bridge's enable bit (the hard-wired stop of thesis 7.1.2: off stops the robot)."""
 
-    applied: dict[str, bool] = Field(default_factory=dict)
+    applied: dict[Name, bool] = Field(default_factory=dict, max_length=1024)
     robot_enabled: bool = True
 
 
@@ -165,8 +184,8 @@ class MountReflector(Message):
     sim world carries it out, so that the tracker then sees the reflector there.
     """
 
-    target: str = Field(description="reflector or SMR name, as TrackerSample.target")
-    body: str | None = Field(
+    target: Name = Field(description="reflector or SMR name, as TrackerSample.target")
+    body: Name | None = Field(
         description="where it goes: c1, c2, chuck, a module id, the drill frame id; None "
         "takes it away"
     )
@@ -184,11 +203,11 @@ class PlaceSmr(Message):
     None takes it away.
     """
 
-    body: str | None = Field(description="a module, the drill frame, bushing, c1 or c2")
-    feature: str = Field("", description="face, flat0-2, top, front, upper, hole, tip, sleeve")
-    u: float = 0.0
-    v: float = 0.0
-    hole: str | None = None
+    body: Name | None = Field(description="a module, the drill frame, bushing, c1 or c2")
+    feature: Name = Field("", description="face, flat0-2, top, front, upper, hole, tip, sleeve")
+    u: float = Field(0.0, ge=-100.0, le=100.0)
+    v: float = Field(0.0, ge=-100.0, le=100.0)
+    hole: Name | None = None
 
 
 class MountTool(Message):
@@ -200,7 +219,7 @@ class MountTool(Message):
 class SimBeamBreak(Message):
     """Sim command ``break_beam``: someone walks through the beam for ``duration_s``."""
 
-    duration_s: float = Field(0.0, ge=0.0)
+    duration_s: float = Field(0.0, ge=0.0, le=3600.0)
 
 
 class SimReset(Message):

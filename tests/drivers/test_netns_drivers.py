@@ -15,6 +15,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -26,6 +27,7 @@ from cell.certificates import issue
 from cell.launcher import agent_command, cell_devices, router_command, spawn, stop_processes
 from cell.protocol import DeviceId
 from cell.protocol.access import identities
+from cell.safety.panel import request_reset
 from tests.agents.test_netns import Network, _namespaces
 from tests.drivers import egm_setup, rsi_setup
 
@@ -77,6 +79,11 @@ def test_a_move_through_the_driver_across_namespaces(
             network.run_in("router", router_command(endpoint, cell_file, keys)),
             tmp_path / "router.log",
         )
+        # the robot moves only with the PLC's e-stop heartbeat, once the PLC's operator reset it
+        panel = Path(tempfile.mkdtemp(prefix="cell-panel-")) / "plc.panel"
+        plc = agent_command(DeviceId("plc", cell.plc.id), endpoint, cell_file, keys=keys,
+                            panel=panel)  # fmt: skip
+        processes["plc"] = spawn(network.run_in("router", plc), tmp_path / "plc.log")
         command = agent_command(DeviceId("robot", cell.robot.id), endpoint, cell_file, keys=keys)
         command += ["--driver", protocol, "--driver-config", str(config)]
         processes["robot"] = spawn(network.run_in("robot", command), tmp_path / "robot.log")
@@ -86,6 +93,10 @@ def test_a_move_through_the_driver_across_namespaces(
             assert time.monotonic() < deadline, (tmp_path / "robot.log").read_text()
             assert processes["robot"].poll() is None, (tmp_path / "robot.log").read_text()
             time.sleep(0.1)
+        while not panel.exists():
+            assert time.monotonic() < deadline, (tmp_path / "plc.log").read_text()
+            time.sleep(0.1)
+        request_reset(panel, "test operator")
         emulator = subprocess.Popen(
             network.run_in(
                 "router",

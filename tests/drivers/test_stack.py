@@ -65,7 +65,9 @@ def stack(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[dict[str, 
                         .get("robot", protocol)
                         .build(DriverContext(bus, device, cell, config))
                     )
-                    agent = RobotAgent(bus, device, driver)
+                    # the emulator's 4 ms loop shares this process's GIL with the
+                    # controller's heartbeat: the watchdog is given room for that
+                    agent = RobotAgent(bus, device, driver, watchdog_s=2.0)
                     plant.start()
                 agent.start()
                 agents.append(agent)
@@ -73,6 +75,10 @@ def stack(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[dict[str, 
                     setup = rsi_setup if protocol == "rsi" else egm_setup
                     robot_side = setup.controller_for(files, driver.address, plant)
                     robot_side.start()
+            for started in agents:  # the PLC starts latched: its operator resets it
+                reset = getattr(started, "panel_reset", None)
+                if reset is not None:
+                    reset("test operator")
             controller = open_session(
                 deploy_config("controller"), cell_id=cell.id, name="controller",
                 connect=[endpoint],

@@ -12,6 +12,7 @@ from cell.controller.chain import REFLECTOR_MOUNTS, Need
 from cell.controller.context import ControllerContext, PlantState
 from cell.controller.errors import AbortError, ControllerError
 from cell.report import Residual
+from cell.store import StoreError
 from cell.tasks.handler import TaskContext, TaskHandler, TaskStatus
 from cell.tasks.model import TaskModel
 
@@ -72,6 +73,9 @@ class ControllerHandler(TaskHandler[T]):
             return TaskStatus.COMPLETED
         except (DeviceError, ControllerError) as exc:
             return self._stopped_by(exc)
+        except StoreError as exc:  # the disk filled up: the run must end, journalled
+            self.error, self.error_code = f"the journal could not be written: {exc}", "journal"
+            return TaskStatus.FAILED
         except Exception as exc:  # a defect, not the cell: its traceback goes to the log
             log.exception("%s: internal error", self.task.label)
             self.error = f"internal error: {type(exc).__name__}: {exc} (traceback in the log)"
