@@ -274,13 +274,13 @@ def test_a_second_cell_execute_is_refused_at_once_naming_who_holds_the_cell(
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
     first = start_until(
-        [sys.executable, "-m", "cell", "execute", str(path), "--yes", "--connect", sim.endpoint,
-         "--no-recording"],
+        [sys.executable, "-m", "cell", "execute", str(path), "--yes", "--allow-nominal",
+         "--connect", sim.endpoint, "--no-recording"],
         cwd=tmp_path, env=dict(os.environ, PYTHONPATH=str(ROOT)), marker="iteration 0",
     )  # fmt: skip
     try:
         second = execute(
-            str(path), "--yes", "--connect", sim.endpoint, "--no-recording",
+            str(path), "--yes", "--allow-nominal", "--connect", sim.endpoint, "--no-recording",
             "--runs-dir", str(tmp_path / "second"), cwd=tmp_path, timeout=120,
         )  # fmt: skip
         assert second.returncode == 1, second.stdout + second.stderr
@@ -303,8 +303,8 @@ def test_a_frozen_controller_is_named_as_such_and_the_robot_stops(
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
     process = start_until(
-        [sys.executable, "-m", "cell", "execute", str(path), "--yes", "--connect", sim.endpoint,
-         "--no-recording"],
+        [sys.executable, "-m", "cell", "execute", str(path), "--yes", "--allow-nominal",
+         "--connect", sim.endpoint, "--no-recording"],
         cwd=tmp_path, env=dict(os.environ, PYTHONPATH=str(ROOT)), marker="iteration 0",
     )  # fmt: skip
     process.send_signal(signal.SIGSTOP)
