@@ -9,6 +9,7 @@ the simulated tracker measures. The adjust is the thesis's S = B·L⁻¹·R loop
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -79,6 +80,11 @@ def stack(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[dict[str, 
                 reset = getattr(started, "panel_reset", None)
                 if reset is not None:
                     reset("test operator")
+            # the reset reaches every agent on the PLC's next heartbeat: wait for it, as a
+            # loaded machine may take a while, rather than race the first motion
+            deadline = time.monotonic() + 30.0
+            while any(a.estop_active for a in agents) and time.monotonic() < deadline:
+                time.sleep(0.02)
             controller = open_session(
                 deploy_config("controller"), cell_id=cell.id, name="controller",
                 connect=[endpoint],
