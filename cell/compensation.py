@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from cell.geometry import Pose, PoseError, pose_error
+from cell.se3 import invert_transform, matrix_from_rotvec, norm3, rotvec_from_matrix
 
 __all__ = [
     "CompensationLoop",
@@ -61,62 +62,6 @@ the same as the position limit; it is 20 × a_r, and about five times the IRB440
 orientation error (≈ 1 mm over 0.5 m), so it binds only on a corrupt measurement.
 """
 
-_SMALL_ANGLE = 1e-4  # rad; below it the Taylor series of exp/log are exact to 1e-17
-
-
-# -- SO(3) exp and log on plain floats (hot path; scipy costs 15-100 µs a call) --------------
-def _exp_so3(rotvec: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rodrigues' formula R = I + a·[v]× + b·[v]×², the matrix of a rotation vector."""
-    x, y, z = (float(c) for c in rotvec)
-    theta2 = x * x + y * y + z * z
-    if theta2 < _SMALL_ANGLE**2:
-        a, b = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0
-    else:
-        theta = math.sqrt(theta2)
-        a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / theta2
-    bxy, bxz, byz = b * x * y, b * x * z, b * y * z
-    return np.array(
-        [
-            [1.0 - b * (y * y + z * z), bxy - a * z, bxz + a * y],
-            [bxy + a * z, 1.0 - b * (x * x + z * z), byz - a * x],
-            [bxz - a * y, byz + a * x, 1.0 - b * (x * x + y * y)],
-        ]
-    )
-
-
-def _log_so3(rotation: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The rotation vector (axis × angle, angle in [0, π]) of a rotation matrix."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation.tolist()
-    cos = min(1.0, max(-1.0, (r00 + r11 + r22 - 1.0) / 2.0))
-    wx, wy, wz = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)  # sin θ · axis
-    sin = math.sqrt(wx * wx + wy * wy + wz * wz)
-    theta = math.atan2(sin, cos)
-    if theta < _SMALL_ANGLE:
-        scale = 1.0 + theta * theta / 6.0
-    elif sin > 0.1 or cos > 0.0:
-        scale = theta / sin
-    else:
-        # Near π, sin θ carries no precision: (R + Rᵀ)/2 − cos θ·I = (1 − cos θ)·n·nᵀ gives n.
-        outer = 0.5 * (rotation + rotation.T) - cos * np.eye(3)
-        j = int(np.argmax(np.diag(outer)))
-        axis = outer[:, j] / math.sqrt(outer[j, j] * (1.0 - cos))
-        if axis[0] * wx + axis[1] * wy + axis[2] * wz < 0.0:
-            axis = -axis
-        return axis * theta
-    return np.array([wx * scale, wy * scale, wz * scale])
-
-
-def _norm3(v: NDArray[np.float64]) -> float:
-    return math.hypot(float(v[0]), float(v[1]), float(v[2]))
-
-
-def _inv_matrix(m: NDArray[np.float64]) -> NDArray[np.float64]:
-    out = np.eye(4)
-    rt = m[:3, :3].T
-    out[:3, :3] = rt
-    out[:3, 3] = -rt @ m[:3, 3]
-    return out
-
 
 # -- the law as pure functions ---------------------------------------------------------------
 def error_pose(reference: Pose, measured: Pose) -> Pose:
@@ -125,13 +70,13 @@ def error_pose(reference: Pose, measured: Pose) -> Pose:
     Its rotation is the orientation error; its translation depends on where world has
     its origin, so use `cell.geometry.pose_error` for the error metrics.
     """
-    return Pose.from_matrix_unchecked(reference.matrix @ _inv_matrix(measured.matrix))
+    return Pose.from_matrix_unchecked(reference.matrix @ invert_transform(measured.matrix))
 
 
 def steer_pose(reference: Pose, measured: Pose, reported: Pose) -> Pose:
     """S = V·R = B·L⁻¹·R (thesis eq. 4.12): the pose of P to command with gain 1."""
     return Pose.from_matrix_unchecked(
-        reference.matrix @ _inv_matrix(measured.matrix) @ reported.matrix
+        reference.matrix @ invert_transform(measured.matrix) @ reported.matrix
     )
 
 
@@ -148,17 +93,17 @@ class Correction:
 
     @property
     def position_norm_m(self) -> float:
-        return _norm3(self.translation_m)
+        return norm3(self.translation_m)
 
     @property
     def angle_rad(self) -> float:
-        return _norm3(self.rotation_rad)
+        return norm3(self.rotation_rad)
 
 
 def correction_about_point(reported: Pose, steer: Pose) -> Correction:
     """The step from R to S about P: Δp = S.pos − R.pos, ΔR = S.rot·R.rotᵀ (eqs. 4.2, 4.10)."""
     r, s = reported.matrix, steer.matrix
-    return Correction(s[:3, 3] - r[:3, 3], _log_so3(s[:3, :3] @ r[:3, :3].T))
+    return Correction(s[:3, 3] - r[:3, 3], rotvec_from_matrix(s[:3, :3] @ r[:3, :3].T))
 
 
 def scale_correction(correction: Correction, gain: float) -> Correction:
@@ -196,7 +141,7 @@ def apply_correction(reported: Pose, correction: Correction) -> Pose:
     """S_K: S_K.pos = R.pos + Δp and S_K.rot = ΔR·R.rot, the step taken about P."""
     r = reported.matrix
     m = np.eye(4)
-    m[:3, :3] = _exp_so3(np.asarray(correction.rotation_rad, dtype=float)) @ r[:3, :3]
+    m[:3, :3] = matrix_from_rotvec(np.asarray(correction.rotation_rad, dtype=float)) @ r[:3, :3]
     m[:3, 3] = r[:3, 3] + correction.translation_m
     return Pose.from_matrix_unchecked(m)
 
@@ -242,9 +187,10 @@ def compensation_step(
     """
     check_gain(gain)
     b, l_m, r = reference.matrix, measured.matrix, reported.matrix
-    v = b @ _inv_matrix(l_m)
+    v = b @ invert_transform(l_m)
     s = v @ r
-    unit = Correction(s[:3, 3] - r[:3, 3], _log_so3(v[:3, :3]))  # ΔR = S.rot·R.rotᵀ = V.rot
+    # ΔR = S.rot·R.rotᵀ = V.rot
+    unit = Correction(s[:3, 3] - r[:3, 3], rotvec_from_matrix(v[:3, :3]))
     scaled = scale_correction(unit, gain)
     clamped, position_saturated, rotation_saturated = saturate_correction(
         scaled, max_position_m, max_rotation_rad

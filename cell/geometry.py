@@ -18,6 +18,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
+from cell.se3 import invert_transform
+
 __all__ = [
     "Pose",
     "PoseError",
@@ -247,11 +249,7 @@ class Pose:
 
     def inv(self) -> Pose:
         """``T_a_b.inv() == T_b_a`` (thesis eq. 3.24): Rᵀ and −Rᵀ·t."""
-        m = np.eye(4)
-        rt = self._matrix[:3, :3].T
-        m[:3, :3] = rt
-        m[:3, 3] = -rt @ self._matrix[:3, 3]
-        return Pose.from_matrix_unchecked(m)
+        return Pose.from_matrix_unchecked(invert_transform(self._matrix))
 
     def apply(self, points: ArrayLike) -> NDArray[np.float64]:
         """Map points of shape (3,) or (N, 3) from the child frame into the parent frame."""

@@ -20,8 +20,6 @@ from cell.compensation import (
     DivergenceDetector,
     LoopConfig,
     LoopStatus,
-    _exp_so3,
-    _log_so3,
     apply_correction,
     compensation_step,
     correction_about_point,
@@ -82,28 +80,6 @@ def unchecked_gain_step(gain: float) -> Callable[[Pose, Pose, Pose], Pose]:
         )
 
     return step
-
-
-# -- SO(3) helpers -----------------------------------------------------------------------
-@settings(max_examples=300)
-@given(seeds, st.sampled_from([1e-9, 1e-5, 1e-3, 0.5, 2.0, math.pi - 1e-3, math.pi - 1e-8]))
-def test_so3_exp_and_log_match_scipy(seed, angle):
-    rng = np.random.default_rng(seed)
-    axis = rng.normal(size=3)
-    rotvec = axis / np.linalg.norm(axis) * angle * rng.uniform(0.5, 1.0)
-    matrix = _exp_so3(rotvec)
-    assert_allclose(matrix, Rotation.from_rotvec(rotvec).as_matrix(), atol=1e-14)
-    recovered = _log_so3(Rotation.from_rotvec(rotvec).as_matrix())
-    assert_allclose(recovered, rotvec, atol=1e-9, rtol=1e-9)
-
-
-def test_so3_log_of_a_half_turn_has_angle_pi():
-    for axis in np.eye(3):
-        assert_allclose(
-            np.abs(_log_so3(Rotation.from_rotvec(axis * math.pi).as_matrix())),
-            axis * math.pi,
-            atol=1e-12,
-        )
 
 
 # -- the gain-1 law ----------------------------------------------------------------------

@@ -21,8 +21,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
+from cell.se3 import invert_transform, rotvec_from_matrix, transform_from_rotvec
 from devices.sim.drill import DrilledHole, DrillFrame, Hole, SimDrill
-from devices.sim.rotations import log_rotation, transform
 from devices.sim.truth import CellTruth, SimWorldError, capto_clamping
 
 __all__ = [
@@ -249,10 +249,10 @@ class EndEffector:
         for module_id, T_world_capto in captos.items():
             if reflector_on == module_id:
                 continue  # the reflector's adapter sits on that Capto
-            offset = np.linalg.inv(T_world_seat) @ T_world_capto
+            offset = invert_transform(T_world_seat) @ T_world_capto
             error = (
                 float(np.linalg.norm(offset[:3, 3])),
-                float(np.linalg.norm(log_rotation(offset[:3, :3]))),
+                float(np.linalg.norm(rotvec_from_matrix(offset[:3, :3]))),
             )
             if error[0] < best_error[0]:
                 best, best_error = module_id, error
@@ -351,8 +351,8 @@ class EndEffector:
                 T_world_flange = (
                     T_world_flange
                     @ T_flange_bushing
-                    @ transform(d[3:], d[:3])
-                    @ np.linalg.inv(T_flange_bushing)
+                    @ transform_from_rotvec(d[3:], d[:3])
+                    @ invert_transform(T_flange_bushing)
                 )
         self.T_world_flange = T_world_flange
 

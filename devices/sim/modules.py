@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cell.geometry import Pose
-from devices.sim.rotations import exp_rotation, log_rotation
+from cell.se3 import matrix_from_rotvec, rotvec_from_matrix
 from devices.sim.seeding import rng_for
 
 __all__ = ["HEXAPOD", "POGO", "FrictionParams", "SimModule", "module_params"]
@@ -230,7 +230,7 @@ class SimModule:
             raise RuntimeError(f"module {self.id} is not docked; dock() it before follow()")
         R = self._R_world_module
         delta_p = R.T @ (T_world_capto_held[:3, 3] - self._T[:3, 3])
-        delta_r = R.T @ log_rotation(T_world_capto_held[:3, :3] @ self._T[:3, :3].T)
+        delta_r = R.T @ rotvec_from_matrix(T_world_capto_held[:3, :3] @ self._T[:3, :3].T)
         dx = np.concatenate([delta_p, delta_r])
         velocity = dx / dt_s if dt_s > 0.0 else np.zeros(6)
         if self._locked:
@@ -259,4 +259,4 @@ class SimModule:
         """Move the capto by ``delta`` (translation, rotation vector) in the module axes."""
         R = self._R_world_module
         self._T[:3, 3] += R @ delta[:3]
-        self._T[:3, :3] = exp_rotation(R @ delta[3:]) @ self._T[:3, :3]
+        self._T[:3, :3] = matrix_from_rotvec(R @ delta[3:]) @ self._T[:3, :3]

@@ -48,6 +48,7 @@ from cell.kinematics import (
     UnreachableError,
     irb4400,
 )
+from cell.se3 import transform_from_rotvec
 from devices.sim.drive import Servo, Transmission
 from devices.sim.latency import ControllerLatency
 from devices.sim.motion import JointMotion, LinearMotion, Motion, plan_move_j, plan_move_l
@@ -635,7 +636,8 @@ class SimRobot:
         self._deflection = deflection
         self._true_joints = q_true
         # The mounting tilts the whole robot about the base origin, θ = M_xy / k (small).
-        tilt = _tilt(moment[0] / self._mounting_stiffness, moment[1] / self._mounting_stiffness)
+        k = self._mounting_stiffness
+        tilt = transform_from_rotvec(np.array([moment[0] / k, moment[1] / k, 0.0]), _ZERO3)
         self._T_true = tilt @ F[6]
         return change
 
@@ -656,22 +658,6 @@ def _corrected(
     out[:3, 3] = T[:3, 3] + p
     out[:3, :3] = R @ T[:3, :3]
     return out
-
-
-def _tilt(theta_x: float, theta_y: float) -> NDArray[np.float64]:
-    """4×4 rotation by the vector (θx, θy, 0) about the base origin (Rodrigues)."""
-    T = np.eye(4)
-    angle = math.hypot(theta_x, theta_y)
-    if angle == 0.0:
-        return T
-    kx, ky = theta_x / angle, theta_y / angle
-    s, c = math.sin(angle), 1.0 - math.cos(angle)
-    T[:3, :3] = [
-        [1.0 - c * ky * ky, c * kx * ky, s * ky],
-        [c * kx * ky, 1.0 - c * kx * kx, -s * kx],
-        [-s * ky, s * kx, 1.0 - c * (kx * kx + ky * ky)],
-    ]
-    return T
 
 
 def _angle(R: NDArray[np.float64]) -> float:

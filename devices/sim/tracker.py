@@ -37,8 +37,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cell.geometry import Pose
+from cell.se3 import matrix_from_rotvec
 from devices.sim.noise import ColouredNoise
-from devices.sim.rotations import exp_rotation
 from devices.sim.seeding import rng_for
 
 __all__ = [
@@ -478,7 +478,7 @@ class SimTracker:
             + math.sqrt(o_white * o_white + factor * factor - 1.0) * white[3:]
         )
         m = np.eye(4)
-        m[:3, :3] = T_world_reflector.rotation_matrix @ exp_rotation(rotation_error)
+        m[:3, :3] = T_world_reflector.rotation_matrix @ matrix_from_rotvec(rotation_error)
         m[:3, 3] = position
         pose = Pose.from_matrix_unchecked(
             m

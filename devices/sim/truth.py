@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from cell.celldesc import CellDescription, Spread
 from cell.geometry import Pose
 from cell.pose_model import PoseModel
-from devices.sim.rotations import transform
+from cell.se3 import transform_from_rotvec
 from devices.sim.seeding import rng_for
 
 __all__ = [
@@ -153,4 +153,6 @@ def with_seed(cell: CellDescription, seed: int | None) -> CellDescription:
 def capto_clamping(cell: CellDescription, rng: np.random.Generator) -> NDArray[np.float64]:
     """One Capto clamping's small random offset, 4×4 (``sim.errors.capto_repeatability``)."""
     s = cell.sim.errors.capto_repeatability
-    return transform(rng.normal(0.0, s.rotation_rad, 3), rng.normal(0.0, s.position_m, 3))
+    return transform_from_rotvec(
+        rng.normal(0.0, s.rotation_rad, 3), rng.normal(0.0, s.position_m, 3)
+    )

@@ -41,6 +41,7 @@ from numpy.typing import NDArray
 
 from cell.celldesc import CellDescription, OccluderSpec
 from cell.geometry import Pose
+from cell.se3 import matrix_from_rotvec, rotvec_from_matrix
 from devices.sim.drill import DrilledHole, DrillFrame, SimDrill
 from devices.sim.end_effector import (
     CHUCK_ACTUATION_S,
@@ -53,7 +54,6 @@ from devices.sim.end_effector import (
 from devices.sim.modules import SimModule
 from devices.sim.plc import SimPlc
 from devices.sim.reflector import LineOfSight, ReflectorMount, mount_refusal
-from devices.sim.rotations import exp_rotation, log_rotation
 from devices.sim.seeding import rng_for
 from devices.sim.tracker import SimTracker, TrackerReading, tracker_spec
 from devices.sim.truth import ROBOT_MOUNTS, CellTruth, SimWorldError, resolve_truth
@@ -310,8 +310,8 @@ class SimWorld:
                 f = 1.0 - (t_tick - t_sample) / ROBOT_TICK_S  # between the last two ticks
                 T = np.eye(4)
                 T[:3, 3] = previous[:3, 3] + f * (current[:3, 3] - previous[:3, 3])
-                turn = log_rotation(current[:3, :3] @ previous[:3, :3].T)
-                T[:3, :3] = exp_rotation(f * turn) @ previous[:3, :3]
+                turn = rotvec_from_matrix(current[:3, :3] @ previous[:3, :3].T)
+                T[:3, :3] = matrix_from_rotvec(f * turn) @ previous[:3, :3]
                 velocity = (current[:3, 3] - previous[:3, 3]) / ROBOT_TICK_S
             pose = Pose.from_matrix_unchecked(
                 T

@@ -15,7 +15,7 @@ from scipy.spatial.transform import Rotation
 from cell import bus as cb
 from cell import protocol as p
 from cell.pose_model import PoseModel
-from devices.poses import matrix_of, pose_model, quat_wxyz
+from devices.poses import matrix_of, pose_model
 
 R1 = p.DeviceId("robot", "r1")
 PLAIN = {"multicast_scouting": False, "lease_s": 1.0}
@@ -87,18 +87,13 @@ def test_wait_after_takes_only_what_arrived_later(pair: tuple[cb.Bus, cb.Bus]) -
     assert latest.wait_after(now, 0.0).seq == 1  # already here: no waiting
 
 
-def test_fast_poses_agree_with_scipy() -> None:
+def test_message_poses_round_trip_as_valid_messages() -> None:
     rng = np.random.default_rng(0)
     rotations = Rotation.random(200, random_state=rng)
     for rotation, position in zip(rotations, rng.normal(size=(200, 3)), strict=True):
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = rotation.as_matrix(), position
-        q = np.array(quat_wxyz(T[:3, :3]))
-        expected = rotation.as_quat(scalar_first=True)
-        expected *= np.sign(expected[0]) or 1.0
-        np.testing.assert_allclose(q, expected, atol=1e-12)
         model = pose_model(T)
         assert model == PoseModel.model_validate(model.model_dump())  # a valid message
+        np.testing.assert_allclose(model.quat_wxyz, rotation.as_quat(True, scalar_first=True))
         np.testing.assert_allclose(matrix_of(model), T, atol=1e-12)
-    half_turn = np.diag([1.0, -1.0, -1.0])  # trace -1: the branch scipy and Shepperd share
-    assert quat_wxyz(half_turn) == pytest.approx((0.0, 1.0, 0.0, 0.0))

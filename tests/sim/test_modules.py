@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from cell.geometry import Pose
+from cell.se3 import matrix_from_rotvec
 from devices.sim.modules import HEXAPOD, POGO, FrictionParams, SimModule, module_params
-from devices.sim.rotations import exp_rotation
 
 DT = 0.004
 T_WORLD_CAPTO = Pose.from_euler_zyx([3.9, 0.35, -0.25], 0.3, 0.0, 0.0)
@@ -138,7 +138,7 @@ def test_locking_a_free_module_shifts_it_by_a_few_micrometres() -> None:
 def test_turning_a_docked_module_meets_friction_torque() -> None:
     module = unlocked()
     T = module.matrix.copy()
-    step = exp_rotation(T_WORLD_CAPTO.rotation_matrix[:, 2] * 1e-4)  # 0.1 mrad per tick
+    step = matrix_from_rotvec(T_WORLD_CAPTO.rotation_matrix[:, 2] * 1e-4)  # 0.1 mrad per tick
     torques = []
     for _ in range(100):
         T[:3, :3] = step @ T[:3, :3]

@@ -16,8 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cell.geometry import Pose
+from cell.se3 import rotvec_from_matrix, transform_from_rotvec
 from devices.sim.drill import SimDrill
-from devices.sim.rotations import log_rotation, transform
 from devices.sim.tracker import LTD800, SimTracker
 
 __all__ = ["DrillingResult", "drilling", "monitor"]
@@ -53,7 +53,9 @@ def monitor(
         if k % every:
             continue
         d = drill.disturbance
-        T_world_reflector = T_WORLD_BUSHING @ transform(d[3:], d[:3]) @ T_BUSHING_REFLECTOR
+        T_world_reflector = (
+            T_WORLD_BUSHING @ transform_from_rotvec(d[3:], d[:3]) @ T_BUSHING_REFLECTOR
+        )
         reading = tracker.sample(t, Pose.from_matrix(T_world_reflector), np.zeros(3))
         if not reading.ok or reading.pose is None:
             raise RuntimeError(f"tracker lost the reflector while drilling: {reading.reason}")
@@ -64,7 +66,7 @@ def monitor(
     before = (t_s >= FEED_S - 4.0) & (t_s < FEED_S)
     reference = L[before][:, :3, 3].mean(axis=0)
     R_reference = L[before][0][:3, :3]
-    rotations = np.array([log_rotation(m[:3, :3] @ R_reference.T) for m in L])
+    rotations = np.array([rotvec_from_matrix(m[:3, :3] @ R_reference.T) for m in L])
     rotations -= rotations[before].mean(axis=0)
     return t_s, L[:, :3, 3] - reference, rotations
 
