@@ -11,6 +11,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
+from devices.agent import EventSink
+
 __all__ = ["ModuleDriver", "ModuleStatus"]
 
 
@@ -25,9 +27,7 @@ class ModuleDriver(Protocol):
 
     kind: Literal["hexapod", "pogo"]
 
-    def open(
-        self, on_change: Callable[[], None], on_event: Callable[[str, str], None] | None = None
-    ) -> None: ...
+    def open(self, on_change: Callable[[], None], on_event: EventSink | None = None) -> None: ...
 
     def status(self) -> ModuleStatus: ...
 

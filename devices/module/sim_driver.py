@@ -11,7 +11,6 @@ wrench to the robot's compliance. The brake follows the PLC agent's applied
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Callable
 
@@ -20,13 +19,12 @@ import numpy as np
 from cell.bus import Bus, DeadlineError
 from cell.celldesc import CellDescription
 from cell.protocol import BodyPose, DeviceId
-from devices.agent import driver_thread
 from devices.module.driver import ModuleStatus
 from devices.poses import matrix_of
 from devices.sim.end_effector import CHUCK_ACTUATION_S
 from devices.sim.modules import SimModule
 from devices.sim.truth import resolve_truth, with_seed
-from devices.simlink import SimLink
+from devices.simdriver import SimDriver
 
 __all__ = ["IDLE_PERIOD_S", "SimModuleDriver"]
 
@@ -35,26 +33,21 @@ IDLE_PERIOD_S = 0.02
 MAX_FOLLOW_DT_S = 0.1  # a longer gap between chuck poses counts as this long for friction
 
 
-class SimModuleDriver:
+class SimModuleDriver(SimDriver[Callable[[], None]]):
     """The `ModuleDriver` of a simulated hexapod or pogo stick."""
 
+    worker = "body"
+
     def __init__(self, bus: Bus, device: DeviceId, cell: CellDescription) -> None:
-        self.cell = cell
-        self.device = device
+        super().__init__(bus, device, cell)
         self.kind = cell.module(device.id).kind
-        self.link = link = SimLink(bus, device, cell.sim.seed)
-        self._lock = threading.Lock()
-        self._stopping = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._on_change: Callable[[], None] = lambda: None
-        self._on_event: Callable[[str, str], None] = lambda level, text: None
+        link = self.link
         self._chuck = link.watch_body("chuck.capto")
         self._robot = link.watch_truth(DeviceId("robot", cell.robot.id))
         self._plc = link.watch_truth(DeviceId("plc", cell.plc.id))
         self._body = link.body(f"{device.id}.capto")
         self._truth = link.truth()
-        self._build(cell.sim.seed)
-        link.serve_reset(self.reset)
+        self._serve()
 
     def _build(self, seed: int) -> None:
         truth = resolve_truth(with_seed(self.cell, seed))
@@ -67,27 +60,8 @@ class SimModuleDriver:
         self._force, self._torque = np.zeros(3), np.zeros(3)
 
     def reset(self, seed: int) -> None:
-        with self._lock:
-            self._build(seed)
-            self._publish(force=True)
-        self._on_change()
-
-    # -- lifecycle ------------------------------------------------------------------------------
-    def open(
-        self, on_change: Callable[[], None], on_event: Callable[[str, str], None] | None = None
-    ) -> None:
-        self._on_change = on_change
-        if on_event is not None:
-            self._on_event = on_event
-        self.link.declare()
-        with self._lock:
-            self._publish(force=True)
-        self._thread = driver_thread(self._run, f"{self.device} body", self._on_event)
-
-    def close(self) -> None:
-        self._stopping.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
+        super().reset(seed)
+        self._on_update()
 
     def _run(self) -> None:
         while not self._stopping.is_set():
@@ -98,10 +72,10 @@ class SimModuleDriver:
             with self._lock:
                 before = self.status()
                 self._step(chuck)
-                self._publish()
+                self._publish_truth()
                 after = self.status()
             if after != before:
-                self._on_change()
+                self._on_update()
 
     def _step(self, chuck: BodyPose | None) -> None:
         module, link = self.module, self.link
@@ -133,7 +107,7 @@ class SimModuleDriver:
             self._force, self._torque = np.zeros(3), np.zeros(3)
             self._on_event("info", f"released: the chuck let go of {module.id}")
 
-    def _publish(self, force: bool = False) -> None:
+    def _publish_truth(self, force: bool = False) -> None:
         module = self.module
         T = module.matrix
         self._body.publish(T, force)

@@ -11,6 +11,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Protocol
 
+from devices.agent import EventSink
+
 __all__ = ["PlcDriver", "PlcImage"]
 
 
@@ -49,9 +51,7 @@ class PlcDriver(Protocol):
     changed; it must return quickly.
     """
 
-    def open(
-        self, on_change: Callable[[], None], on_event: Callable[[str, str], None] | None = None
-    ) -> None: ...
+    def open(self, on_change: Callable[[], None], on_event: EventSink | None = None) -> None: ...
 
     def image(self) -> PlcImage: ...
 

@@ -13,7 +13,6 @@ act on.
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Callable, Mapping
 
@@ -23,12 +22,12 @@ from cell.bus import Bus
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
 from cell.protocol import DeviceId, ErrorCode, RobotState, TrackerSample
-from devices.agent import DriverError, driver_thread
+from devices.agent import DriverError
 from devices.plc.driver import PlcImage
 from devices.poses import matrix_of
 from devices.sim.plc import InterlockError, SimPlc
 from devices.sim.tracker import TrackerReading, TrackerStatus
-from devices.simlink import SimLink
+from devices.simdriver import SimDriver
 
 __all__ = ["BATCH_S", "SimPlcDriver"]
 
@@ -47,18 +46,14 @@ _TRACKER_STATUS = {
 }
 
 
-class SimPlcDriver:
+class SimPlcDriver(SimDriver[Callable[[], None]]):
     """The `PlcDriver` of the simulated cell."""
 
+    worker = "cycles"
+
     def __init__(self, bus: Bus, device: DeviceId, cell: CellDescription) -> None:
-        self.cell = cell
-        self.device = device
-        self.link = link = SimLink(bus, device, cell.sim.seed)
-        self._lock = threading.Lock()
-        self._stopping = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._on_change: Callable[[], None] = lambda: None
-        self._on_event: Callable[[str, str], None] = lambda level, text: None
+        super().__init__(bus, device, cell)
+        link = self.link
         self._sensor_truth = [link.watch_truth(DeviceId("robot", cell.robot.id))] + [
             link.watch_truth(DeviceId("module", m.id)) for m in cell.modules
         ]
@@ -66,8 +61,7 @@ class SimPlcDriver:
         self._tracker = bus.latest(keys.state(DeviceId("tracker", cell.tracker.id)), TrackerSample)
         self._robot = bus.latest(keys.state(DeviceId("robot", cell.robot.id)), RobotState)
         self._truth = link.truth()
-        self._build(cell.sim.seed)
-        link.serve_reset(self.reset)
+        self._serve()
 
     def _build(self, seed: int) -> None:
         self.plc = SimPlc([m.id for m in self.cell.modules], self.cell.plc.cycle_ms / 1e3, seed)
@@ -76,27 +70,8 @@ class SimPlcDriver:
         self._last_step = time.monotonic()
 
     def reset(self, seed: int) -> None:
-        with self._lock:
-            self._build(seed)
-            self._publish_truth(force=True)
-        self._on_change()
-
-    # -- lifecycle -----------------------------------------------------------------------------
-    def open(
-        self, on_change: Callable[[], None], on_event: Callable[[str, str], None] | None = None
-    ) -> None:
-        self._on_change = on_change
-        if on_event is not None:
-            self._on_event = on_event
-        self.link.declare()
-        with self._lock:
-            self._publish_truth(force=True)
-        self._thread = driver_thread(self._run, f"{self.device} cycles", self._on_event)
-
-    def close(self) -> None:
-        self._stopping.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
+        super().reset(seed)
+        self._on_update()
 
     def _run(self) -> None:
         while not self._stopping.wait(BATCH_S):
@@ -111,7 +86,7 @@ class SimPlcDriver:
                 self.plc.events.clear()
             for event in events:
                 self._on_event("warning", event.message)
-            self._on_change()
+            self._on_update()
 
     def _plant(self) -> None:
         """The rest of the cell enters the slaves: sensors, the tracker, the robot."""
@@ -169,7 +144,7 @@ class SimPlcDriver:
                 raise DriverError(ErrorCode.BAD_REQUEST, str(exc.args[0])) from None
             self._publish_truth(force=True)
             cycle = self.plc.process_image().cycle
-        self._on_change()
+        self._on_update()
         return cycle
 
     def estop(self, active: bool, reason: str) -> None:
@@ -178,7 +153,7 @@ class SimPlcDriver:
             still = self.plc.estop_active
             why = self.plc.estop_reason
             self._publish_truth(force=True)
-        self._on_change()
+        self._on_update()
         if not active and still:
             raise DriverError(ErrorCode.ESTOP, f"the e-stop stays active: {why}")
 

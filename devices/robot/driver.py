@@ -14,6 +14,8 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from devices.agent import EventSink
+
 __all__ = ["MotionDone", "MotionKind", "RobotDriver", "RobotReport"]
 
 MotionKind = Literal["MoveL", "MoveJ"]
@@ -49,7 +51,9 @@ class RobotDriver(Protocol):
     the controller's rate (250 Hz for an IRB4400 on EGM/RSI); it must return quickly.
     """
 
-    def open(self, on_report: Callable[[RobotReport], None]) -> None: ...
+    def open(
+        self, on_report: Callable[[RobotReport], None], on_event: EventSink | None = None
+    ) -> None: ...
 
     def move(
         self,

@@ -30,14 +30,15 @@ from cell.celldesc import CellDescription
 from cell.geometry import Pose
 from cell.kinematics import JointLimitError, KinematicsError, confdata_hint
 from cell.protocol import Ack, DeviceId, DrilledHole, ErrorCode, MountTool
-from devices.agent import DriverError, driver_thread
+from devices.agent import DriverError
 from devices.robot.driver import MotionDone, MotionKind, RobotReport
 from devices.sim.end_effector import ROBOT_TICK_S, EndEffector, ModuleLoad
 from devices.sim.robot import MotionStatus, RobotBusyError, SimRobot
 from devices.sim.seeding import rng_for
 from devices.sim.truth import SimWorldError, resolve_truth, with_seed
 from devices.sim.world import READY_T_BASE_FLANGE, robot_at
-from devices.simlink import BodyPublisher, SimLink
+from devices.simdriver import SimDriver
+from devices.simlink import BodyPublisher
 
 __all__ = ["MAX_TCP_SPEED_MPS", "SimRobotDriver"]
 
@@ -58,19 +59,14 @@ class _Pending:
     stop_reason: str | None = None
 
 
-class SimRobotDriver:
+class SimRobotDriver(SimDriver[Callable[[RobotReport], None]]):
     """The `RobotDriver` of the simulated robot cell: real-time ticks, sim truth on the bus."""
 
+    worker = "ticks"
+
     def __init__(self, bus: Bus, device: DeviceId, cell: CellDescription) -> None:
-        self.cell = cell
-        self.device = device
-        self.link = SimLink(bus, device, cell.sim.seed)
-        self._lock = threading.RLock()
+        super().__init__(bus, device, cell, threading.RLock())
         self._changed = threading.Condition(self._lock)
-        self._stopping = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._on_report: Callable[[RobotReport], None] = lambda report: None
-        self._on_event: Callable[[str, str], None] = lambda level, text: None
         self._estop = False
         self._enabled = True
         self._tool = "tool0"
@@ -83,9 +79,8 @@ class SimRobotDriver:
             link.watch_body(f"{module}.capto")
         self._truth = link.truth()
         self._bodies: dict[str, BodyPublisher] = {}
-        self._build(cell.sim.seed)
         link.serve("mount_tool", self._mount_tool)
-        link.serve_reset(self.reset)
+        self._serve()
 
     # -- the model ----------------------------------------------------------------------------
     def _build(self, seed: int) -> None:
@@ -116,35 +111,17 @@ class SimRobotDriver:
             if pending is not None:
                 pending.stop_code = ErrorCode.STOPPED
                 pending.stop_reason = "the simulated cell was reset"
-            self._build(seed)
+            super().reset(seed)
             self._changed.notify_all()
-            self._publish_truth(force=True)
 
     def _sim_event(self, t: float, source: str, message: str) -> None:
         if source in ("robot", "drill") and "stop" in message:
             self._stop_text = message
         self._on_event("warning" if "stop" in message else "info", f"{source}: {message}")
 
-    # -- lifecycle ----------------------------------------------------------------------------
-    def open(
-        self,
-        on_report: Callable[[RobotReport], None],
-        on_event: Callable[[str, str], None] | None = None,
-    ) -> None:
-        self._on_report = on_report
-        if on_event is not None:
-            self._on_event = on_event
-        self.link.declare()
-        with self._lock:
-            self._publish_truth(force=True)
-        self._thread = driver_thread(self._run, f"{self.device} ticks", self._on_event)
-
-    def close(self) -> None:
-        self._stopping.set()
+    def _wake(self) -> None:
         with self._lock:
             self._changed.notify_all()
-        if self._thread is not None:
-            self._thread.join(2.0)
 
     def _run(self) -> None:
         """The 4 ms tick in wall-clock time; behind by more than 0.1 s, simulated time slips."""
@@ -168,7 +145,7 @@ class SimRobotDriver:
                 self._publish_truth()
                 self._changed.notify_all()
             for report in reports:
-                self._on_report(report)
+                self._on_update(report)
 
     def _tick(self) -> None:
         link, end_effector, robot = self.link, self.end_effector, self.robot

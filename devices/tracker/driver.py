@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cell.protocol import TrackerMode, TrackerStatus
+from devices.agent import EventSink
 
 __all__ = ["Reading", "TrackerDriver"]
 
@@ -49,7 +50,9 @@ class TrackerDriver(Protocol):
     mode: TrackerMode
     rate_hz: float
 
-    def open(self, on_reading: Callable[[Reading], None]) -> None: ...
+    def open(
+        self, on_reading: Callable[[Reading], None], on_event: EventSink | None = None
+    ) -> None: ...
 
     def targets(self) -> tuple[str, ...]:
         """The reflectors or SMRs the tracker knows."""

@@ -11,7 +11,6 @@ on the tracker's own clock at its sample rate.
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Callable
 
@@ -22,12 +21,12 @@ from cell.bus import Bus, CommandContext
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
 from cell.protocol import Ack, DeviceId, ErrorCode, MountReflector, SimBeamBreak
-from devices.agent import DriverError, driver_thread
+from devices.agent import DriverError
 from devices.sim.reflector import LineOfSight, ReflectorMount, carrier_body, mount_refusal
 from devices.sim.seeding import rng_for
 from devices.sim.tracker import SimTracker, SpeedClass, TrackerReading, tracker_spec
 from devices.sim.truth import capto_clamping, resolve_truth, with_seed
-from devices.simlink import SimLink
+from devices.simdriver import SimDriver
 from devices.tracker.driver import Reading
 
 __all__ = ["REFLECTOR", "SimTrackerDriver"]
@@ -39,21 +38,17 @@ STOPPED_PERIOD_S = 0.1  # a stopped tracker still says so ten times a second
 _FACTOR = {SpeedClass.STATIC: 1.0, SpeedClass.SLOW: 2.0, SpeedClass.FAST: 4.0}
 
 
-class SimTrackerDriver:
+class SimTrackerDriver(SimDriver[Callable[[Reading], None]]):
     """The `TrackerDriver` of the simulated cell."""
 
+    worker = "samples"
+
     def __init__(self, bus: Bus, device: DeviceId, cell: CellDescription) -> None:
-        self.cell = cell
-        self.device = device
+        super().__init__(bus, device, cell)
         self.spec = tracker_spec(cell.tracker.model)
         self.mode = "6dof" if self.spec.dof == 6 else "3dof"
         self.rate_hz = self.spec.sample_rate_hz
-        self.link = link = SimLink(bus, device, cell.sim.seed)
-        self._lock = threading.Lock()
-        self._stopping = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._on_reading: Callable[[Reading], None] = lambda reading: None
-        self._on_event: Callable[[str, str], None] = lambda level, text: None
+        link = self.link
         self._running = True
         self._robot_truth = link.watch_truth(DeviceId("robot", cell.robot.id))
         self._module_truth = {
@@ -61,10 +56,9 @@ class SimTrackerDriver:
         }
         self._reflector_body = link.body("reflector")
         self._truth = link.truth()
-        self._build(cell.sim.seed)
         link.serve("mount_reflector", self._mount_reflector)
         link.serve("break_beam", self._break_beam)
-        link.serve_reset(self.reset)
+        self._serve()
 
     def _build(self, seed: int) -> None:
         cell = with_seed(self.cell, seed)
@@ -79,32 +73,8 @@ class SimTrackerDriver:
         self._t0 = time.monotonic()
         self._index = 0
 
-    def reset(self, seed: int) -> None:
-        with self._lock:
-            self._build(seed)
-            self._publish_truth(force=True)
-
     def _repeatability(self) -> NDArray[np.float64]:
         return capto_clamping(self.cell, self._rng)
-
-    # -- lifecycle ---------------------------------------------------------------------------
-    def open(
-        self,
-        on_reading: Callable[[Reading], None],
-        on_event: Callable[[str, str], None] | None = None,
-    ) -> None:
-        self._on_reading = on_reading
-        if on_event is not None:
-            self._on_event = on_event
-        self.link.declare()
-        with self._lock:
-            self._publish_truth(force=True)
-        self._thread = driver_thread(self._run, f"{self.device} samples", self._on_event)
-
-    def close(self) -> None:
-        self._stopping.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
 
     def _run(self) -> None:
         """Sample at the tracker's rate on its own clock; samples missed by a late thread are
@@ -125,7 +95,7 @@ class SimTrackerDriver:
                 reading = self._sample(t_sample)
                 self._publish_truth()
             if reading is not None:
-                self._on_reading(reading)
+                self._on_update(reading)
 
     # -- sampling ------------------------------------------------------------------------------
     def _sample(self, t_s: float) -> Reading | None:
