@@ -12,7 +12,7 @@ import os
 import tempfile
 from datetime import datetime
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Final, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -21,7 +21,7 @@ from cell.pose_model import PoseModel
 if TYPE_CHECKING:
     from cell.store import SavedPose
 
-REPORT_SCHEMA = "cell-run-report/1"
+REPORT_SCHEMA: Final = "cell-run-report/1"
 REPORT_NAME = "report.json"
 
 RunStatus = Literal["completed", "failed", "aborted"]

@@ -133,8 +133,10 @@ class SimLink:
             return None
         return matrix_of(message.T_world_body)
 
-    def watch_truth(self, device: DeviceId) -> Latest[SimTruth]:
-        model = SIM_STATE_MODELS[device.kind]
+    def watch_truth(self, device: DeviceId, model: type[S]) -> Latest[S]:
+        """The latest truth of another agent; ``model`` is its kind's, e.g. `SimPlcTruth`."""
+        if model is not SIM_STATE_MODELS[device.kind]:
+            raise ValueError(f"the truth of {device} is a {SIM_STATE_MODELS[device.kind].__name__}")
         return self.bus.latest(self.bus.keys.sim_state(device), model)
 
     def current(self, latest: Latest[S], max_age_s: float | None = None) -> S | None:

@@ -136,7 +136,7 @@ class _QuietOperator(AutoOperator):
 
 @contextmanager
 def _recorder(connected: ConnectedCell, cell: CellDescription, folder: Path) -> Iterator[None]:
-    from cell.dashboard import start_recorder  # type: ignore[attr-defined]
+    from cell.dashboard import start_recorder
 
     recorder = start_recorder(
         connected.endpoints, cell.id, save=folder / "bench.rrd", serve=False, spawn=False

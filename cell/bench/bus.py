@@ -27,7 +27,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import msgpack
 import numpy as np
 from rich.console import Console
 from rich.table import Table
@@ -93,7 +92,8 @@ def _pose_values(pose: PoseModel) -> tuple[float, ...]:
 
 
 def _pose_construct(values: Sequence[float]) -> PoseModel:
-    return PoseModel.model_construct(position_m=tuple(values[:3]), quat_wxyz=tuple(values[3:]))
+    x, y, z, w, qx, qy, qz = values
+    return PoseModel.model_construct(position_m=(x, y, z), quat_wxyz=(w, qx, qy, qz))
 
 
 def struct_encode_tracker(s: p.TrackerSample) -> bytes:
@@ -204,6 +204,15 @@ class EncodingRow:
     decode_cold_us: float | None
 
 
+def _msgpack() -> Any:
+    """msgpack, a baseline of the encoding table, or None: it is the optional extra ``bench``."""
+    try:
+        import msgpack  # type: ignore[import-not-found, unused-ignore]
+    except ImportError:
+        return None
+    return msgpack
+
+
 def measure_encodings(calls: int = 5000) -> list[EncodingRow]:
     """Encode and decode time, hot and cold, and size of each candidate encoding, same run."""
     return [row for name in MAKERS for row in _encoding_rows(name, calls)]
@@ -213,22 +222,26 @@ def _encoding_rows(name: str, calls: int) -> list[EncodingRow]:
     make, model = MAKERS[name], MODELS[name]
     message = make(123456, 1234.5678)
     json_payload = p.encode(message)
-    packed = msgpack.packb(message.model_dump())
     struct_encode, struct_decode = STRUCT_CODECS[name]
     packed_struct = struct_encode(message)
     assert p.decode(json_payload, model) == message
-    assert model.model_validate(msgpack.unpackb(packed)) == message
     assert struct_decode(packed_struct, True) == message
-    cases = [
+    cases: list[tuple[str, bytes, Callable[[], object], Callable[[], object]]] = [
         ("pydantic JSON (chosen)", json_payload, lambda: p.encode(message),
          lambda: p.decode(json_payload, model)),
-        ("msgpack of model_dump", packed, lambda: msgpack.packb(message.model_dump()),
-         lambda: model.model_validate(msgpack.unpackb(packed))),
         ("struct, validated", packed_struct, lambda: struct_encode(message),
          lambda: struct_decode(packed_struct, True)),
         ("struct, unvalidated", packed_struct, lambda: struct_encode(message),
          lambda: struct_decode(packed_struct, False)),
     ]  # fmt: skip
+    msgpack = _msgpack()
+    if msgpack is not None:
+        packed = msgpack.packb(message.model_dump())
+        assert model.model_validate(msgpack.unpackb(packed)) == message
+        cases.insert(1, (
+            "msgpack of model_dump", packed, lambda: msgpack.packb(message.model_dump()),
+            lambda: model.model_validate(msgpack.unpackb(packed)),
+        ))  # fmt: skip
     rows = [
         EncodingRow(
             name,
@@ -325,8 +338,13 @@ class Topology:
             return cb.open_session(
                 name=name, mode="client", connect=[self.endpoint], multicast_scouting=False
             )
-        ends = {"listen": [self.endpoint]} if listen else {"connect": [self.endpoint]}
-        return cb.open_session(name=name, mode="peer", multicast_scouting=False, **ends)
+        if listen:
+            return cb.open_session(
+                name=name, mode="peer", multicast_scouting=False, listen=[self.endpoint]
+            )
+        return cb.open_session(
+            name=name, mode="peer", multicast_scouting=False, connect=[self.endpoint]
+        )
 
 
 _STAMP = struct.Struct("<qq")  # monotonic_ns at send, sequence number
@@ -598,11 +616,11 @@ class SustainedRow:
 
 def measure_sustained(bus: cb.Bus, topology: Topology, duration_s: float) -> list[SustainedRow]:
     """250 Hz RobotState and 100 Hz TrackerSample for ``duration_s``; counts losses and gaps."""
-    streams = {
+    streams: dict[str, tuple[p.DeviceId, type[p.StreamMessage], float]] = {
         "robot/r1 state": (p.DeviceId("robot", "r1"), p.RobotState, 250.0),
         "tracker/t1 state": (p.DeviceId("tracker", "t1"), p.TrackerSample, 100.0),
     }
-    queues = {
+    queues: dict[str, cb.Queue[p.StreamMessage]] = {
         label: bus.queue(bus.keys.state(device), model, capacity=100_000)
         for label, (device, model, _) in streams.items()
     }
@@ -665,7 +683,7 @@ def measure_sustained_agents(duration_s: float) -> list[SustainedRow]:
     ) as bus:  # fmt: skip
         clients = CellClients.connect(bus, cell.cell, timeout_s=30.0, stop_robot_on_fault=False)
         robot = clients.robot
-        streams = {
+        streams: dict[str, tuple[p.DeviceId, type[p.StreamMessage]]] = {
             "robot/r1 state (agent)": (robot.device, p.RobotState),
             "tracker/t1 state (agent)": (clients.tracker.device, p.TrackerSample),
         }
@@ -683,7 +701,7 @@ def measure_sustained_agents(duration_s: float) -> list[SustainedRow]:
                     return
                 target = home if target is away else away
 
-        queues = {
+        queues: dict[str, cb.Queue[p.StreamMessage]] = {
             label: bus.queue(bus.keys.state(device), model, capacity=100_000)
             for label, (device, model) in streams.items()
         }
@@ -785,15 +803,15 @@ def main(
     try:
         with topology.open("bench/subscriber", listen=True) as bus:
             if "latency" in sections:
-                rows = []
+                latency_rows: list[LatencyRow] = []
                 for name in MAKERS:
-                    rows += measure_latency(bus, topology, name, latency_messages, rate_hz)
-                _print_latency(console, rows, rate_hz)
+                    latency_rows += measure_latency(bus, topology, name, latency_messages, rate_hz)
+                _print_latency(console, latency_rows, rate_hz)
             if "throughput" in sections:
-                rows = []
+                throughput_rows: list[ThroughputRow] = []
                 for name in MAKERS:
-                    rows += measure_throughput(bus, topology, name, throughput_messages)
-                _print_throughput(console, rows)
+                    throughput_rows += measure_throughput(bus, topology, name, throughput_messages)
+                _print_throughput(console, throughput_rows)
             if "sustained" in sections:
                 sustained = measure_sustained(bus, topology, duration_s)
                 ok = _print_sustained(console, sustained, duration_s)
@@ -830,6 +848,10 @@ def _print_encodings(console: Console, rows: list[EncodingRow]) -> None:
             cell(row.encode_cold_us, row.decode_cold_us),
         )
     console.print(table)
+    if _msgpack() is None:
+        console.print(
+            "msgpack is not installed, so its rows are left out: pip install 'cell[bench]'"
+        )
 
 
 def _print_handoff(console: Console, rows: list[HandoffRow]) -> None:

@@ -20,7 +20,9 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
+import rerun as rr
 import zenoh
 from rich.console import Console
 from rich.table import Table
@@ -44,7 +46,7 @@ from cell.kinematics import irb4400
 from cell.pose_model import PoseModel
 
 SECTIONS = ("ingest", "cpu")
-PLAIN = {"multicast_scouting": False}
+PLAIN: dict[str, Any] = {"multicast_scouting": False}
 
 
 def _pm(pose: Pose) -> PoseModel:
@@ -102,7 +104,7 @@ EVENTS: dict[str, Callable[[int], p.Message]] = {
 }
 
 
-def _dashboard(path: Path) -> tuple[Dashboard, object]:
+def _dashboard(path: Path) -> tuple[Dashboard, rr.RecordingStream]:
     layout = CellLayout.from_description(load_cell())
     rec, _ = open_recording(Sinks(save=path), default_blueprint(layout), recording_id="bench")
     return Dashboard(rec, layout), rec
@@ -188,7 +190,8 @@ class _CellTraffic:
         self.thread = threading.Thread(target=self._run, daemon=True)
 
     def _messages(self, tick: int, t: float) -> list[tuple[str, p.Message, bool]]:
-        keys, out = self.keys, []
+        keys = self.keys
+        out: list[tuple[str, p.Message, bool]] = []
         q = [0.3 * math.sin(0.5 * t), 0.2, 0.1 * math.cos(0.3 * t), 0.0, 0.6, 0.0]
         T_base_flange = self.arm.forward(q)
         flange = _pm(T_base_flange)

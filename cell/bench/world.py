@@ -19,6 +19,7 @@ from cell.geometry import Pose
 from devices.sim.drill import SimDrill
 from devices.sim.modules import SimModule
 from devices.sim.plc import SimPlc
+from devices.sim.robot import SimRobot
 from devices.sim.tracker import ION, LTD800, SimTracker, TrackerSpec
 from devices.sim.world import ROBOT_TICK_S, SimWorld
 
@@ -71,9 +72,10 @@ def _world(moving: bool) -> Callable[[int], object]:
     """A 4 ms step of the default cell with the simulated IRB4400, at rest or in MoveL."""
     world = SimWorld.from_cell(load_cell())
     world.step(0.2)
-    start = world.robot.reported_flange_pose()
-    away = Pose.from_translation([0.0, 0.2, 0.0]) @ start
     robot = world.robot
+    assert isinstance(robot, SimRobot)  # what SimWorld.from_cell builds
+    start = robot.reported_flange_pose()
+    away = Pose.from_translation([0.0, 0.2, 0.0]) @ start
 
     def step(k: int) -> object:
         if moving and not robot.moving:

@@ -35,7 +35,9 @@ class Publisher:
     @property
     def matched(self) -> bool:
         """Whether any subscriber matches the key now (zenoh's matching status)."""
-        return self._publisher.matching_status.matching
+        # zenoh 1.10's stub says bool; the property returns a MatchingStatus.
+        status: zenoh.MatchingStatus = self._publisher.matching_status  # type: ignore[assignment]
+        return status.matching
 
     def close(self) -> None:
         with contextlib.suppress(zenoh.ZError):

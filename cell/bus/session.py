@@ -6,7 +6,7 @@ import contextlib
 import logging
 import threading
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any, Protocol, TypeVar
 
 import zenoh
 from pydantic import BaseModel
@@ -26,7 +26,13 @@ log = logging.getLogger(__name__)
 
 M = TypeVar("M", bound=BaseModel)
 Req = TypeVar("Req", bound=BaseModel)
-T = TypeVar("T")
+
+
+class _Closable(Protocol):
+    def close(self) -> None: ...
+
+
+T = TypeVar("T", bound=_Closable)
 
 
 class Bus(Client):
@@ -62,7 +68,7 @@ class Bus(Client):
             if not closed:
                 self._owned.append(item)
         if closed:
-            item.close()  # type: ignore[attr-defined]
+            item.close()
             raise BusClosedError(f"{self.name}: the bus is closed")
         return item
 

@@ -220,7 +220,9 @@ def co_optimise(
     solution = solve(residuals, np.zeros(12), names, [slice(3, 6), slice(9, 12)], what)
     p = predicted(solution.x)
     position_residuals = np.linalg.norm(p[:, :3, 3] - reflector[:, :3, 3], axis=1)
-    rotation_residuals = Rotation.from_matrix(measured_rot_t @ p[:, :3, :3]).magnitude()
+    rotation_residuals = np.asarray(
+        Rotation.from_matrix(measured_rot_t @ p[:, :3, :3]).magnitude(), dtype=np.float64
+    )
     return CoOptimisation(
         T_world_base=pose_from_matrix(perturbed(x0_m, solution.x[:6])),
         T_flange_reflector=pose_from_matrix(perturbed(y0_m, solution.x[6:])),
@@ -288,7 +290,9 @@ def co_optimise_positions(
 
     def predicted(x: NDArray[np.float64]) -> NDArray[np.float64]:
         world_base = perturbed(x0_m, x[:6])
-        in_base = np.einsum("nij,j->ni", flange[:, :3, :3], p0 + x[6:]) + flange[:, :3, 3]
+        in_base: NDArray[np.float64] = (
+            np.einsum("nij,j->ni", flange[:, :3, :3], p0 + x[6:]) + flange[:, :3, 3]
+        )
         return in_base @ world_base[:3, :3].T + world_base[:3, 3]
 
     def residuals(x: NDArray[np.float64]) -> NDArray[np.float64]:

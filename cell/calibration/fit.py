@@ -67,8 +67,9 @@ def perturbed(base: NDArray[np.float64], delta: NDArray[np.float64]) -> NDArray[
 def _left_jacobian(rotvec: NDArray[np.float64]) -> NDArray[np.float64]:
     """J_l of SO(3): Exp(φ + δ) ≈ Exp(J_l(φ)·δ)·Exp(φ) (Barfoot, State Estimation, eq. 7.77)."""
     theta = float(np.linalg.norm(rotvec))
-    k = np.array(
-        [[0.0, -rotvec[2], rotvec[1]], [rotvec[2], 0.0, -rotvec[0]], [-rotvec[1], rotvec[0], 0.0]]
+    k: NDArray[np.float64] = np.array(
+        [[0.0, -rotvec[2], rotvec[1]], [rotvec[2], 0.0, -rotvec[0]], [-rotvec[1], rotvec[0], 0.0]],
+        dtype=np.float64,
     )
     if theta < 1e-6:
         return np.eye(3) + 0.5 * k

@@ -72,7 +72,8 @@ def noisy_point(rng: np.random.Generator, p_world: NDArray[np.float64]) -> NDArr
     """An LTD800 reading of a static point: σ = 5 ppm of its distance per coordinate."""
     p = np.asarray(p_world, dtype=float)
     distance = np.linalg.norm(p, axis=-1, keepdims=True)
-    return p + rng.normal(0.0, 1.0, p.shape) * LTD800_PPM_SIGMA * distance
+    noise: NDArray[np.float64] = rng.normal(0.0, 1.0, p.shape) * LTD800_PPM_SIGMA * distance
+    return p + noise
 
 
 def _noisy_pose(rng: np.random.Generator, pose: Pose) -> Pose:

@@ -15,10 +15,10 @@ Everything is seeded: the same task gives the same poses.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from cell.geometry import Pose
 
@@ -68,8 +68,8 @@ def calibration_poses(
     T_flange_mount: Pose,
     T_mount_reflector: Pose,
     inverse: Inverse,
-    q_min: Sequence[float],
-    q_max: Sequence[float],
+    q_min: ArrayLike,
+    q_max: ArrayLike,
     max_incidence_rad: float = MAX_INCIDENCE_RAD,
 ) -> list[Pose]:
     """``count`` world poses of the mount point around ``centre`` (see the module docstring).

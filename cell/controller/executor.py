@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 from cell.clients import DeviceError
 from cell.controller.chain import Relations
@@ -33,8 +33,8 @@ from cell.protocol import (
     TaskFinished,
     TaskStarted,
 )
-from cell.report import CalibrationUsed, RunReport, TaskReport, write_report
-from cell.store import new_run_id
+from cell.report import CalibrationUsed, RunReport, RunStatus, TaskReport, write_report
+from cell.store import RunState, new_run_id
 from cell.tasks import TaskHandler, TaskRegistry, TaskStatus
 from cell.tasks.core import DockTask, LockTask, MessageTask, UndockTask, UnlockTask
 from cell.tasks.model import TaskModel
@@ -240,7 +240,7 @@ class Executor:
                 lambda: TaskStatus.ABORTED if self.watchdog.aborted else TaskStatus.FAILED,
             )
         report = handler.report()
-        status = handler.status.value
+        status = cast("RunState", handler.status.value)  # the handler has finished
         code = getattr(handler, "error_code", None) or (
             "aborted" if handler.status is TaskStatus.ABORTED else "failed"
         )
@@ -250,7 +250,7 @@ class Executor:
             index,
             status,
             error=report.error,
-            result=result,  # type: ignore[arg-type]
+            result=result,
         )
         if handler.status is TaskStatus.COMPLETED:
             residual = report.residual
@@ -322,6 +322,7 @@ class Executor:
     def _finish(self, failed: TaskHandler[Any] | None) -> RunResult:
         store, context = self.store, self.context
         run_id = context.run_id
+        status: RunStatus
         if failed is None and self.watchdog.reason() is None:
             status, error = "completed", None
         elif failed is not None:
@@ -330,21 +331,21 @@ class Executor:
         else:
             status = "aborted" if self.watchdog.aborted else "failed"
             error = self.watchdog.reason()
-        store.finish_run(run_id, status, error)  # type: ignore[arg-type]
+        store.finish_run(run_id, status, error)
         report = self._report(status, error)
         path = write_report(report, store.runs_dir)
         self.events.publish(
             RunFinished(
                 t_s=self.events.now(),
                 run_id=run_id,
-                status=status,  # type: ignore[arg-type]
+                status=status,
                 reason=error or "",
                 report=str(path),
             )
         )
         return RunResult(report, path, context)
 
-    def _report(self, status: str, error: str | None) -> RunReport:
+    def _report(self, status: RunStatus, error: str | None) -> RunReport:
         store, context = self.store, self.context
         run = store.run(context.run_id)
         journal = {record.task_index: record for record in store.tasks(context.run_id)}
@@ -358,7 +359,7 @@ class Executor:
         finished = datetime.now(UTC)
         return RunReport(
             run_id=context.run_id,
-            status=status,  # type: ignore[arg-type]
+            status=status,
             task_file=str(self.sequence.source),
             task_sha256=self.sequence.sha256,
             cell_id=self.cell.id,

@@ -133,8 +133,8 @@ class Progress:
         if isinstance(event, RunStarted):
             run.run_id = event.run_id
             run.tasks = [_Task(info) for info in event.tasks]
-            for task in run.tasks[: event.first_task]:
-                task.state = "completed"
+            for done in run.tasks[: event.first_task]:
+                done.state = "completed"
             mode = "simulated cell" if event.simulated else "cell"
             resumed = f", resuming at task {event.first_task + 1}" if event.first_task else ""
             return (
@@ -216,7 +216,7 @@ class Progress:
         table.caption_justify = "left"
         for task in report.tasks:
             mark, style = _MARK.get(task.status, ("?", ""))
-            row = [
+            row: list[str | Text] = [
                 str(task.index + 1),
                 task.type,
                 task.id or "",

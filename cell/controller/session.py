@@ -224,7 +224,7 @@ def _sequence(
     return sequence
 
 
-def _operator(options: ExecuteOptions, sequence: TaskSequence, store: Store | None) -> object:
+def _operator(options: ExecuteOptions, sequence: TaskSequence, store: Store | None) -> Operator:
     from cell.operator import AutoOperator, TerminalOperator
     from cell.tasks import MessageTask
 
@@ -251,7 +251,7 @@ def _run(
     store: Store,
     registry: TaskRegistry,
     sequence: TaskSequence,
-    operator: object,
+    operator: Operator,
     connected: ConnectedCell,
     recording: RecordingOptions,
     console: Console,
@@ -262,7 +262,7 @@ def _run(
         cell=cell,
         store=store,
         registry=registry,
-        operator=PausingOperator(operator, progress),  # type: ignore[arg-type]
+        operator=PausingOperator(operator, progress),
         connected=connected,
         sinks=[progress],
         settings=options.settings,

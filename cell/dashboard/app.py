@@ -140,9 +140,9 @@ class Dashboard:
                 estop = p.decode(arrival.payload, p.EStop, key=arrival.key)
                 self._lines(self.timeline.on_estop(estop))
             elif arrival.channel == "alive":
-                device = p.parse_key(arrival.key).device
-                if device is not None and device.kind != "dashboard":
-                    self._lines(self.timeline.on_presence(device, arrival.appeared))
+                alive = p.parse_key(arrival.key).device
+                if alive is not None and alive.kind != "dashboard":
+                    self._lines(self.timeline.on_presence(alive, arrival.appeared))
         except ValueError as exc:  # DecodeError and keys outside the tree
             self._decode_error(arrival.key, exc)
         self._log_status()
@@ -328,9 +328,10 @@ class Dashboard:
             < _JOINTS_UNCHANGED_RAD
         ):
             return
-        self._robot = _Robot(joints, state.T_base_flange.to_pose(), label)
+        T_base_flange = state.T_base_flange.to_pose()
+        self._robot = _Robot(joints, T_base_flange, label)
         colour = scene.RED if state.fault else (scene.AMBER if state.moving else scene.GREY)
-        scene.log_robot(self.rec, self.arm, joints, self._robot.T_base_flange, label, colour)
+        scene.log_robot(self.rec, self.arm, joints, T_base_flange, label, colour)
 
     def _on_tracker(self, device: p.DeviceId, sample: p.TrackerSample) -> None:
         ok = sample.status == "ok"

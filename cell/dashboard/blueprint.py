@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import rerun as rr
 import rerun.blueprint as rrb
 
 from cell.dashboard import scene, series
@@ -42,7 +43,11 @@ def default_blueprint(layout: CellLayout) -> rrb.Blueprint:
         name="cell (world = tracker frame)",
         origin=scene.WORLD,
         eye_controls=_eye(layout),
-        line_grid=rrb.LineGrid3D(visible=True, spacing=0.5, plane=[0.0, 0.0, 1.0, -floor_z]),
+        line_grid=rrb.LineGrid3D(
+            visible=True,
+            spacing=0.5,
+            plane=rr.components.Plane3D(normal=[0.0, 0.0, 1.0], distance=-floor_z),
+        ),
     )
     per_axis = rrb.Tabs(
         rrb.TimeSeriesView(name="deviation L − B (µm)", origin=series.DEVIATION),

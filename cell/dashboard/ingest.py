@@ -67,11 +67,12 @@ class Ingest:
         self._states_lock = threading.Lock()
         self._closers: list[Callable[[], Any]] = []
         session = bus.session
-        for key, channel in (
+        fifos: tuple[tuple[str, Channel], ...] = (
             (keys.controller_event(), "controller"),
             (keys.events(), "device_event"),
             (keys.estop(), "estop"),
-        ):
+        )
+        for key, channel in fifos:
             self._subscribe(session.declare_subscriber(key, self._fifo_callback(channel)))
         self._subscribe(session.declare_subscriber(keys.states(), self._on_state))
         if sim_truth:

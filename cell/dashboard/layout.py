@@ -8,6 +8,7 @@ as the run goes: the controller's T_world_base, a probed capto, a measured hole.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
@@ -70,7 +71,7 @@ class CellLayout:
         )
         frame = cell.drill_frame
         holes: tuple[HoleLayout, ...] = ()
-        plate = {}
+        plate: dict[str, Any] = {}
         if frame is not None:
             plate = {
                 "T_world_frame_capto": frame.capto.to_pose() if frame.capto else None,

@@ -170,7 +170,8 @@ class RunTimeline:
         return [LogLine("devices", "WARN", f"{name} left the bus (its liveliness token vanished)")]
 
     def on_device_event(self, device: str, event: p.DeviceEvent) -> list[LogLine]:
-        level: Level = {"info": "INFO", "warning": "WARN", "fault": "ERROR"}[event.level]
+        levels: dict[str, Level] = {"info": "INFO", "warning": "WARN", "fault": "ERROR"}
+        level = levels[event.level]
         code = f" ({event.code})" if event.code else ""
         return [LogLine("devices", level, f"{device}{code}: {event.text}")]
 

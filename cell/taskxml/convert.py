@@ -217,7 +217,7 @@ def _pose(
     owner: etree._Element, parts: list[etree._Element], units: Units, trace: _Trace, loc: Loc
 ) -> dict[str, Any]:
     """position in the length unit; quaternion (scalar-first) or Euler Z'Y'X' in the angle unit."""
-    trace.lines[loc] = parts[0].sourceline if parts else owner.sourceline or 0
+    trace.lines[loc] = (parts[0].sourceline if parts else owner.sourceline) or 0
     found = {local_name(p): p for p in parts}
     if "position" not in found:
         trace.problems.append(Located(trace.lines[loc], f"{describe(owner)} needs a <position>"))

@@ -329,5 +329,5 @@ def _start_lines(root: etree._Element, text: str) -> None:
         tag = re.compile(rf"<{re.escape(written)}(\s|/|>|$)")
         for candidate in range(line, max(line - 50, 0), -1):
             if candidate <= len(lines) and tag.search(lines[candidate - 1]):
-                element.sourceline = candidate
+                element.sourceline = candidate  # type: ignore[misc]  # writable in lxml
                 break

@@ -18,7 +18,7 @@ import numpy as np
 
 from cell.bus import Bus, DeadlineError
 from cell.celldesc import CellDescription
-from cell.protocol import BodyPose, DeviceId
+from cell.protocol import BodyPose, DeviceId, SimPlcTruth, SimRobotTruth
 from devices.module.driver import ModuleStatus
 from devices.poses import matrix_of
 from devices.sim.end_effector import CHUCK_ACTUATION_S
@@ -43,8 +43,8 @@ class SimModuleDriver(SimDriver[Callable[[], None]]):
         self.kind = cell.module(device.id).kind
         link = self.link
         self._chuck = link.watch_body("chuck.capto")
-        self._robot = link.watch_truth(DeviceId("robot", cell.robot.id))
-        self._plc = link.watch_truth(DeviceId("plc", cell.plc.id))
+        self._robot = link.watch_truth(DeviceId("robot", cell.robot.id), SimRobotTruth)
+        self._plc = link.watch_truth(DeviceId("plc", cell.plc.id), SimPlcTruth)
         self._body = link.body(f"{device.id}.capto")
         self._truth = link.truth()
         self._serve()

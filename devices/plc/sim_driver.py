@@ -21,7 +21,14 @@ import numpy as np
 from cell.bus import Bus
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
-from cell.protocol import DeviceId, ErrorCode, RobotState, TrackerSample
+from cell.protocol import (
+    DeviceId,
+    ErrorCode,
+    RobotState,
+    SimModuleTruth,
+    SimRobotTruth,
+    TrackerSample,
+)
 from devices.agent import DriverError
 from devices.plc.driver import PlcImage
 from devices.poses import matrix_of
@@ -54,8 +61,9 @@ class SimPlcDriver(SimDriver[Callable[[], None]]):
     def __init__(self, bus: Bus, device: DeviceId, cell: CellDescription) -> None:
         super().__init__(bus, device, cell)
         link = self.link
-        self._sensor_truth = [link.watch_truth(DeviceId("robot", cell.robot.id))] + [
-            link.watch_truth(DeviceId("module", m.id)) for m in cell.modules
+        self._robot_truth = link.watch_truth(DeviceId("robot", cell.robot.id), SimRobotTruth)
+        self._module_truths = [
+            link.watch_truth(DeviceId("module", m.id), SimModuleTruth) for m in cell.modules
         ]
         keys = bus.keys
         self._tracker = bus.latest(keys.state(DeviceId("tracker", cell.tracker.id)), TrackerSample)
@@ -91,8 +99,12 @@ class SimPlcDriver(SimDriver[Callable[[], None]]):
     def _plant(self) -> None:
         """The rest of the cell enters the slaves: sensors, the tracker, the robot."""
         plc = self.plc
-        for latest in self._sensor_truth:
-            truth = self.link.current(latest)
+        link = self.link
+        truths: list[SimRobotTruth | SimModuleTruth | None] = [
+            link.current(self._robot_truth),
+            *(link.current(latest) for latest in self._module_truths),
+        ]
+        for truth in truths:
             if truth is None:
                 continue
             for name, value in truth.sensors.items():

@@ -29,7 +29,16 @@ from cell.bus import Bus, CommandContext
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
 from cell.kinematics import JointLimitError, KinematicsError, confdata_hint
-from cell.protocol import Ack, DeviceId, DrilledHole, ErrorCode, MountTool
+from cell.protocol import (
+    Ack,
+    DeviceId,
+    DrilledHole,
+    ErrorCode,
+    MountTool,
+    SimModuleTruth,
+    SimPlcTruth,
+    SimTrackerTruth,
+)
 from devices.agent import DriverError
 from devices.robot.driver import MotionDone, MotionKind, RobotReport
 from devices.sim.end_effector import ROBOT_TICK_S, EndEffector, ModuleLoad
@@ -72,9 +81,13 @@ class SimRobotDriver(SimDriver[Callable[[RobotReport], None]]):
         self._tool = "tool0"
         link = self.link
         self._modules = [m.id for m in cell.modules]
-        self._plc_truth = link.watch_truth(DeviceId("plc", cell.plc.id))
-        self._tracker_truth = link.watch_truth(DeviceId("tracker", cell.tracker.id))
-        self._module_truth = {m: link.watch_truth(DeviceId("module", m)) for m in self._modules}
+        self._plc_truth = link.watch_truth(DeviceId("plc", cell.plc.id), SimPlcTruth)
+        self._tracker_truth = link.watch_truth(
+            DeviceId("tracker", cell.tracker.id), SimTrackerTruth
+        )
+        self._module_truth = {
+            m: link.watch_truth(DeviceId("module", m), SimModuleTruth) for m in self._modules
+        }
         for module in self._modules:
             link.watch_body(f"{module}.capto")
         self._truth = link.truth()

@@ -74,7 +74,7 @@ WEBWARE_READ_POSITION = LatencySpec(
 def _truncated_mean(spec: LatencySpec, scale: float) -> float:
     """Mean of min + Gamma(k, scale) given that it is ≤ max."""
     k, x = spec.shape, (spec.max_s - spec.min_s) / scale
-    return spec.min_s + scale * k * gammainc(k + 1.0, x) / gammainc(k, x)
+    return spec.min_s + scale * k * float(gammainc(k + 1.0, x) / gammainc(k, x))
 
 
 def _inverse_cdf(spec: LatencySpec) -> NDArray[np.float64]:

@@ -488,7 +488,7 @@ class SimPlc:
         also when the bridge falls out of OP (watchdog, lost bus), since it then drives 0.
         """
         received = self._robot.applied_outputs()
-        return bool(self._robot.outputs.read(received, "robot.command") & ROBOT_ENABLE)
+        return bool(int(self._robot.outputs.read(received, "robot.command")) & ROBOT_ENABLE)
 
     # -- fault injection ------------------------------------------------------------------
     def stall(self, duration_s: float) -> None:

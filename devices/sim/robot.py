@@ -357,7 +357,7 @@ class SimRobot:
         if not (math.isfinite(mass_kg) and mass_kg >= 0.0) or com.shape != (3,):
             raise ValueError(
                 f"payload needs mass_kg ≥ 0 and a centre of mass (x, y, z) in m, "
-                f"got {mass_kg}, {com_flange_m}"
+                f"got {mass_kg}, {com.tolist()}"
             )
         self._payload_mass, self._payload_com = float(mass_kg), com
         self._quiescent = False
@@ -372,7 +372,9 @@ class SimRobot:
         """
         force, torque = np.asarray(force_N, dtype=float), np.asarray(torque_Nm, dtype=float)
         if force.shape != (3,) or torque.shape != (3,):
-            raise ValueError(f"external wrench needs two 3-vectors, got {force_N}, {torque_Nm}")
+            raise ValueError(
+                f"external wrench needs two 3-vectors, got {force.tolist()}, {torque.tolist()}"
+            )
         wrench = np.concatenate([force, torque])
         if not np.all(np.isfinite(wrench)):
             raise ValueError(f"external wrench must be finite, got {wrench.tolist()}")
@@ -490,6 +492,7 @@ class SimRobot:
         if q_path is not None and not corrected:
             return q_path
         if T_path is None:
+            assert q_path is not None, "a set-point needs a path pose or path joints"
             T_path = self.nominal.forward_matrix(q_path)
         if corrected:
             T_path = _corrected(T_path, self._correction_p, self._correction_R)

@@ -313,7 +313,7 @@ class SimTracker:
         velocity = self._velocity(t_s, dt, p_true, velocity_mps)
         self._t_last, self._p_last = t_s, None if p_true is None else p_true.copy()
 
-        if T_world_reflector is None:
+        if T_world_reflector is None or p_true is None:
             return self._lost(TrackerStatus.NO_TARGET, t_s, target, "no reflector is mounted")
         distance = float(np.linalg.norm(p_true))
         problem = self._geometry_problem(T_world_reflector, distance)

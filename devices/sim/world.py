@@ -34,7 +34,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -98,7 +98,9 @@ def robot_at(cell: CellDescription, start: Pose = READY_T_BASE_FLANGE) -> SimRob
     from devices.sim.robot import SimRobot
     from devices.sim.robot_errors import RobotErrorParams
 
-    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in cell.sim.robot.items()}
+    overrides: dict[str, Any] = {
+        k: tuple(v) if isinstance(v, list) else v for k, v in cell.sim.robot.items()
+    }
     try:
         params = dataclasses.replace(RobotErrorParams(), **overrides)
     except TypeError as exc:

@@ -127,7 +127,11 @@ class TrackerAgent(Agent):
         with self._collectors_lock:
             self._collectors.append(collector)
         period = 1.0 / self.driver.rate_hz
-        wanted = request.window_s if request.window_s is not None else request.samples * period
+        if request.window_s is not None:
+            wanted = request.window_s
+        else:
+            assert request.samples is not None  # a TrackerMeasure gives exactly one of them
+            wanted = request.samples * period
         until = start + wanted + 3.0 * period  # the window's last sample is in by then
         if context.deadline is not None:
             until = min(until, context.deadline - REPLY_MARGIN_S)

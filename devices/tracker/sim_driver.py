@@ -20,7 +20,16 @@ from numpy.typing import NDArray
 from cell.bus import Bus, CommandContext
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
-from cell.protocol import Ack, DeviceId, ErrorCode, MountReflector, SimBeamBreak
+from cell.protocol import (
+    Ack,
+    DeviceId,
+    ErrorCode,
+    MountReflector,
+    SimBeamBreak,
+    SimModuleTruth,
+    SimRobotTruth,
+    TrackerMode,
+)
 from devices.agent import DriverError
 from devices.sim.reflector import LineOfSight, ReflectorMount, carrier_body, mount_refusal
 from devices.sim.seeding import rng_for
@@ -46,13 +55,13 @@ class SimTrackerDriver(SimDriver[Callable[[Reading], None]]):
     def __init__(self, bus: Bus, device: DeviceId, cell: CellDescription) -> None:
         super().__init__(bus, device, cell)
         self.spec = tracker_spec(cell.tracker.model)
-        self.mode = "6dof" if self.spec.dof == 6 else "3dof"
+        self.mode: TrackerMode = "6dof" if self.spec.dof == 6 else "3dof"
         self.rate_hz = self.spec.sample_rate_hz
         link = self.link
         self._running = True
-        self._robot_truth = link.watch_truth(DeviceId("robot", cell.robot.id))
+        self._robot_truth = link.watch_truth(DeviceId("robot", cell.robot.id), SimRobotTruth)
         self._module_truth = {
-            m.id: link.watch_truth(DeviceId("module", m.id)) for m in cell.modules
+            m.id: link.watch_truth(DeviceId("module", m.id), SimModuleTruth) for m in cell.modules
         }
         self._reflector_body = link.body("reflector")
         self._truth = link.truth()

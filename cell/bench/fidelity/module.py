@@ -26,6 +26,8 @@ from dataclasses import dataclass
 from cell.celldesc import CellDescription, load_cell
 from cell.compensation import CompensationLoop, LoopConfig, LoopStatus
 from cell.geometry import Pose, PoseError, mean_pose, pose_error
+from cell.pose_model import PoseModel
+from devices.sim.robot import SimRobot
 from devices.sim.world import ROBOT_TICK_S, SimWorld
 
 __all__ = [
@@ -46,9 +48,22 @@ class ExperimentError(RuntimeError):
     """The simulated procedure could not be carried out; the message says where."""
 
 
+def _robot(world: SimWorld) -> SimRobot:
+    """The simulated IRB4400 that `SimWorld.from_cell` builds."""
+    robot = world.robot
+    assert isinstance(robot, SimRobot)
+    return robot
+
+
+def _nominal(pose: PoseModel | None, key: str) -> Pose:
+    if pose is None:
+        raise ExperimentError(f"the cell description gives no {key}")
+    return pose.to_pose()
+
+
 def settle(world: SimWorld, timeout_s: float = 30.0) -> None:
     """Step until the robot's motion is done and it has settled at its fine point."""
-    robot = world.robot
+    robot = _robot(world)
     if not world.run_until(lambda w: not robot.moving and robot.settled, timeout_s):
         raise ExperimentError(f"the robot did not settle within {timeout_s} s")
 
@@ -93,7 +108,7 @@ def _compensate(
 ) -> tuple[CompensationLoop, float]:
     """Run S = B·L⁻¹·R to ``reference``; returns the loop and its duration (s)."""
     loop = CompensationLoop(reference, config)
-    robot = world.robot
+    robot = _robot(world)
     start = world.t_s
     while True:
         L = measure(world) @ T_reflector_point
@@ -120,10 +135,11 @@ def hexapod_positioning(seed: int = 0, module: str = "hexapod-1") -> Positioning
     )
     world = SimWorld.from_cell(cell)
     nominal = cell.robot.mounts
-    T_world_base = cell.robot.base.to_pose()  # nominal: the loop absorbs its error
-    adapter = cell.tracker.reflector_adapter.to_pose()
+    T_world_base = _nominal(cell.robot.base, "robot.base")  # the loop absorbs its error
+    adapter = _nominal(cell.tracker.reflector_adapter, "tracker.reflector_adapter")
     T_flange_c2r = nominal["c2"].to_pose() @ adapter
-    T_flange_ext = nominal["chuck"].to_pose() @ cell.robot.chuck_capto.to_pose() @ adapter
+    T_chuck_capto = _nominal(cell.robot.chuck_capto, "robot.chuck_capto")
+    T_flange_ext = nominal["chuck"].to_pose() @ T_chuck_capto @ adapter
     config = LoopConfig(timeout_s=30.0)
 
     def dock(T_c2r_ext: Pose) -> float:
@@ -134,7 +150,7 @@ def hexapod_positioning(seed: int = 0, module: str = "hexapod-1") -> Positioning
         world.step(0.4)
         seated = T_world_base.inv() @ T_world_ext @ T_flange_ext.inv()
         for target in (Pose.from_translation([0.0, 0.0, 0.05]) @ seated, seated):
-            world.robot.move_l(target, 0.1)  # above the Capto, then onto it, uncompensated
+            _robot(world).move_l(target, 0.1)  # above the Capto, then onto it, uncompensated
             settle(world)
         loop, _ = _compensate(world, T_world_ext, T_world_base, T_flange_ext, T_c2r_ext, config)
         if loop.status is not LoopStatus.CONVERGED:
@@ -147,7 +163,7 @@ def hexapod_positioning(seed: int = 0, module: str = "hexapod-1") -> Positioning
     def undock() -> None:
         _set(world, {"chuck_release": True}, "chuck_clamped", False)
         world.step(0.4)
-        robot = world.robot
+        robot = _robot(world)
         robot.move_l(Pose.from_translation([0.0, 0.0, 0.05]) @ robot.reported_flange_pose(), 0.05)
         settle(world)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import TypeVar
 
 from cell.controller.chain import PointChain
 from cell.controller.handlers.base import ControllerHandler, residual_of
@@ -10,9 +11,11 @@ from cell.controller.motion import CompensatedMotion
 from cell.geometry import Pose
 from cell.tasks.model import CompensatedTask
 
+C = TypeVar("C", bound=CompensatedTask)
+
 
 def compensated(
-    handler: ControllerHandler[CompensatedTask],
+    handler: ControllerHandler[C],
     reference: Pose,
     chain: PointChain,
     *,
