@@ -19,7 +19,7 @@ from typer.testing import CliRunner
 from cell import protocol as p
 from cell.bus import Bus, free_endpoint, make_config, open_session
 from cell.cli import app
-from cell.dashboard import RecorderError, start_recorder
+from cell.dashboard import RecorderError, Sinks, start_recorder
 
 pytestmark = pytest.mark.slow
 
@@ -48,7 +48,7 @@ def test_the_recorder_misses_nothing_between_ready_and_finish(
     path = tmp_path / "runs" / "r-1" / "recording.rrd"
     script = CellScript(seed=5)
     run = hexapod_run(script)
-    recorder = start_recorder([router], "lab", save=path, run_id="r-1")
+    recorder = start_recorder([router], "lab", Sinks(save=path), run_id="r-1")
     recorder.wait_ready(30.0, bus=controller)
     publish(controller, script.steps, speed=50.0)  # as fast as a controller ever publishes
     assert recorder.finish(20.0) == 0
@@ -67,8 +67,10 @@ def test_a_recorder_whose_controller_died_finishes_its_file(router: str, tmp_pat
     path = tmp_path / "recording.rrd"
     code = (
         "import sys, time\n"
-        "from cell.dashboard import start_recorder\n"
-        f"r = start_recorder([{router!r}], 'lab', save={str(path)!r}, run_id='orphan')\n"
+        "from pathlib import Path\n"
+        "from cell.dashboard import Sinks, start_recorder\n"
+        f"sinks = Sinks(save=Path({str(path)!r}))\n"
+        f"r = start_recorder([{router!r}], 'lab', sinks, run_id='orphan')\n"
         "r.wait_ready(30.0)\n"
         "print(r.process.pid, flush=True)\n"
         "time.sleep(60)\n"
@@ -105,7 +107,7 @@ def _alive(pid: int) -> bool:
 
 def test_a_recorder_that_cannot_reach_the_bus_says_so(tmp_path: Path) -> None:
     unreachable = free_endpoint()
-    recorder = start_recorder([unreachable], "lab", save=tmp_path / "r.rrd")
+    recorder = start_recorder([unreachable], "lab", Sinks(save=tmp_path / "r.rrd"))
     with pytest.raises(RecorderError, match=r"(?s)exited before it was ready.*cannot open a zenoh"):
         recorder.wait_ready(60.0)
     with pytest.raises(RecorderError, match="failed with exit code 1"):
@@ -113,8 +115,8 @@ def test_a_recorder_that_cannot_reach_the_bus_says_so(tmp_path: Path) -> None:
 
 
 def test_start_recorder_needs_a_sink() -> None:
-    with pytest.raises(ValueError, match="save, serve or spawn"):
-        start_recorder(["tcp/127.0.0.1:1"], "lab")
+    with pytest.raises(ValueError, match="save, serve, spawn or url"):
+        start_recorder(["tcp/127.0.0.1:1"], "lab", Sinks())
 
 
 @pytest.mark.parametrize(
@@ -139,7 +141,7 @@ def test_cell_dashboard_refuses_bad_options(
 
 
 def test_the_dashboard_token_is_its_own_kind(router: str, controller: Bus, tmp_path: Path) -> None:
-    recorder = start_recorder([router], "lab", save=tmp_path / "r.rrd", run_id="token")
+    recorder = start_recorder([router], "lab", Sinks(save=tmp_path / "r.rrd"), run_id="token")
     recorder.wait_ready(30.0, bus=controller)
     assert p.DeviceId("dashboard", recorder.name) in controller.presence().alive()
     assert recorder.token_key == "cell/lab/alive/dashboard/recorder-token"

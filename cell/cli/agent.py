@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from cell.cli import app
+from cell.cli.options import CellFile
 
 
 @app.command("agent")
@@ -26,9 +27,7 @@ def agent(
     config: Annotated[
         Path | None, typer.Option(help="zenoh JSON5 config (default: deploy/<kind>.json5)")
     ] = None,
-    cell: Annotated[
-        Path | None, typer.Option(help="cell description, TOML (default: the shipped cell)")
-    ] = None,
+    cell: CellFile = None,
     seed: Annotated[int | None, typer.Option(min=0, help="seed of the simulated cell")] = None,
     driver: Annotated[str, typer.Option(help="device driver: sim")] = "sim",
 ) -> None:

@@ -8,15 +8,14 @@ from typing import Annotated
 import typer
 
 from cell.cli import bench_app
+from cell.cli.options import CellFile
 
 
 @bench_app.command("adjust")
 def adjust(
     runs: Annotated[int, typer.Option(min=1, help="seeded simulated cells to run")] = 100,
     seed: Annotated[int, typer.Option(min=0, help="seed of the first cell")] = 0,
-    cell_file: Annotated[
-        Path | None, typer.Option("--cell", help="cell description (TOML)")
-    ] = None,
+    cell_file: CellFile = None,
     task_file: Annotated[
         Path | None, typer.Option("--tasks", help="task file (default tasks/hexapod.xml)")
     ] = None,

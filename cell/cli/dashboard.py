@@ -2,20 +2,24 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 import signal
 import socket
 import threading
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from cell.cli import app
+from cell.cli.options import CellFile, rerun_options
+
+if TYPE_CHECKING:
+    from cell.dashboard.sinks import Sinks
 
 BUS = "Bus (zenoh)"
-RERUN = "Rerun viewer (several at once are fine)"
 
 
 def _default_name() -> str:
@@ -30,7 +34,12 @@ def _watch_parent(pid: int, stop: threading.Event) -> None:
 
 
 @app.command("dashboard")
+@rerun_options(
+    save_help="save the recording to this .rrd",
+    serve_help="serve the web viewer; the default when no other sink is given",
+)
 def dashboard(
+    rerun: Sinks,
     connect: Annotated[
         list[str] | None,
         typer.Option(
@@ -46,10 +55,7 @@ def dashboard(
             rich_help_panel=BUS,
         ),
     ] = None,
-    cell_file: Annotated[
-        Path | None,
-        typer.Option("--cell", help="cell description TOML (default: the default cell)"),
-    ] = None,
+    cell_file: CellFile = None,
     cell_id: Annotated[
         str | None, typer.Option(help="cell id of the bus keys (default: the description's)")
     ] = None,
@@ -70,36 +76,6 @@ def dashboard(
         Path | None,
         typer.Option(help="file holding the usrpwd password", rich_help_panel=BUS),
     ] = None,
-    save: Annotated[
-        Path | None, typer.Option(help="save the recording to this .rrd", rich_help_panel=RERUN)
-    ] = None,
-    serve: Annotated[
-        bool,
-        typer.Option(
-            help="serve the web viewer (the default when no other sink is given)",
-            rich_help_panel=RERUN,
-        ),
-    ] = False,
-    spawn: Annotated[
-        bool, typer.Option(help="start the native viewer (needs a display)", rich_help_panel=RERUN)
-    ] = False,
-    viewer: Annotated[
-        str | None,
-        typer.Option(
-            help="stream to a running viewer at this gRPC URL "
-            "(Rerun's --connect/--url), e.g. rerun+http://127.0.0.1:9876/proxy",
-            rich_help_panel=RERUN,
-        ),
-    ] = None,
-    bind: Annotated[
-        str, typer.Option(help="address the served viewer listens on", rich_help_panel=RERUN)
-    ] = "127.0.0.1",
-    grpc_port: Annotated[
-        int, typer.Option(help="port of the served gRPC recording", rich_help_panel=RERUN)
-    ] = 9876,
-    web_port: Annotated[
-        int, typer.Option(help="port of the served web viewer", rich_help_panel=RERUN)
-    ] = 9090,
     rate: Annotated[
         float, typer.Option(min=0.5, max=200.0, help="frames per second of the 3D scene")
     ] = 20.0,
@@ -122,7 +98,7 @@ def dashboard(
     It only listens: events of the controller, states of the devices, the
     e-stop and liveliness. Run it on any host that reaches the cell's router.
     The bus is --connect (as for every cell command); Rerun's sinks are
-    --save, --serve, --spawn and --viewer (Rerun's own --connect/--url).
+    --save, --serve, --spawn and --url, as for every command that records.
     Stop with Ctrl-C: the recording is flushed and closed.
     """
     from cell.bus import Auth, BusConfigError, Tls, deploy_config, open_session
@@ -131,7 +107,7 @@ def dashboard(
     from cell.dashboard.blueprint import default_blueprint
     from cell.dashboard.layout import CellLayout
     from cell.dashboard.recorder import READY
-    from cell.dashboard.sinks import SinkError, Sinks, close_recording, open_recording
+    from cell.dashboard.sinks import SinkError, close_recording, open_recording
 
     try:
         cell = load_cell(cell_file)
@@ -155,15 +131,7 @@ def dashboard(
             typer.echo(f"cell dashboard: cannot read {password_file}: {exc}", err=True)
             raise typer.Exit(2) from None
         auth = Auth(user=user, password=password)
-    sinks = Sinks(
-        save=save,
-        serve=serve or not (save or spawn or viewer),
-        spawn=spawn,
-        viewer=viewer,
-        bind=bind,
-        grpc_port=grpc_port,
-        web_port=web_port,
-    )
+    sinks = rerun if rerun.any else dataclasses.replace(rerun, serve=True)
     try:
         sinks.check()
     except SinkError as exc:

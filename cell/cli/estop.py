@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from cell.cli import app
+from cell.cli.options import CellFile
 
 
 @app.command("estop")
@@ -17,9 +17,7 @@ def estop(
     connect: Annotated[
         list[str] | None, typer.Option(help="router endpoint (default: deploy/controller.json5's)")
     ] = None,
-    cell: Annotated[
-        Path | None, typer.Option(help="cell description, TOML (default: the shipped cell)")
-    ] = None,
+    cell: CellFile = None,
     timeout_s: Annotated[float, typer.Option(min=0.1, help="how long to wait for the PLC")] = 5.0,
 ) -> None:
     """Raise the e-stop (every output drops, every agent stops motion), or clear it.

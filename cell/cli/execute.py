@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from cell.cli import app
+from cell.cli.options import CellFile, rerun_options
 from cell.store import DEFAULT_RUNS_DIR
+
+if TYPE_CHECKING:
+    from cell.dashboard.sinks import Sinks
 
 HELP = (
     "Run a task file: probe, dock, adjust, drill, each precise motion closed through the "
@@ -21,12 +25,15 @@ HELP = (
 
 
 @app.command("execute", help=HELP)
+@rerun_options(
+    save_help="save the recording here instead of runs/<run>/recording.rrd",
+    serve_help="serve the web viewer live; its URL is printed, and it keeps serving the "
+    "run's recording after the run until Ctrl-C",
+)
 def execute_command(
+    rerun: Sinks,
     file: Annotated[Path, typer.Argument(help="task file exported from CAD (XML)")],
-    cell_file: Annotated[
-        Path | None,
-        typer.Option("--cell", help="cell description (TOML); default: the built-in cell"),
-    ] = None,
+    cell_file: CellFile = None,
     connect: Annotated[
         list[str] | None,
         typer.Option(
@@ -53,14 +60,6 @@ def execute_command(
     seed: Annotated[
         int | None, typer.Option(min=0, help="seed of a simulated cell started here")
     ] = None,
-    rerun: Annotated[
-        str | None,
-        typer.Option(
-            metavar="MODE",
-            help="live view: serve (web viewer on localhost), spawn (native viewer), or "
-            "save=PATH (record there instead of runs/<run>/recording.rrd)",
-        ),
-    ] = None,
     no_recording: Annotated[
         bool, typer.Option("--no-recording", help="do not record runs/<run>/recording.rrd")
     ] = False,
@@ -79,7 +78,7 @@ def execute_command(
             report=report,
             runs_dir=runs_dir,
             seed=seed,
-            rerun=rerun,
+            sinks=rerun,
             no_recording=no_recording,
         )
     )

@@ -10,13 +10,12 @@ from typing import Annotated
 import typer
 
 from cell.cli import app
+from cell.cli.options import CellFile
 
 
 @app.command("sim")
 def sim(
-    cell: Annotated[
-        Path | None, typer.Option(help="cell description, TOML (default: the shipped cell)")
-    ] = None,
+    cell: CellFile = None,
     seed: Annotated[int | None, typer.Option(min=0, help="seed of the simulated cell")] = None,
     listen: Annotated[str, typer.Option(help="the router's endpoint")] = "tcp/127.0.0.1:7447",
     logs: Annotated[

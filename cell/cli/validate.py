@@ -9,16 +9,14 @@ from typing import Annotated
 import typer
 
 from cell.cli import app
+from cell.cli.options import CellFile
 from cell.store import DATABASE_NAME, DEFAULT_RUNS_DIR
 
 
 @app.command("validate")
 def validate_command(
     file: Annotated[Path, typer.Argument(help="task file exported from CAD (XML)")],
-    cell_file: Annotated[
-        Path | None,
-        typer.Option("--cell", help="cell description (TOML); default: the built-in cell"),
-    ] = None,
+    cell_file: CellFile = None,
     runs_dir: Annotated[
         Path,
         typer.Option(help="runs folder whose store holds the latest calibrations and locations"),

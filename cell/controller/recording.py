@@ -1,18 +1,27 @@
 """The run's Rerun recording: the dashboard process started beside the run, never inside it.
 
-Every run records ``runs/<run-id>/recording.rrd`` unless ``--no-recording``; ``--rerun``
-changes where (``save=PATH``) or adds a live viewer (``serve`` for the web viewer on
-localhost, ``spawn`` for a native one). The recorder is `cell.dashboard`'s own process,
-a subscriber of the controller's events and the devices' state like any other, so a slow
-or absent viewer costs the control loop nothing. It is started and confirmed subscribed
-before the first event of the run, and asked to flush and close after the last.
+Every run records ``runs/<run-id>/recording.rrd`` unless ``--no-recording``; ``--save``
+changes where, and ``--serve`` (the web viewer on localhost, kept serving after the run
+until Ctrl-C), ``--spawn`` (a native viewer) and ``--url`` (a running viewer) add a live
+view, the options of every command that records (`cell.cli.options`). The recorder is
+`cell.dashboard`'s own process, a subscriber of the controller's events and the devices'
+state like any other, so a slow or absent viewer costs the control loop nothing. It is
+started and confirmed subscribed before the first event of the run, and asked to flush and
+close after the last.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import signal
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
+
+if TYPE_CHECKING:
+    from cell.dashboard.sinks import Sinks
 
 RECORDING_NAME = "recording.rrd"
 READY_TIMEOUT_S = 15.0
@@ -38,32 +47,17 @@ def finish_recording(recorder: Recorder | None) -> str | None:
 
 @dataclass(frozen=True)
 class RecordingOptions:
-    """What ``--rerun`` and ``--no-recording`` ask for."""
+    """What ``--save``, ``--serve``, ``--spawn``, ``--url`` and ``--no-recording`` ask for."""
 
-    save: Path | None = None
-    serve: bool = False
-    spawn: bool = False
+    sinks: Sinks | None = None
     off: bool = False
 
-    @classmethod
-    def parse(cls, rerun: str | None, no_recording: bool) -> RecordingOptions:
-        """``--rerun serve | spawn | save=PATH``; raises `ValueError` naming the choices."""
-        if rerun is None:
-            return cls(off=no_recording)
-        mode, sep, value = rerun.partition("=")
-        if not sep:
-            mode, sep, value = rerun.partition(":")
-        if mode == "save" and value:
-            return cls(save=Path(value), off=False)
-        if mode in ("serve", "spawn") and not value:
-            return cls(serve=mode == "serve", spawn=mode == "spawn", off=no_recording)
-        raise ValueError(
-            f"--rerun {rerun!r}: use serve (web viewer on localhost), spawn (native viewer) "
-            "or save=PATH (an .rrd file)"
-        )
+    @property
+    def serve(self) -> bool:
+        return self.sinks is not None and self.sinks.serve
 
     def wanted(self) -> bool:
-        return not self.off or self.serve or self.spawn
+        return not self.off or (self.sinks is not None and self.sinks.live)
 
 
 def start_recording(
@@ -75,35 +69,58 @@ def start_recording(
     run_id: str,
     cell_file: Path | None = None,
     bus: Any | None = None,
-) -> tuple[Any | None, str]:
-    """The running recorder (or None) and a line saying what happens to the recording.
+) -> tuple[Any | None, list[str]]:
+    """The running recorder (or None) and lines saying where the recording goes.
 
-    A recorder that cannot start costs the run its recording, not the run: the line says so.
+    A recorder that cannot start costs the run its recording, not the run: a line says so.
+    The lines name every viewer's address as the recorder has opened it (the web viewer's
+    URL with ``--serve``).
     """
     if not options.wanted():
-        return None, "recording off (--no-recording)"
+        return None, ["recording off (--no-recording)"]
     if not endpoints:
-        return None, "no recording: this cell is not reached through a bus"
-    from cell.dashboard import RecorderError, start_recorder
+        return None, ["no recording: this cell is not reached through a bus"]
+    from cell.dashboard import RecorderError, Sinks, start_recorder
+    from cell.dashboard.recorder import READY
 
-    save = None if options.off else (options.save or run_dir / RECORDING_NAME)
+    sinks = options.sinks or Sinks()
+    save = None if options.off else (sinks.save or run_dir / RECORDING_NAME)
+    sinks = dataclasses.replace(sinks, save=save)
     recorder = None
     try:
-        recorder = start_recorder(
-            endpoints,
-            cell_id,
-            save=save,
-            serve=options.serve,
-            spawn=options.spawn,
-            run_id=run_id,
-            cell_file=cell_file,
-        )
+        recorder = start_recorder(endpoints, cell_id, sinks, run_id=run_id, cell_file=cell_file)
         recorder.wait_ready(READY_TIMEOUT_S, bus=bus)  # our bus sees it: no event is missed
     except (RecorderError, OSError) as exc:
         if recorder is not None and recorder.running:  # none runs behind "no recording"
             recorder.process.kill()
             recorder.process.wait()
-        return None, f"warning: no recording, the recorder did not start: {exc}"
-    viewers = [v for v, on in (("web viewer", options.serve), ("viewer", options.spawn)) if on]
-    where = f"recording to {save}" if save else "not saving the recording"
-    return recorder, where + (f", live in the {viewers[0]}" if viewers else "")
+        return None, [f"warning: no recording, the recorder did not start: {exc}"]
+    lines = [] if save is not None else ["not saving the recording"]
+    prefix = "cell dashboard: "
+    lines += [
+        line.removeprefix(prefix)
+        for line in recorder.output
+        if line.startswith(prefix) and not line.startswith(READY)
+    ]
+    return recorder, lines
+
+
+def serve_until_interrupted(recorder: Any | None, say: Callable[[str], None]) -> None:
+    """Keep the recorder's web viewer up after the run, until Ctrl-C (or SIGTERM).
+
+    The run is over and journalled; the served recording stays for the operator to look at.
+    """
+    if recorder is None or not recorder.running:
+        return
+    stop = threading.Event()
+    handlers = {}
+    if threading.current_thread() is threading.main_thread():
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            handlers[signum] = signal.signal(signum, lambda *_: stop.set())
+    say("the web viewer keeps serving this run's recording: press Ctrl-C to stop it")
+    try:
+        while not stop.wait(0.2) and recorder.running:
+            pass
+    finally:
+        for signum, handler in handlers.items():
+            signal.signal(signum, handler)

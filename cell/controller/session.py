@@ -35,11 +35,17 @@ from cell.controller.events import Events, EventSink
 from cell.controller.executor import Executor, RunResult, SetupError
 from cell.controller.handlers import bind_core_handlers
 from cell.controller.progress import PausingOperator, Progress, terminal_console
-from cell.controller.recording import RecordingOptions, finish_recording, start_recording
+from cell.controller.recording import (
+    RecordingOptions,
+    finish_recording,
+    serve_until_interrupted,
+    start_recording,
+)
 from cell.controller.watchdog import Watchdog
 
 if TYPE_CHECKING:
     from cell.celldesc import CellDescription
+    from cell.dashboard.sinks import Sinks
     from cell.operator import Operator
     from cell.store import Store
     from cell.tasks import TaskRegistry
@@ -61,7 +67,7 @@ class ExecuteOptions:
     report: Path | None = None
     runs_dir: Path = Path("runs")
     seed: int | None = None
-    rerun: str | None = None
+    sinks: Sinks | None = None
     no_recording: bool = False
     settings: ControllerSettings = field(default_factory=ControllerSettings)
 
@@ -150,7 +156,9 @@ def _inputs(options: ExecuteOptions) -> tuple[CellDescription, RecordingOptions]
     from cell.celldesc import CellDescriptionError, load_cell
 
     try:
-        recording = RecordingOptions.parse(options.rerun, options.no_recording)
+        if options.no_recording and options.sinks is not None and options.sinks.save is not None:
+            raise ValueError("give --save PATH or --no-recording, not both")
+        recording = RecordingOptions(options.sinks, off=options.no_recording)
         cell = load_cell(options.cell_file)
     except (ValueError, CellDescriptionError) as exc:
         raise InvalidInput([str(exc)]) from exc
@@ -280,7 +288,7 @@ def _run(
     except SetupError as exc:
         raise InvalidInput([str(exc)]) from exc
     run_dir = store.run_dir(executor.run_id)
-    recorder, line = start_recording(
+    recorder, lines = start_recording(
         recording,
         endpoints=connected.endpoints,
         cell_id=cell.id,
@@ -289,25 +297,33 @@ def _run(
         cell_file=options.cell_file,
         bus=connected.bus,
     )
-    console.print(line, markup=False, soft_wrap=True)
+    for line in lines:
+        console.print(line, markup=False, soft_wrap=True)
     try:
         with progress, _interruptible(watchdog, console):
             result = _in_worker(executor.run)
+        progress.summary(result.report)
+        console.print(f"report: {result.report_path}", markup=False, soft_wrap=True)
+        if options.report is not None:
+            _copy_report(result.report_path, options.report, console)
+        if recording.serve:
+            serve_until_interrupted(recorder, lambda text: console.print(text, markup=False))
     finally:
         problem = finish_recording(recorder)
         if problem is not None:
             _error(f"warning: {problem}")
-    progress.summary(result.report)
-    console.print(f"report: {result.report_path}", markup=False, soft_wrap=True)
-    if options.report is not None:
-        try:
-            options.report.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(result.report_path, options.report)
-        except OSError as exc:  # the run and its own report stand; only the copy failed
-            _error(f"--report {options.report}: the copy failed: {exc}")
-        else:
-            console.print(f"report copied to {options.report}", markup=False, soft_wrap=True)
     return EXIT_COMPLETED if result.report.status == "completed" else EXIT_FAILED
+
+
+def _copy_report(report_path: Path, copy: Path, console: Console) -> None:
+    """``--report PATH``: the run and its own report stand if only the copy fails."""
+    try:
+        copy.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(report_path, copy)
+    except OSError as exc:
+        _error(f"--report {copy}: the copy failed: {exc}")
+    else:
+        console.print(f"report copied to {copy}", markup=False, soft_wrap=True)
 
 
 def make_executor(

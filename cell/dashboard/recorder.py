@@ -21,11 +21,14 @@ import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
 import cell
 from cell.bus import Bus, DeadlineError
 from cell.protocol import DeviceId, Keys
+
+if TYPE_CHECKING:
+    from cell.dashboard.sinks import Sinks
 
 __all__ = ["READY", "RecorderError", "RecorderProcess", "start_recorder"]
 
@@ -138,27 +141,23 @@ class RecorderProcess:
 def start_recorder(
     connect: Sequence[str],
     cell_id: str,
+    sinks: Sinks,
     *,
-    save: Path | None = None,
-    serve: bool = False,
-    spawn: bool = False,
     run_id: str | None = None,
     cell_file: Path | None = None,
     bus_args: Sequence[str] = (),
-    rerun_args: Sequence[str] = (),
     rate_hz: float | None = None,
 ) -> RecorderProcess:
-    """Start ``cell dashboard`` recording this cell, as a child of this process.
+    """Start ``cell dashboard`` recording this cell into ``sinks``, as a child of this process.
 
     ``connect`` are the zenoh endpoints (the controller's router); ``bus_args``
     any further `cell dashboard` bus options (``--config``, TLS and user files
-    of a secured deployment); ``rerun_args`` further sink options
-    (``--web-port``, ``--grpc-port``). ``run_id`` names the recording and
-    becomes its recording id. Call `RecorderProcess.wait_ready` before the
-    first event and `RecorderProcess.finish` after the last.
+    of a secured deployment). ``run_id`` names the recording and becomes its
+    recording id. Call `RecorderProcess.wait_ready` before the first event and
+    `RecorderProcess.finish` after the last.
     """
-    if save is None and not serve and not spawn:
-        raise ValueError("start_recorder needs at least one of save, serve or spawn")
+    if not sinks.any:
+        raise ValueError("start_recorder needs a sink: save, serve, spawn or url")
     name = _chunk(f"recorder-{run_id or os.getpid()}")
     args = [sys.executable, "-m", "cell", "dashboard", "--cell-id", cell_id, "--name", name]
     for endpoint in connect:
@@ -166,18 +165,14 @@ def start_recorder(
     args += list(bus_args)
     if cell_file is not None:
         args += ["--cell", str(cell_file)]
-    if save is not None:
-        Path(save).parent.mkdir(parents=True, exist_ok=True)
-        args += ["--save", str(save)]
-    if serve:
-        args.append("--serve")
-    if spawn:
-        args.append("--spawn")
+    if sinks.save is not None:
+        Path(sinks.save).parent.mkdir(parents=True, exist_ok=True)
+    args += sinks.arguments()
     if run_id is not None:
         args += ["--run-id", run_id]
     if rate_hz is not None:
         args += ["--rate", str(rate_hz)]
-    args += [*rerun_args, "--parent-pid", str(os.getpid())]
+    args += ["--parent-pid", str(os.getpid())]
     env = dict(os.environ)
     root = str(Path(cell.__file__).resolve().parents[1])  # also for a checkout not installed
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [root, env.get("PYTHONPATH")]))

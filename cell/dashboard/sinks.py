@@ -1,8 +1,9 @@
 """Where the recording goes: an .rrd file, a served web viewer, a native viewer, or several.
 
-Rerun's own ``--save / --serve / --connect`` choose one sink each; the
-dashboard tees to all that are asked for at once (`rr.set_sinks`), so an
-operator can watch in a browser while the run is also saved.
+Every command that records takes the same options for them (`cell.cli.options`):
+``--save PATH``, ``--serve``, ``--spawn`` and ``--url URL``. Rerun's own scripts
+choose one sink each; the dashboard tees to all that are asked for at once
+(`rr.set_sinks`), so an operator can watch in a browser while the run is also saved.
 """
 
 from __future__ import annotations
@@ -30,24 +31,41 @@ class SinkError(RuntimeError):
 
 @dataclass(frozen=True)
 class Sinks:
-    """Which outputs to open. ``viewer`` is the gRPC URL of a running viewer to stream to."""
+    """Which outputs to open. ``url`` is the gRPC URL of a running viewer to stream to."""
 
     save: Path | None = None
     serve: bool = False
     spawn: bool = False
-    viewer: str | None = None
+    url: str | None = None
     bind: str = "127.0.0.1"
     grpc_port: int = 9876
     web_port: int = 9090
 
     @property
     def any(self) -> bool:
-        return self.save is not None or self.serve or self.spawn or self.viewer is not None
+        return self.save is not None or self.live
+
+    @property
+    def live(self) -> bool:
+        """Whether a viewer watches: served, spawned or streamed to."""
+        return self.serve or self.spawn or self.url is not None
+
+    def arguments(self) -> list[str]:
+        """The same sinks as options of ``cell dashboard`` (`cell.cli.options`)."""
+        args = ["--save", str(self.save)] if self.save is not None else []
+        args += ["--serve"] if self.serve else []
+        args += ["--spawn"] if self.spawn else []
+        args += ["--url", self.url] if self.url is not None else []
+        return [
+            *args,
+            *("--bind", self.bind, "--grpc-port", str(self.grpc_port)),
+            *("--web-port", str(self.web_port)),
+        ]
 
     def check(self) -> None:
         """Refuse what cannot work before anything is opened."""
         if not self.any:
-            raise SinkError("no Rerun sink: give --save PATH, --serve, --spawn or --viewer URL")
+            raise SinkError("no Rerun sink: give --save PATH, --serve, --spawn or --url URL")
         if self.save is not None and not Path(self.save).parent.is_dir():
             raise SinkError(
                 f"cannot save the recording to {self.save}: {Path(self.save).parent} "
@@ -85,7 +103,7 @@ def open_recording(
     ``spawn`` starts the native viewer (it needs a display).
     """
     sinks.check()
-    live = sinks.serve or sinks.spawn or sinks.viewer is not None
+    live = sinks.live
     # A file alone has no viewer waiting: bigger chunks make a smaller file (schema per chunk).
     batching = None if live else rr.ChunkBatcherConfig(flush_tick=FILE_FLUSH_TICK)
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id, batcher_config=batching)
@@ -114,9 +132,9 @@ def open_recording(
             raise SinkError(f"cannot start the native Rerun viewer ({viewer}): {exc}") from exc
         outputs.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
         where.append(f"native viewer on port {port}")
-    if sinks.viewer is not None:
-        outputs.append(rr.GrpcSink(sinks.viewer))
-        where.append(f"streaming to the viewer at {sinks.viewer}")
+    if sinks.url is not None:
+        outputs.append(rr.GrpcSink(sinks.url))
+        where.append(f"streaming to the viewer at {sinks.url}")
     try:
         rec.set_sinks(*outputs, default_blueprint=blueprint)
     except Exception as exc:

@@ -152,9 +152,11 @@ def test_messages_need_a_terminal_or_yes(tmp_path: Path) -> None:
 def test_bad_options_and_missing_files_exit_2(tmp_path: Path) -> None:
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
-    bad = cell("execute", str(path), "--yes", "--rerun", "film", cwd=tmp_path, sim=False)
+    bad = cell(
+        "execute", str(path), "--yes", "--save", "x.rrd", "--no-recording", cwd=tmp_path, sim=False
+    )
     assert bad.returncode == 2
-    assert "--rerun 'film': use serve" in bad.stderr
+    assert "give --save PATH or --no-recording, not both" in bad.stderr
     missing = cell("execute", "nowhere.xml", cwd=tmp_path, sim=False)
     assert missing.returncode == 2
     assert "nowhere.xml: no such task file" in missing.stderr

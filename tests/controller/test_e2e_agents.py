@@ -196,6 +196,39 @@ def test_ctrl_c_stops_the_robot_on_the_agents(fresh: object, tmp_path: Path) -> 
     assert _robot_still(sim.endpoint)
 
 
+@pytest.mark.slow
+def test_serve_prints_the_viewer_url_and_keeps_serving_after_the_run_until_ctrl_c(
+    fresh: object, tmp_path: Path
+) -> None:
+    import urllib.request
+
+    from cell.bus import free_endpoint
+
+    sim = fresh
+    path = tmp_path / "moves.xml"
+    path.write_text(MOVES)
+    web_port, grpc_port = (int(free_endpoint().rsplit(":", 1)[1]) for _ in range(2))
+    command = [sys.executable, "-m", "cell", "execute", str(path), "--yes", "--serve"]
+    command += ["--connect", sim.endpoint, "--web-port", str(web_port)]
+    command += ["--grpc-port", str(grpc_port)]
+    process = start_until(
+        command, cwd=tmp_path, env=dict(os.environ, PYTHONPATH=str(ROOT)), marker="web viewer at"
+    )
+    assert process.stdout is not None
+    for line in process.stdout:  # the run ends; the viewer stays up
+        if "keeps serving" in line:
+            break
+    assert process.poll() is None
+    with urllib.request.urlopen(f"http://localhost:{web_port}/", timeout=10) as page:
+        assert page.status == 200
+    assert read_report(only_report(tmp_path / "runs")).status == "completed"
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=60)
+    assert process.returncode == 0, out + err
+    report = read_report(only_report(tmp_path / "runs"))
+    assert (tmp_path / "runs" / report.run_id / "recording.rrd").stat().st_size > 0
+
+
 def test_without_agents_no_sim_and_a_dead_router_say_where_they_looked(tmp_path: Path) -> None:
     from cell.bus import free_endpoint
 
