@@ -77,11 +77,46 @@ class KinematicsError(ValueError):
 
 
 class UnreachableError(KinematicsError):
-    """The target is outside the arm's reach, or the solver could not reach it."""
+    """The target is outside the arm's reach, or the solver could not reach it.
+
+    ``wrist_distance_m`` and ``reach_m`` (m), when known: how far the wrist centre would be
+    from axis 2, and the range of distances the arm reaches, for a caller to word in its
+    own units.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        wrist_distance_m: float | None = None,
+        reach_m: tuple[float, float] | None = None,
+    ) -> None:
+        super().__init__(message)
+        self.wrist_distance_m = wrist_distance_m
+        self.reach_m = reach_m
 
 
 class JointLimitError(KinematicsError):
-    """Every solution for the target puts some axis beyond its limit; the message names it."""
+    """Every solution for the target puts some axis beyond its limit; the message names it.
+
+    ``axis`` (1-6), ``value_rad``, ``limit_rad`` and ``range_rad``, when known: the axis
+    nearest to being valid, where it would be, the limit it passes and the axis's range.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        axis: int | None = None,
+        value_rad: float | None = None,
+        limit_rad: float | None = None,
+        range_rad: tuple[float, float] | None = None,
+    ) -> None:
+        super().__init__(message)
+        self.axis = axis
+        self.value_rad = value_rad
+        self.limit_rad = limit_rad
+        self.range_rad = range_rad
 
 
 @dataclass(frozen=True)
@@ -304,7 +339,16 @@ class SerialArm:
         """Raise `JointLimitError` naming the axis, its value and the limit in degrees."""
         violation = self.limit_violation(joints_rad)
         if violation is not None:
-            raise JointLimitError(self._limit_message(*violation))
+            raise self._limit_error(self._limit_message(*violation), *violation)
+
+    def _limit_error(self, message: str, i: int, value: float, limit: float) -> JointLimitError:
+        return JointLimitError(
+            message,
+            axis=i + 1,
+            value_rad=float(value),
+            limit_rad=float(limit),
+            range_rad=(float(self.q_min[i]), float(self.q_max[i])),
+        )
 
     def _limit_message(self, i: int, value: float, limit: float) -> str:
         lo, hi = _deg(self.q_min[i]), _deg(self.q_max[i])
@@ -362,9 +406,12 @@ class SerialArm:
         solutions = self.inverse_all(T_base_flange, config, near=near)
         if not solutions:
             configs = "any configuration" if config is None else f"configuration {config}"
+            distance, lo, hi = self._wrist_reach(T_base_flange.matrix)
             raise UnreachableError(
-                f"{self.name}: flange pose {T_base_flange} is out of reach in {configs}"
-                f"{self._reach_hint(T_base_flange.matrix)}"
+                f"{self.name}: flange pose {T_base_flange} is out of reach in {configs}: its "
+                f"wrist centre is {distance:.3f} m from axis 2 (reach {lo:.3f}-{hi:.3f} m)",
+                wrist_distance_m=distance,
+                reach_m=(lo, hi),
             )
         valid = [c for q in solutions for c in self._turns(q) if self.within_limits(c)]
         if not valid:
@@ -374,9 +421,10 @@ class SerialArm:
                 (abs(value - limit), (i, value, limit)) for i, value, limit in violations
             )
             where = "" if config is None else f" in configuration {config}"
-            raise JointLimitError(
+            raise self._limit_error(
                 f"{self._limit_message(*worst)}{where}: no solution for flange "
-                f"pose {T_base_flange} is within the joint limits"
+                f"pose {T_base_flange} is within the joint limits",
+                *worst,
             )
         distances = [float(np.sum((c - reference) ** 2)) for c in valid]
         return valid[int(np.argmin(distances))]
@@ -448,16 +496,14 @@ class SerialArm:
                     out.append(c)
         return out
 
-    def _reach_hint(self, T: NDArray[np.float64]) -> str:
+    def _wrist_reach(self, T: NDArray[np.float64]) -> tuple[float, float, float]:
+        """The wrist centre's distance from axis 2 and the range the arm reaches, m."""
         d6 = self._d[5]
         wrist = T[:3, 3] - d6 * T[:3, 2]
         radial = math.hypot(wrist[0], wrist[1])
         a2, L3 = self._a[1], math.hypot(self._a[2], self._d[3])
         distance = math.hypot(radial - self._a[0], wrist[2] - self._d[0])
-        return (
-            f": its wrist centre is {distance:.3f} m from axis 2 "
-            f"(reach {abs(a2 - L3):.3f}-{a2 + L3:.3f} m)"
-        )
+        return float(distance), float(abs(a2 - L3)), float(a2 + L3)
 
     def _analytic(
         self,

@@ -25,14 +25,14 @@ def T_base_flange_for(T_world_base: Pose, T_world_point: Pose, T_flange_point: P
     return T_world_base.inv() @ T_world_point @ T_flange_point.inv()
 
 
-def unreachable_reason(
+def reach_problem(
     inverse: InverseKinematics, T_world_base: Pose, T_world_point: Pose, T_flange_point: Pose
-) -> str | None:
-    """None when the arm reaches the target, else the kinematics' reason."""
+) -> ValueError | None:
+    """None when the arm reaches the target, else the kinematics' error saying why not."""
     try:
         inverse(T_base_flange_for(T_world_base, T_world_point, T_flange_point))
     except ValueError as exc:
-        return str(exc)
+        return exc
     return None
 
 

@@ -26,8 +26,14 @@ DRIVERS = ("sim",)
 """The drivers an agent can run; real protocol drivers join this list."""
 
 
+def _check_kind(kind: str) -> None:
+    if kind not in DEVICE_KINDS:
+        raise ValueError(f"unknown agent kind {kind!r}: expected one of {', '.join(DEVICE_KINDS)}")
+
+
 def default_id(kind: str, cell: CellDescription) -> str:
     """The device id of ``kind`` in the cell description (modules have no default)."""
+    _check_kind(kind)
     if kind == "tracker":
         return cell.tracker.id
     if kind == "robot":
@@ -40,8 +46,7 @@ def default_id(kind: str, cell: CellDescription) -> str:
 
 def check_agent(kind: str, device_id: str, cell: CellDescription, driver: str) -> DeviceId:
     """The device an agent would serve; raises `ValueError` / `KeyError` saying what is wrong."""
-    if kind not in DEVICE_KINDS:
-        raise ValueError(f"unknown agent kind {kind!r}: expected one of {', '.join(DEVICE_KINDS)}")
+    _check_kind(kind)
     if driver not in DRIVERS:
         raise ValueError(f"unknown driver {driver!r}: available drivers: {', '.join(DRIVERS)}")
     if kind == "module":

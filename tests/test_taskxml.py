@@ -18,6 +18,8 @@ from cell import taskxml
 from cell.celldesc import load_cell
 from cell.compensation import LoopConfig
 from cell.geometry import Pose
+from cell.kinematics import JointLimitError
+from cell.reachability import default_inverse_kinematics
 from cell.tasks import (
     CORE_TASKS,
     AdjustTask,
@@ -477,7 +479,8 @@ def test_reach_is_checked_through_base_and_tool_offsets(tmp_path: Path) -> None:
     )
     assert len(found) == 1
     assert found[0].startswith(
-        f"{path}:11: move 'too-far': the target for c2 is out of the robot's reach: target"
+        f"{path}:11: move 'too-far': the target for c2, at (1000.0, 0.0, 1200.0 mm) in world, "
+        "is out of the robot's reach: target"
     )
     assert "T_world_base from test" in found[0]
     # the independent composition: T_base_flange = T_world_base⁻¹ · B · T_flange_c2⁻¹
@@ -488,6 +491,61 @@ def test_reach_is_checked_through_base_and_tool_offsets(tmp_path: Path) -> None:
     T_flange_c2[:3, 3] = [0.0, -0.125, 0.095]
     expected = np.linalg.inv(T_world_base.matrix) @ B @ np.linalg.inv(T_flange_c2)
     assert_allclose(arm.targets[0].matrix, expected, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("root", "far", "at", "wrist"),
+    [
+        (' length-unit="mm"', 'x="1000" y="0" z="1200"', "(1000.0, 0.0, 1200.0 mm)", " mm from"),
+        (' length-unit="m"', 'x="1" y="0" z="1.2"', "(1.0000, 0.0000, 1.2000 m)", " m from"),
+    ],
+)
+def test_a_reach_error_speaks_in_the_file_s_units(
+    tmp_path: Path, root: str, far: str, at: str, wrist: str
+) -> None:
+    path = write(
+        tmp_path,
+        f"""
+        <references><location id="far"><position {far}/></location></references>
+        <sequence><move id="too-far" to="far" point="c2"/></sequence>
+        """,
+        root=root,
+    )
+    [found] = errors(
+        path,
+        T_world_base=Pose.from_euler_zyx([5.3, 0.0, 0.0], math.pi, 0.0, 0.0),
+        T_world_base_source="test",
+        inverse_kinematics=default_inverse_kinematics(),
+    )
+    assert f"the target for c2, at {at} in world, is out of the robot's reach" in found
+    assert "the wrist centre would be " in found
+    assert wrist in found
+    assert "Pose(" not in found
+
+
+def test_a_joint_limit_error_speaks_in_the_file_s_angle_unit(tmp_path: Path) -> None:
+    def beyond_axis_5(T_base_flange: Pose) -> np.ndarray:
+        raise JointLimitError(
+            "IRB4400: axis 5 would be at 131.8°",
+            axis=5,
+            value_rad=2.3,
+            limit_rad=2.0944,
+            range_rad=(-2.0944, 2.0944),
+        )
+
+    path = write(
+        tmp_path,
+        """
+        <references><location id="far"><position x="1" y="0" z="1.2"/></location></references>
+        <sequence><move to="far" point="c2"/></sequence>
+        """,
+        root=' length-unit="m" angle-unit="deg"',
+    )
+    [found] = errors(path, T_world_base=Pose.identity(), inverse_kinematics=beyond_axis_5)
+    assert (
+        "axis 5 would be at 131.78°, above its upper limit 120.00° (range -120.00° to 120.00°)"
+        in found
+    )
 
 
 def test_calibrations_in_the_store_take_precedence_over_file_offsets(tmp_path: Path) -> None:

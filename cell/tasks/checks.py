@@ -9,6 +9,7 @@ reflector sits and what the chuck holds are known only once a message's
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -18,8 +19,9 @@ from pydantic import BaseModel
 
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
+from cell.kinematics import JointLimitError, UnreachableError
 from cell.pose_model import PoseModel
-from cell.reachability import InverseKinematics, unreachable_reason
+from cell.reachability import InverseKinematics, reach_problem
 from cell.store import Store
 from cell.tasks.fields import RefKind, ref_of, xml_name
 from cell.tasks.model import TaskModel
@@ -523,16 +525,58 @@ class SequenceState:
                 f"<references>, the store nor the cell description ({hint})",
             )
             return
-        reason = unreachable_reason(
+        problem = reach_problem(
             env.inverse_kinematics, env.T_world_base, T_world_point, T_flange_point
         )
-        if reason is not None:
+        if problem is not None:
+            at = self._lengths(*T_world_point.position)
             self.error(
                 task,
-                f"{task.label}: {what} for {point} is out of the robot's reach: {reason} "
-                f"(T_world_base from {env.T_world_base_source or 'the environment'}); move the "
-                "target, or recalibrate if the robot was moved",
+                f"{task.label}: {what} for {point}, at ({at}) in world, is out of the robot's "
+                f"reach: {self._why(problem)} (T_world_base from "
+                f"{env.T_world_base_source or 'the environment'}); move the target, or "
+                "recalibrate if the robot was moved",
             )
+
+    def _lengths(self, *metres: float) -> str:
+        """Lengths in the file's unit: ``1.0, 2.5 mm``."""
+        if self.sequence.length_unit == "mm":
+            return ", ".join(f"{m * 1e3:.1f}" for m in metres) + " mm"
+        return ", ".join(f"{m:.4f}" for m in metres) + " m"
+
+    def _angle(self, radians: float) -> str:
+        """An angle in the file's unit."""
+        if self.sequence.angle_unit == "deg":
+            return f"{math.degrees(radians):.2f}°"
+        return f"{radians:.4f} rad"
+
+    def _why(self, problem: ValueError) -> str:
+        """The kinematics' reason, in the file's units where the arm says it in numbers."""
+        if isinstance(problem, UnreachableError) and problem.wrist_distance_m is not None:
+            reach = ""
+            if problem.reach_m is not None:
+                lo, hi = problem.reach_m
+                reach = f"; the arm reaches {self._lengths(lo)} to {self._lengths(hi)}"
+            return (
+                f"the wrist centre would be {self._lengths(problem.wrist_distance_m)} from "
+                f"axis 2{reach}"
+            )
+        if (
+            isinstance(problem, JointLimitError)
+            and problem.axis is not None
+            and problem.value_rad is not None
+            and problem.limit_rad is not None
+        ):
+            side = "below its lower" if problem.value_rad < problem.limit_rad else "above its upper"
+            text = (
+                f"axis {problem.axis} would be at {self._angle(problem.value_rad)}, {side} "
+                f"limit {self._angle(problem.limit_rad)}"
+            )
+            if problem.range_rad is not None:
+                lo, hi = problem.range_rad
+                text += f" (range {self._angle(lo)} to {self._angle(hi)})"
+            return f"{text}, in every configuration that reaches it"
+        return str(problem)
 
 
 _OFFSET_CHAINS = {

@@ -10,8 +10,10 @@ import time
 from pathlib import Path
 
 import pytest
+from typer.testing import CliRunner
 
 from cell.bus import free_endpoint
+from cell.cli import app
 
 pytestmark = pytest.mark.slow
 
@@ -105,3 +107,9 @@ def test_cell_agent_refuses_a_module_that_is_not_in_the_cell() -> None:
     result = cell("agent", "module", "--id", "tripod-9", "--connect", free_endpoint())
     assert result.returncode == 2
     assert "no module 'tripod-9' in cell 'lab' (modules: hexapod-1, pogo-1)" in result.stderr
+
+
+def test_cell_agent_names_the_kinds_it_knows() -> None:
+    result = CliRunner().invoke(app, ["agent", "foo"], prog_name="cell")
+    assert result.exit_code == 2
+    assert "unknown agent kind 'foo': expected one of tracker, robot, plc, module" in result.output
