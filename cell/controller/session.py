@@ -35,6 +35,7 @@ from cell.controller.events import Events, EventSink
 from cell.controller.executor import Executor, RunResult, SetupError
 from cell.controller.handlers import bind_core_handlers
 from cell.controller.progress import PausingOperator, Progress, terminal_console
+from cell.controller.readiness import NotReady, readiness_problems
 from cell.controller.recording import (
     RecordingOptions,
     finish_recording,
@@ -138,6 +139,11 @@ def execute(
                 )
         except ConnectError as exc:
             _error(f"cell execute: {exc}")
+            return EXIT_FAILED
+        except NotReady as exc:
+            for problem in exc.problems:
+                _error(f"cell execute: the cell is not ready: {problem}")
+            _error(f"{options.file}: nothing was run")
             return EXIT_FAILED
         except InvalidInput as exc:
             return _invalid(exc.lines, options.file)
@@ -280,6 +286,9 @@ def _run(
 
     if isinstance(operator, TerminalOperator):  # Ctrl-C also ends a prompt that waits
         operator.interrupted = watchdog.interrupt.is_set
+    problems = readiness_problems(connected.clients)
+    if problems:
+        raise NotReady(problems)
     try:
         executor.prepare(options.resume)
         if options.resume is not None and connected.started_here and executor.first > 0:

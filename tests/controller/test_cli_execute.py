@@ -340,3 +340,29 @@ def test_calibrate_then_drill_run_through_the_command_line(tmp_path: Path) -> No
     assert kinds["drill"].truth_hole_position_error_m is not None
     assert kinds["drill"].residual.position_m <= A_P
     assert {c.name for c in report.calibrations} >= {"T_world_base", "T_flange_reflector"}
+
+
+def test_a_cell_with_its_estop_raised_runs_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from contextlib import contextmanager
+
+    from cell.controller.session import ExecuteOptions, execute
+    from tests.controller.simcell import connect_double
+
+    @contextmanager
+    def estopped(cell, **options):  # type: ignore[no-untyped-def]
+        with connect_double(cell, **options) as connected:
+            connected.clients.press_estop("the guard door is open")
+            yield connected
+
+    path = tmp_path / "moves.xml"
+    path.write_text(MOVES)
+    options = ExecuteOptions(file=path, yes=True, runs_dir=tmp_path / "runs")
+    assert execute(options, connector=estopped) == 1
+    err = capsys.readouterr().err
+    assert "cell execute: the cell is not ready: the cell's e-stop is active" in err
+    assert "cell estop --clear" in err
+    assert f"{path}: nothing was run" in err
+    with Store.open(tmp_path / "runs") as store:
+        assert store.runs() == []
