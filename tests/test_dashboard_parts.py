@@ -36,6 +36,19 @@ def _started(timeline: RunTimeline) -> None:
     )
 
 
+def test_a_resumed_run_shows_the_tasks_done_before_as_done() -> None:
+    timeline = RunTimeline()
+    tasks = tuple(p.RunTask(id=name, kind=name) for name in ("probe", "dock", "adjust"))
+    lines = timeline.on_event(
+        p.RunStarted(t_s=0.0, run_id="r", tasks=tasks, T_world_base=POSE, first_task=2)
+    )
+    assert "resumed at task 3" in lines[0].text
+    assert [row.status for row in timeline.tasks.values()] == ["done", "done", "pending"]
+    assert "| ✓ | probe | probe |  | done before the run was resumed |" in (
+        timeline.status_markdown()
+    )
+
+
 def test_the_timeline_follows_tasks_and_highlights_the_current_one() -> None:
     timeline = RunTimeline()
     _started(timeline)

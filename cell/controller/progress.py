@@ -61,7 +61,10 @@ class _Run:
     run_id: str = ""
     tasks: list[_Task] = field(default_factory=list)
     current: int | None = None
-    log: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    """The controller's notes (a beam wait) since the run last moved on: shown until it does."""
+    faults: list[str] = field(default_factory=list)
+    """Faults since the current task started: shown until the next one starts."""
 
 
 def terminal_console() -> Console:
@@ -102,10 +105,17 @@ class Progress:
 
     @contextmanager
     def paused(self) -> Iterator[None]:
-        """Stop redrawing while the operator is asked something on this terminal."""
+        """Stop redrawing while the operator is asked something on this terminal.
+
+        The task list stays on the screen above the question: the live panel clears itself
+        when it stops, so it is printed once, as it stands, before the question is asked.
+        """
         display = self._display
         if display is not None:
             display.stop()
+            with self._lock:
+                snapshot = self._render()
+            self.console.print(snapshot)
         try:
             yield
         finally:
@@ -130,6 +140,10 @@ class Progress:
 
     def _apply(self, event: Message) -> str | None:
         run = self._run
+        if not isinstance(event, ControllerNote | DeviceFault):
+            run.notes.clear()  # the run moved on: what a note said waiting for is over
+        if isinstance(event, TaskStarted):
+            run.faults.clear()
         if isinstance(event, RunStarted):
             run.run_id = event.run_id
             run.tasks = [_Task(info) for info in event.tasks]
@@ -161,10 +175,10 @@ class Progress:
             return f"{self._label(index)} {event.status}: {event.reason}"
         if isinstance(event, DeviceFault):
             text = f"{event.device} {event.code}: {event.reason}"
-            run.log.append(text)
+            run.faults.append(text)
             return f"      fault: {text}"
         if isinstance(event, ControllerNote):
-            run.log.append(event.text)
+            run.notes.append(event.text)
             return f"      {event.text}"
         if isinstance(event, RunFinished):
             run.current = None
@@ -190,7 +204,7 @@ class Progress:
                 Text(detail, style="dim" if task.state == "pending" else ""),
             )
         header = Text(f"run {run.run_id}", style="bold")
-        lines = [Text(line, style="yellow") for line in run.log[-3:]]
+        lines = [Text(line, style="yellow") for line in (run.faults + run.notes)[-3:]]
         return Group(header, table, *lines)
 
     # -- the end -------------------------------------------------------------------------

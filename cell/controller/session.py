@@ -117,6 +117,8 @@ def execute(
         def say(text: str) -> None:
             console.print(text, markup=False, soft_wrap=True)
 
+        where = ", ".join(options.connect) or "the router of deploy/controller.json5"
+        say(f"reaching cell {cell.id!r} at {where}")
         try:
             with connector(
                 cell,
@@ -297,6 +299,8 @@ def _run(
     except SetupError as exc:
         raise InvalidInput([str(exc)]) from exc
     run_dir = store.run_dir(executor.run_id)
+    if recording.wanted() and connected.endpoints:
+        console.print("starting the recorder (cell dashboard) …", markup=False)
     recorder, lines = start_recording(
         recording,
         endpoints=connected.endpoints,

@@ -14,9 +14,11 @@ import sys
 from dataclasses import dataclass
 from datetime import timedelta
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import rerun as rr
-import rerun.blueprint as rrb
+if TYPE_CHECKING:
+    import rerun as rr
+    import rerun.blueprint as rrb
 
 __all__ = ["SinkError", "Sinks", "close_recording", "open_recording"]
 
@@ -102,6 +104,8 @@ def open_recording(
     ``web_port`` (localhost only by default; offline, no internet needed).
     ``spawn`` starts the native viewer (it needs a display).
     """
+    import rerun as rr  # here, not above: choosing sinks needs no Rerun
+
     sinks.check()
     live = sinks.live
     # A file alone has no viewer waiting: bigger chunks make a smaller file (schema per chunk).

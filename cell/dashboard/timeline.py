@@ -140,13 +140,20 @@ class RunTimeline:
         self.run_id, self.task_file, self.status = event.run_id, event.task_file, "running"
         self.current = None
         self.tasks = {
-            t.id: TaskRow(t.id, kind=t.kind, subject=t.subject, summary=t.summary)
-            for t in event.tasks
+            t.id: TaskRow(
+                t.id,
+                kind=t.kind,
+                subject=t.subject,
+                summary=t.summary,
+                status="done" if i < event.first_task else "pending",  # a resumed run's
+            )
+            for i, t in enumerate(event.tasks)
         }
         where = f" ({event.task_file})" if event.task_file else ""
         sim = ", simulated cell" if event.simulated else ""
+        resumed = f", resumed at task {event.first_task + 1}" if event.first_task else ""
         text = (
-            f"run {event.run_id}{where} started: {len(event.tasks)} task(s), "
+            f"run {event.run_id}{where} started: {len(event.tasks)} task(s){resumed}, "
             f"calibration {event.calibration}{sim}"
         )
         return [LogLine("tasks", "INFO", text)]
@@ -220,6 +227,8 @@ class RunTimeline:
             result = f"iteration {row.iterations}: {self._residual(row)}"
         elif row.status == "running":
             result = "running"
+        elif row.status == "done" and row.duration_s is None:
+            result = "done before the run was resumed"
         elif row.status == "done":
             result = f"{row.duration_s or 0.0:.1f} s"
             if row.corrections is not None:
