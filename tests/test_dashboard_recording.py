@@ -7,6 +7,7 @@ does not know and a payload that is not a message at all.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 
@@ -127,6 +128,29 @@ def test_eps_p_and_eps_r_are_the_events_values_in_um_and_urad(recorded: dict) ->
     adjust = recorded["hexapod"]["adjust"]
     assert [e.iteration for e in adjust] == [0, 1, 2]
     assert [e.within_tolerance for e in adjust] == [False, False, True]
+
+
+def test_convergence_is_charted_per_iteration_in_decades_of_the_tolerance(recorded: dict) -> None:
+    rrd = recorded["rrd"]
+    charts = [
+        (row["BarChart:abscissa"][0]["buffer"], row["BarChart:values"][0]["buffer"])
+        for row in rrd.rows[series.CONVERGENCE_P]
+    ]
+    events = recorded["hexapod"]["docking"] + recorded["hexapod"]["adjust"]
+    events += recorded["drill"]["iterations"]
+    assert len(charts) == len(events)  # one chart per iteration
+    tasks: dict[str, list] = {}
+    for event in events:
+        tasks.setdefault(event.task_id, []).append(event)
+    assert len(tasks) > 2
+    for task in tasks.values():
+        x, bars = charts[len(task) - 1]  # the chart after the task's last iteration
+        charts = charts[len(task) :]
+        assert x == [float(e.iteration) for e in task]  # this task's iterations only
+        expected = [math.log10(e.eps_p_m / 50e-6) for e in task]
+        assert bars == pytest.approx(expected, rel=1e-12)
+    first = math.log10(events[0].eps_p_m / 50e-6)
+    assert first > 1.0  # millimetres from the target: more than ten times a_p
 
 
 def test_per_axis_deviation_and_correction_follow_the_iterations(recorded: dict) -> None:

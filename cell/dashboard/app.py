@@ -98,6 +98,7 @@ class Dashboard:
         self._reflector_m: np.ndarray | None = None
         self._holes: dict[str, _Hole] = {}
         self._tolerance_m: dict[str, float] = {}
+        self._convergence: series.Convergence | None = None
         self._warned: set[str] = set()
         self._status_text = ""
         self._frame = scene.FrameLog(rec)
@@ -170,6 +171,16 @@ class Dashboard:
 
     def _on_iteration(self, event: p.CompensationIteration) -> None:
         B, L, R, S = (m.to_pose() for m in (event.B, event.L, event.R, event.S))
+        if self._convergence is None or self._convergence.task_id != event.task_id:
+            self._convergence = series.Convergence(event.task_id)
+        self._convergence.add(
+            event.iteration,
+            event.eps_p_m,
+            event.eps_r_rad,
+            event.tolerance_position_m or series.DEFAULT_TOLERANCE_POSITION_M,
+            event.tolerance_rotation_rad or series.DEFAULT_TOLERANCE_ROTATION_RAD,
+        )
+        series.log_convergence(self.rec, self._convergence)
         series.log_iteration(
             self.rec,
             B,

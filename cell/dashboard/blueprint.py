@@ -36,8 +36,9 @@ def _eye(layout: CellLayout) -> rrb.EyeControls3D:
 
 
 def default_blueprint(layout: CellLayout) -> rrb.Blueprint:
-    """3D view of /world on the left (3/5 of the width); on the right the run status,
-    ε_p and ε_r against their tolerances, the per-axis plots in tabs and the task log."""
+    """3D view of /world on the left (3/5 of the width); on the right the run status, the
+    current task's ε_p and ε_r per iteration in decades of their tolerances, the plots
+    against time in tabs and the task log."""
     floor_z = layout.T_world_base.position[2] if layout.T_world_base is not None else 0.0
     view3d = rrb.Spatial3DView(
         name="cell (world = tracker frame)",
@@ -50,6 +51,8 @@ def default_blueprint(layout: CellLayout) -> rrb.Blueprint:
         ),
     )
     per_axis = rrb.Tabs(
+        rrb.TimeSeriesView(name="ε_p (µm) and a_p against time", origin=series.EPS_P),
+        rrb.TimeSeriesView(name="ε_r (µrad) and a_r against time", origin=series.EPS_R),
         rrb.TimeSeriesView(name="deviation L − B (µm)", origin=series.DEVIATION),
         rrb.TimeSeriesView(name="correction S − R (µm)", origin=series.CORRECTION),
         rrb.TimeSeriesView(name="drilling deviation (µm)", origin=series.DRILLING),
@@ -61,12 +64,16 @@ def default_blueprint(layout: CellLayout) -> rrb.Blueprint:
     side = rrb.Vertical(
         rrb.TextDocumentView(name="run", origin=STATUS),
         rrb.Horizontal(
-            rrb.TimeSeriesView(name="ε_p (µm) and a_p", origin=series.EPS_P),
-            rrb.TimeSeriesView(name="ε_r (µrad) and a_r", origin=series.EPS_R),
+            rrb.BarChartView(
+                name="ε_p / a_p per iteration (log₁₀: 0 is a_p)", origin=series.CONVERGENCE_P
+            ),
+            rrb.BarChartView(
+                name="ε_r / a_r per iteration (log₁₀: 0 is a_r)", origin=series.CONVERGENCE_R
+            ),
         ),
         per_axis,
         rrb.TextLogView(name="task log", origin=LOG),
-        row_shares=[4, 2, 2, 2],
+        row_shares=[3, 3, 2, 2],
     )
     return rrb.Blueprint(
         rrb.Horizontal(view3d, side, column_shares=[3, 2]),

@@ -3,8 +3,11 @@
 Entity paths, one entity per plot with its series as the scalars' instances
 (µm and µrad, so that the plots read like thesis figs. 8.1, 8.4, 8.5)::
 
-    /metrics/eps_p                   [ε_p, a_p] per iteration, µm
-    /metrics/eps_r                   [ε_r, a_r] per iteration, µrad
+    /metrics/convergence/eps_p       log₁₀(ε_p / a_p) of each iteration of the current
+                                     compensated task, a bar per iteration (0 is a_p)
+    /metrics/convergence/eps_r       log₁₀(ε_r / a_r), the same
+    /metrics/eps_p                   [ε_p, a_p] at each iteration's time, µm
+    /metrics/eps_r                   [ε_r, a_r] at each iteration's time, µrad
     /metrics/deviation               L − B per iteration, world x, y, z, µm
     /metrics/deviation_rotation      rotation vector of L·B⁻¹, µrad
     /metrics/correction              S − R, the robot's correction, µm
@@ -12,6 +15,9 @@ Entity paths, one entity per plot with its series as the scalars' instances
     /metrics/drilling                L − B while drilling, µm
     /metrics/drilling_rotation       µrad
 
+The convergence charts are against the iteration and on a log scale (Rerun's plots have no
+log axis, so the bars are the decades themselves): a loop's first step from millimetres and its
+last within micrometres read on one chart, and the tolerance is the zero line of both.
 Per-axis components are in world (tracker) axes, as the thesis plots them;
 a rotation's components are those of its rotation vector, which for the small
 angles here are the angles about x, y and z (γ, β, α of the thesis to first order).
@@ -19,12 +25,16 @@ angles here are the angles about x, y and z (γ, β, α of the thesis to first o
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 import rerun as rr
 from numpy.typing import NDArray
 
 from cell.geometry import Pose
 
+CONVERGENCE_P = "/metrics/convergence/eps_p"
+CONVERGENCE_R = "/metrics/convergence/eps_r"
 EPS_P = "/metrics/eps_p"
 EPS_R = "/metrics/eps_r"
 DEVIATION = "/metrics/deviation"
@@ -74,6 +84,41 @@ def log_styles(rec: rr.RecordingStream) -> None:
     ):
         names = [f"{prefix}{axis}" for axis in AXES]
         rec.log(path, rr.SeriesLines(names=names, colors=list(AXIS_COLOURS)), static=True)
+
+
+@dataclass
+class Convergence:
+    """The iterations of one compensated task so far: ε and the tolerance of each."""
+
+    task_id: str
+    iterations: list[int] = field(default_factory=list)
+    eps_p_m: list[float] = field(default_factory=list)
+    eps_r_rad: list[float] = field(default_factory=list)
+    a_p_m: list[float] = field(default_factory=list)
+    a_r_rad: list[float] = field(default_factory=list)
+
+    def add(self, iteration: int, eps_p_m: float, eps_r_rad: float, a_p: float, a_r: float) -> None:
+        self.iterations.append(iteration)
+        self.eps_p_m.append(eps_p_m)
+        self.eps_r_rad.append(eps_r_rad)
+        self.a_p_m.append(a_p)
+        self.a_r_rad.append(a_r)
+
+
+def decades(values: list[float], tolerances: list[float]) -> NDArray[np.float64]:
+    """log₁₀(value / tolerance): 0 at the tolerance, 1 ten times it; an exact 0 is −3."""
+    ratio = np.asarray(values, dtype=float) / np.asarray(tolerances, dtype=float)
+    return np.log10(np.maximum(ratio, 1e-3))
+
+
+def log_convergence(rec: rr.RecordingStream, convergence: Convergence) -> None:
+    """The task's iterations as bars against the iteration number, in decades of tolerance."""
+    x = np.asarray(convergence.iterations, dtype=float)
+    for path, values, tolerances, colour in (
+        (CONVERGENCE_P, convergence.eps_p_m, convergence.a_p_m, AXIS_COLOURS[2]),
+        (CONVERGENCE_R, convergence.eps_r_rad, convergence.a_r_rad, AXIS_COLOURS[0]),
+    ):
+        rec.log(path, rr.BarChart(decades(values, tolerances), abscissa=x, color=colour))
 
 
 def log_iteration(
