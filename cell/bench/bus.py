@@ -850,7 +850,8 @@ def _print_encodings(console: Console, rows: list[EncodingRow]) -> None:
     console.print(table)
     if _msgpack() is None:
         console.print(
-            "msgpack is not installed, so its rows are left out: pip install 'cell[bench]'"
+            "msgpack is not installed, so its rows are left out: pip install 'cell[bench]'",
+            markup=False,
         )
 
 
