@@ -97,15 +97,17 @@ def test_cell_sim_serves_cell_estop_and_stops_on_ctrl_c_even_with_a_hung_agent()
 
 
 def test_cell_estop_without_a_cell_says_what_is_wrong() -> None:
-    result = cell("estop", "--connect", free_endpoint(), "--timeout-s", "1")
-    assert result.returncode == 1
+    args = ["estop", "--connect", free_endpoint(), "--timeout-s", "1"]
+    result = CliRunner().invoke(app, args, prog_name="cell")
+    assert result.exit_code == 1
     assert "cell estop:" in result.stderr
     assert "is the router running and reachable?" in result.stderr
 
 
 def test_cell_agent_refuses_a_module_that_is_not_in_the_cell() -> None:
-    result = cell("agent", "module", "--id", "tripod-9", "--connect", free_endpoint())
-    assert result.returncode == 2
+    args = ["agent", "module", "--id", "tripod-9", "--connect", free_endpoint()]
+    result = CliRunner().invoke(app, args, prog_name="cell")
+    assert result.exit_code == 2
     assert "no module 'tripod-9' in cell 'lab' (modules: hexapod-1, pogo-1)" in result.stderr
 
 

@@ -30,12 +30,6 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def simcell() -> Iterator[SimCell]:
-    with SimCell(seed=3) as cell:
-        yield cell
-
-
-@pytest.fixture(scope="module")
 def bus(simcell: SimCell) -> Iterator[Bus]:
     with open_session(
         deploy_config("controller"), cell_id=simcell.cell.id, name="controller",
@@ -206,7 +200,7 @@ def test_docking_drags_a_module_across_agents(
         (S = B·L⁻¹·R with the true seat as L): the Capto centres only 2 mm."""
         command = flange_for(T_world_capto, 0.0)
         for _ in range(4):
-            robot.move_l(command, speed_mps=0.01)
+            robot.move_l(command, speed_mps=0.05)
             seat = truth.pose("chuck.capto")
             if pose_error(T_world_capto, seat).position_m < 0.1e-3:
                 return command

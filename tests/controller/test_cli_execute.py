@@ -8,6 +8,7 @@ cell in-process as the device layer.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -18,7 +19,9 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from typer.testing import CliRunner
 
+from cell.cli import app
 from cell.report import read_report
 from cell.store import Store
 from cell.tasks import ENTRY_POINT_GROUP
@@ -72,6 +75,13 @@ def cell(
     )
 
 
+def cell_here(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    """The plain command line in this process, for what is refused before anything connects."""
+    with contextlib.chdir(cwd):
+        result = CliRunner().invoke(app, list(args), prog_name="cell")
+    return subprocess.CompletedProcess(list(args), result.exit_code, result.stdout, result.stderr)
+
+
 def only_report(runs: Path) -> Path:
     (report,) = runs.glob("*/report.json")
     return report
@@ -112,7 +122,7 @@ def test_runs_show_reads_the_run_back(
     hexapod_run: tuple[Path, subprocess.CompletedProcess[str]],
 ) -> None:
     where, _ = hexapod_run
-    shown = cell("runs", "show", "latest", cwd=where, sim=False)
+    shown = cell_here("runs", "show", "latest", cwd=where)
     assert shown.returncode == 0, shown.stderr
     assert "completed" in shown.stdout
     assert "adjust" in shown.stdout
@@ -132,7 +142,7 @@ def test_an_invalid_file_exits_2_at_its_line_before_anything_connects(
 ) -> None:
     path = tmp_path / "moves.xml"
     path.write_text(text)
-    result = cell("execute", str(path), "--yes", cwd=tmp_path, sim=False)
+    result = cell_here("execute", str(path), "--yes", cwd=tmp_path)
     assert result.returncode == 2, result.stdout + result.stderr
     assert f"{path}:{line}:" in result.stderr
     assert message in result.stderr
@@ -143,7 +153,7 @@ def test_an_invalid_file_exits_2_at_its_line_before_anything_connects(
 def test_messages_need_a_terminal_or_yes(tmp_path: Path) -> None:
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
-    result = cell("execute", str(path), cwd=tmp_path, sim=False)
+    result = cell_here("execute", str(path), cwd=tmp_path)
     assert result.returncode == 2
     assert f"{path}:10: message 'reflector' needs an operator's acknowledgement" in result.stderr
     assert "pass --yes" in result.stderr
@@ -152,21 +162,21 @@ def test_messages_need_a_terminal_or_yes(tmp_path: Path) -> None:
 def test_bad_options_and_missing_files_exit_2(tmp_path: Path) -> None:
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
-    bad = cell(
-        "execute", str(path), "--yes", "--save", "x.rrd", "--no-recording", cwd=tmp_path, sim=False
+    bad = cell_here(
+        "execute", str(path), "--yes", "--save", "x.rrd", "--no-recording", cwd=tmp_path
     )
     assert bad.returncode == 2
     assert "give --save PATH or --no-recording, not both" in bad.stderr
-    missing = cell("execute", "nowhere.xml", cwd=tmp_path, sim=False)
+    missing = cell_here("execute", "nowhere.xml", cwd=tmp_path)
     assert missing.returncode == 2
     assert "nowhere.xml: no such task file" in missing.stderr
     cell_file = tmp_path / "cell.toml"
     cell_file.write_text('id = "lab"\n[robot]\nmodel = "KR120"\n')
-    wrong = cell("execute", str(path), "--cell", str(cell_file), cwd=tmp_path, sim=False)
+    wrong = cell_here("execute", str(path), "--cell", str(cell_file), cwd=tmp_path)
     assert wrong.returncode == 2
     assert "cell.toml" in wrong.stderr
     (tmp_path / "out").mkdir()
-    folder = cell("execute", str(path), "--yes", "--report", "out", cwd=tmp_path, sim=False)
+    folder = cell_here("execute", str(path), "--yes", "--report", "out", cwd=tmp_path)
     assert folder.returncode == 2
     assert "--report out: is a folder; give a file path" in folder.stderr
     assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").glob("*/report.json"))
@@ -224,7 +234,7 @@ def test_a_kill_9_leaves_a_consistent_journal_that_resumes(tmp_path: Path) -> No
         rows = db.execute("SELECT task_index, status FROM tasks ORDER BY task_index").fetchall()
         assert rows[:2] == [(0, "completed"), (1, "completed")]
         assert all(s in ("completed", "running") for _, s in rows)
-    shown = cell("runs", cwd=tmp_path, sim=False)
+    shown = cell_here("runs", cwd=tmp_path)
     assert "interrupted" in shown.stdout
     resumed = cell("execute", str(path), "--yes", "--resume", run_id, cwd=tmp_path)
     assert resumed.returncode == 0, resumed.stderr + resumed.stdout

@@ -56,7 +56,7 @@ def monitor(
         T_world_reflector = (
             T_WORLD_BUSHING @ transform_from_rotvec(d[3:], d[:3]) @ T_BUSHING_REFLECTOR
         )
-        reading = tracker.sample(t, Pose.from_matrix(T_world_reflector), np.zeros(3))
+        reading = tracker.sample(t, Pose.from_matrix_unchecked(T_world_reflector), np.zeros(3))
         if not reading.ok or reading.pose is None:
             raise RuntimeError(f"tracker lost the reflector while drilling: {reading.reason}")
         times.append(t)
