@@ -17,7 +17,7 @@ from dashboard_sequence import CellScript, hexapod_run, publish
 from typer.testing import CliRunner
 
 from cell import protocol as p
-from cell.bus import Bus, free_endpoint, make_config, open_session
+from cell.bus import Bus, deploy_config, free_endpoint, make_config, open_session
 from cell.cli import app
 from cell.dashboard import RecorderError, Sinks, start_recorder
 
@@ -107,7 +107,14 @@ def _alive(pid: int) -> bool:
 
 def test_a_recorder_that_cannot_reach_the_bus_says_so(tmp_path: Path) -> None:
     unreachable = free_endpoint()
-    recorder = start_recorder([unreachable], "lab", Sinks(save=tmp_path / "r.rrd"))
+    # The shipped config, waiting 1 s for the router instead of 10: the outcome is the same.
+    config = tmp_path / "dashboard.json5"
+    config.write_text(
+        deploy_config("dashboard").read_text().replace("timeout_ms: 10000", "timeout_ms: 1000")
+    )
+    recorder = start_recorder(
+        [unreachable], "lab", Sinks(save=tmp_path / "r.rrd"), bus_args=["--config", str(config)]
+    )
     with pytest.raises(RecorderError, match=r"(?s)exited before it was ready.*cannot open a zenoh"):
         recorder.wait_ready(60.0)
     with pytest.raises(RecorderError, match="failed with exit code 1"):

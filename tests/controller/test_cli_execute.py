@@ -1,9 +1,10 @@
-"""``cell execute`` driven as a user does, in subprocesses.
+"""``cell execute`` driven as a user does.
 
-Inputs are checked before anything connects, so those tests run the plain ``python -m
-cell``. Runs that need a cell go through
-``tests/controller/sim_cli.py``: the real command line and controller with the simulated
-cell in-process as the device layer.
+Inputs are checked before anything connects, so those tests run the plain command line in
+this process. Runs that need a cell go through ``tests/controller/sim_cli.py`` in a
+subprocess: the real command line and controller with the simulated cell in-process as the
+device layer. (The hexapod file's run, as a fresh clone's README command, is in
+tests/controller/test_e2e_agents.py.)
 """
 
 from __future__ import annotations
@@ -29,7 +30,6 @@ from tests.controller.harness import start_until
 
 ROOT = Path(__file__).resolve().parents[2]
 SIM_CLI = ROOT / "tests" / "controller" / "sim_cli.py"
-HEXAPOD = ROOT / "tasks" / "hexapod.xml"
 A_P, A_R = 5e-5, 5e-4
 
 MOVES = """<?xml version="1.0" encoding="UTF-8"?>
@@ -85,47 +85,6 @@ def cell_here(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
 def only_report(runs: Path) -> Path:
     (report,) = runs.glob("*/report.json")
     return report
-
-
-@pytest.fixture(scope="module")
-def hexapod_run(
-    tmp_path_factory: pytest.TempPathFactory,
-) -> tuple[Path, subprocess.CompletedProcess[str]]:
-    where = tmp_path_factory.mktemp("user")
-    result = cell("execute", str(HEXAPOD), "--yes", "--report", "copy/report.json", cwd=where)
-    return where, result
-
-
-def test_the_hexapod_file_runs_to_completed_from_any_folder(
-    hexapod_run: tuple[Path, subprocess.CompletedProcess[str]],
-) -> None:
-    where, result = hexapod_run
-    assert result.returncode == 0, result.stderr + result.stdout
-    path = only_report(where / "runs")  # the runs folder is where the user is
-    report = read_report(path)
-    assert report.status == "completed"
-    assert report.simulation
-    adjusts = [t for t in report.tasks if t.type == "adjust"]
-    assert adjusts
-    for task in adjusts:
-        assert task.residual is not None
-        assert task.residual.position_m <= A_P
-        assert task.residual.rotation_rad <= A_R
-        assert task.truth_residual is not None
-    assert (where / "copy" / "report.json").read_text() == path.read_text()
-    assert "adjust" in result.stdout
-    assert "iteration" in result.stdout
-    assert f"run {report.run_id}: completed" in result.stdout
-
-
-def test_runs_show_reads_the_run_back(
-    hexapod_run: tuple[Path, subprocess.CompletedProcess[str]],
-) -> None:
-    where, _ = hexapod_run
-    shown = cell_here("runs", "show", "latest", cwd=where)
-    assert shown.returncode == 0, shown.stderr
-    assert "completed" in shown.stdout
-    assert "adjust" in shown.stdout
 
 
 @pytest.mark.parametrize(

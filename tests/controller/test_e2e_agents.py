@@ -14,7 +14,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from typer.testing import CliRunner
 
+from cell.cli import app
 from cell.report import RunReport, read_report
 from cell.store import Store
 
@@ -49,11 +51,22 @@ def only_report(runs: Path) -> Path:
 def test_a_fresh_clone_runs_the_hexapod_file_on_a_simulated_cell_it_starts(
     tmp_path: Path,
 ) -> None:
-    result = execute(str(HEXAPOD), "--yes", cwd=tmp_path)
+    # The README's command, from a folder of the user's, with a copy of the report.
+    result = execute(str(HEXAPOD), "--yes", "--report", "copy/report.json", cwd=tmp_path)
     assert result.returncode == 0, result.stdout + result.stderr
     assert "starting the simulated cell here" in result.stdout
-    report = read_report(only_report(tmp_path / "runs"))
+    path = only_report(tmp_path / "runs")  # the runs folder is where the user is
+    report = read_report(path)
     assert report.status == "completed"
+    assert report.simulation
+    assert (tmp_path / "copy" / "report.json").read_text() == path.read_text()
+    assert "iteration" in result.stdout
+    assert f"run {report.run_id}: completed" in result.stdout
+    with contextlib.chdir(tmp_path):
+        shown = CliRunner().invoke(app, ["runs", "show", "latest"], prog_name="cell")
+    assert shown.exit_code == 0, shown.stderr
+    assert "completed" in shown.stdout
+    assert "adjust" in shown.stdout
     for task in report.tasks:
         assert task.status == "completed"
         if task.type in ("dock", "adjust"):
