@@ -13,7 +13,6 @@ from collections.abc import Iterator
 
 import pytest
 
-from cell.bus import Bus, deploy_config, open_session
 from cell.clients import (
     CellClients,
     DeviceDeadline,
@@ -35,22 +34,6 @@ MARGIN_S = 10.0
 def simcell() -> Iterator[SimCell]:
     with SimCell(seed=21) as cell:
         yield cell
-
-
-@pytest.fixture(scope="module")
-def bus(simcell: SimCell) -> Iterator[Bus]:
-    with open_session(
-        deploy_config("controller"), cell_id=simcell.cell.id, name="controller",
-        connect=[simcell.endpoint],
-    ) as bus:  # fmt: skip
-        yield bus
-
-
-@pytest.fixture(scope="module")
-def clients(simcell: SimCell, bus: Bus) -> Iterator[CellClients]:
-    clients = CellClients.connect(bus, simcell.cell, timeout_s=30.0)
-    yield clients
-    clients.close()
 
 
 class Faults:

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from compensated_move import compensated_move
 
-from cell.bus import Bus, deploy_config, open_session
+from cell.bus import Bus
 from cell.clients import (
     BeamBroken,
     CellClients,
@@ -27,22 +27,6 @@ from cell.simtruth import TruthMonitor
 from devices.sim.truth import resolve_truth, with_seed
 
 pytestmark = pytest.mark.slow
-
-
-@pytest.fixture(scope="module")
-def bus(simcell: SimCell) -> Iterator[Bus]:
-    with open_session(
-        deploy_config("controller"), cell_id=simcell.cell.id, name="controller",
-        connect=[simcell.endpoint],
-    ) as bus:  # fmt: skip
-        yield bus
-
-
-@pytest.fixture(scope="module")
-def clients(simcell: SimCell, bus: Bus) -> Iterator[CellClients]:
-    clients = CellClients.connect(bus, simcell.cell, timeout_s=30.0)
-    yield clients
-    clients.close()
 
 
 @pytest.fixture(scope="module")
