@@ -130,3 +130,17 @@ def test_transform_from_quat_wxyz_matches_scipy() -> None:
         assert_allclose(T[:3, :3], rotation.as_matrix(), atol=1e-12)
         assert_allclose(T[:3, 3], position)
         assert_allclose(T[3], [0.0, 0.0, 0.0, 1.0])
+
+
+def test_the_benchmark_times_every_conversion_against_scipy() -> None:
+    from cell.bench.se3 import rows
+
+    timed = rows(20)
+    assert [name for name, _, _ in timed] == [
+        "rotation vector → matrix",
+        "matrix → rotation vector",
+        "matrix → quaternion (wxyz)",
+        "quaternion (wxyz) → matrix",
+        "inverse of a rigid transform",
+    ]
+    assert all(ours > 0.0 and theirs > 0.0 for _, ours, theirs in timed)

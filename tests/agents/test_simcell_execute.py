@@ -19,32 +19,10 @@ import pytest
 from cell.launcher import SimCell
 from cell.report import read_report
 from cell.store import Store
-from tests.controller.harness import start_until
+from tests.controller.harness import MOVES, execute, only_report, start_until
 
 ROOT = Path(__file__).resolve().parents[2]
 A_P = 5e-5
-
-MOVES = (ROOT / "tests" / "controller" / "test_cli_execute.py").read_text(encoding="utf-8")
-MOVES = MOVES[MOVES.index('MOVES = """') + len('MOVES = """') :]
-MOVES = MOVES[: MOVES.index('"""')]
-
-
-def execute(*args: str, cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess[str]:
-    environment = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run(
-        [sys.executable, "-m", "cell", "execute", *args],
-        cwd=cwd,
-        env=environment,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        stdin=subprocess.DEVNULL,
-    )
-
-
-def only_report(runs: Path) -> Path:
-    (report,) = runs.glob("*/report.json")
-    return report
 
 
 @pytest.fixture
@@ -80,6 +58,17 @@ def _robot_still(endpoint: str) -> bool:
             robot.close()
 
 
+def start_execute(path: Path, sim: SimCell, marker: str, *args: str) -> subprocess.Popen[str]:
+    """``cell execute`` on the simulated cell, read up to the line holding ``marker``."""
+    command = [sys.executable, "-m", "cell", "execute", str(path), "--yes", *args]
+    return start_until(
+        [*command, "--connect", sim.endpoint],
+        cwd=path.parent,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        marker=marker,
+    )
+
+
 @pytest.mark.slow
 def test_a_killed_tracker_fails_the_run_stops_the_robot_and_resume_finishes(
     fresh: SimCell, tmp_path: Path
@@ -87,12 +76,7 @@ def test_a_killed_tracker_fails_the_run_stops_the_robot_and_resume_finishes(
     sim = fresh
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
-    process = start_until(
-        [sys.executable, "-m", "cell", "execute", str(path), "--yes", "--connect", sim.endpoint],
-        cwd=tmp_path,
-        env=dict(os.environ, PYTHONPATH=str(ROOT)),
-        marker="iteration 0",
-    )
+    process = start_execute(path, sim, marker="iteration 0")
     sim.kill("tracker/t1")
     out, err = process.communicate(timeout=120)
     assert process.returncode == 1, out + err
@@ -120,12 +104,7 @@ def test_ctrl_c_stops_the_robot_on_the_agents(fresh: SimCell, tmp_path: Path) ->
     sim = fresh
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
-    process = start_until(
-        [sys.executable, "-m", "cell", "execute", str(path), "--yes", "--connect", sim.endpoint],
-        cwd=tmp_path,
-        env=dict(os.environ, PYTHONPATH=str(ROOT)),
-        marker="to-b",
-    )
+    process = start_execute(path, sim, marker="to-b")
     process.send_signal(signal.SIGINT)
     out, err = process.communicate(timeout=120)
     assert process.returncode == 1, out + err
@@ -150,12 +129,8 @@ def test_serve_prints_the_viewer_url_and_keeps_serving_after_the_run_until_ctrl_
         "</sequence></tasks>\n"
     )
     web_port, grpc_port = (int(free_endpoint().rsplit(":", 1)[1]) for _ in range(2))
-    command = [sys.executable, "-m", "cell", "execute", str(path), "--yes", "--serve"]
-    command += ["--connect", sim.endpoint, "--web-port", str(web_port)]
-    command += ["--grpc-port", str(grpc_port)]
-    process = start_until(
-        command, cwd=tmp_path, env=dict(os.environ, PYTHONPATH=str(ROOT)), marker="web viewer at"
-    )
+    ports = ("--web-port", str(web_port), "--grpc-port", str(grpc_port))
+    process = start_execute(path, sim, "web viewer at", "--serve", *ports)
     assert process.stdout is not None
     for line in process.stdout:  # the run ends; the viewer stays up
         if "keeps serving" in line:

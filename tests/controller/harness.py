@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
+import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,6 +26,45 @@ from tests.controller.simcell import SimCellClients, SimClock, SimTruth
 
 ROOT = Path(__file__).resolve().parents[2]
 TASKS = ROOT / "tasks"
+
+
+MOVES = """<?xml version="1.0" encoding="UTF-8"?>
+<tasks xmlns="urn:cell:tasks:1" version="1" length-unit="mm">
+  <references>
+    <location id="a"><position x="4000" y="-100" z="-250"/>
+      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
+    <location id="b"><position x="4040" y="-60" z="-210"/>
+      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
+  </references>
+  <sequence>
+    <message id="reflector"><text>Mount the reflector on c2.</text>
+      <simulate action="mount-reflector" body="c2"/></message>
+    <move id="to-a" to="a" point="c2" speed="200"/>
+    <move id="to-b" to="b" point="c2" compensated="true"/>
+    <move id="back" to="a" point="c2" compensated="true"/>
+  </sequence>
+</tasks>
+"""
+"""A reflector on c2, an uncompensated move and two compensated ones: the smallest run."""
+
+
+def execute(*args: str, cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    """``cell execute ...`` as a user runs it, in a subprocess."""
+    return subprocess.run(
+        [sys.executable, "-m", "cell", "execute", *args],
+        cwd=cwd,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
+    )
+
+
+def only_report(runs: Path) -> Path:
+    """The report of the one run in ``runs``."""
+    (report,) = runs.glob("*/report.json")
+    return report
 
 
 def start_until(

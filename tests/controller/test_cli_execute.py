@@ -26,29 +26,11 @@ from cell.cli import app
 from cell.report import read_report
 from cell.store import Store
 from cell.tasks import ENTRY_POINT_GROUP
-from tests.controller.harness import start_until
+from tests.controller.harness import MOVES, only_report, start_until
 
 ROOT = Path(__file__).resolve().parents[2]
 SIM_CLI = ROOT / "tests" / "controller" / "sim_cli.py"
 A_P, A_R = 5e-5, 5e-4
-
-MOVES = """<?xml version="1.0" encoding="UTF-8"?>
-<tasks xmlns="urn:cell:tasks:1" version="1" length-unit="mm">
-  <references>
-    <location id="a"><position x="4000" y="-100" z="-250"/>
-      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
-    <location id="b"><position x="4040" y="-60" z="-210"/>
-      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
-  </references>
-  <sequence>
-    <message id="reflector"><text>Mount the reflector on c2.</text>
-      <simulate action="mount-reflector" body="c2"/></message>
-    <move id="to-a" to="a" point="c2" speed="200"/>
-    <move id="to-b" to="b" point="c2" compensated="true"/>
-    <move id="back" to="a" point="c2" compensated="true"/>
-  </sequence>
-</tasks>
-"""
 
 
 def env(**extra: str) -> dict[str, str]:
@@ -80,11 +62,6 @@ def cell_here(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     with contextlib.chdir(cwd):
         result = CliRunner().invoke(app, list(args), prog_name="cell")
     return subprocess.CompletedProcess(list(args), result.exit_code, result.stdout, result.stderr)
-
-
-def only_report(runs: Path) -> Path:
-    (report,) = runs.glob("*/report.json")
-    return report
 
 
 @pytest.mark.parametrize(

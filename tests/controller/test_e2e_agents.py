@@ -8,9 +8,6 @@ simulated cell that is already running are in tests/agents/test_simcell_execute.
 from __future__ import annotations
 
 import contextlib
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -19,32 +16,11 @@ from typer.testing import CliRunner
 from cell.cli import app
 from cell.report import RunReport, read_report
 from cell.store import Store
+from tests.controller.harness import MOVES, execute, only_report
 
 ROOT = Path(__file__).resolve().parents[2]
 HEXAPOD = ROOT / "tasks" / "hexapod.xml"
 A_P, A_R = 5e-5, 5e-4
-
-MOVES = (Path(__file__).parent / "test_cli_execute.py").read_text(encoding="utf-8")
-MOVES = MOVES[MOVES.index('MOVES = """') + len('MOVES = """') :]
-MOVES = MOVES[: MOVES.index('"""')]
-
-
-def execute(*args: str, cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess[str]:
-    environment = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run(
-        [sys.executable, "-m", "cell", "execute", *args],
-        cwd=cwd,
-        env=environment,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        stdin=subprocess.DEVNULL,
-    )
-
-
-def only_report(runs: Path) -> Path:
-    (report,) = runs.glob("*/report.json")
-    return report
 
 
 @pytest.mark.slow
