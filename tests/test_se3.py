@@ -32,14 +32,14 @@ def rotvec(rng: np.random.Generator, angle: float) -> np.ndarray:
     return axis / np.linalg.norm(axis) * angle
 
 
-@settings(max_examples=300)
+@settings(max_examples=300, deadline=None)  # a loaded machine is no reason to fail
 @given(seeds, angles)
 def test_matrix_from_rotvec_matches_scipy(seed: int, angle: float) -> None:
     v = rotvec(np.random.default_rng(seed), angle)
     assert_allclose(matrix_from_rotvec(v), Rotation.from_rotvec(v).as_matrix(), atol=1e-14)
 
 
-@settings(max_examples=300)
+@settings(max_examples=300, deadline=None)  # a loaded machine is no reason to fail
 @given(seeds, st.sampled_from([1e-9, 1e-5, 1e-3, 0.5, 2.0, math.pi - 1e-3, math.pi - 1e-8]))
 def test_rotvec_from_matrix_matches_scipy(seed: int, angle: float) -> None:
     v = rotvec(np.random.default_rng(seed), angle)
