@@ -24,7 +24,7 @@ if TYPE_CHECKING:
     from cell.dashboard.sinks import Sinks
 
 RECORDING_NAME = "recording.rrd"
-READY_TIMEOUT_S = 15.0
+READY_TIMEOUT_S = 30.0  # s; a loaded host takes seconds to load Rerun and open the bus
 FINISH_TIMEOUT_S = 15.0
 
 
