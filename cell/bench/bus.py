@@ -207,7 +207,7 @@ class EncodingRow:
 def _msgpack() -> Any:
     """msgpack, a baseline of the encoding table, or None: it is the optional extra ``bench``."""
     try:
-        import msgpack  # type: ignore[import-not-found, unused-ignore]
+        import msgpack  # type: ignore[import-untyped, import-not-found, unused-ignore]
     except ImportError:
         return None
     return msgpack

@@ -9,15 +9,13 @@ import signal
 import socket
 import threading
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import Annotated
 
 import typer
 
 from cell.cli import app
 from cell.cli.options import CellFile, rerun_options
-
-if TYPE_CHECKING:
-    from cell.dashboard.sinks import Sinks
+from cell.dashboard.sinks import Sinks
 
 BUS = "Bus (zenoh)"
 

@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import Annotated
 
 import typer
 
 from cell.cli import app
 from cell.cli.options import CellFile, rerun_options
+from cell.dashboard.sinks import Sinks
 from cell.store import DEFAULT_RUNS_DIR
-
-if TYPE_CHECKING:
-    from cell.dashboard.sinks import Sinks
 
 HELP = (
     "Run a task file: probe, dock, adjust, drill, each precise motion closed through the "

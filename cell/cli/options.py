@@ -19,6 +19,8 @@ from typing import Annotated, Any, TypeVar
 
 import typer
 
+from cell.dashboard.sinks import Sinks  # the choice of sinks only: Rerun loads when they open
+
 __all__ = ["RERUN_PANEL", "CellFile", "rerun_options"]
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -79,12 +81,6 @@ def _sink_options(save_help: str, serve_help: str) -> dict[str, tuple[Any, Any]]
     }
 
 
-def _resolve(annotation: Any, command: Callable[..., Any]) -> Any:
-    if not isinstance(annotation, str):
-        return annotation
-    return eval(annotation, command.__globals__)
-
-
 def rerun_options(*, save_help: str, serve_help: str) -> Callable[[F], F]:
     """Add Rerun's sink options to a command, which gets them as one `Sinks`.
 
@@ -94,15 +90,10 @@ def rerun_options(*, save_help: str, serve_help: str) -> Callable[[F], F]:
     declared = _sink_options(save_help, serve_help)
 
     def decorate(command: F) -> F:
-        signature = inspect.signature(command)
+        signature = inspect.signature(command, eval_str=True)
         if "rerun" not in signature.parameters:
             raise TypeError(f"{command.__name__} needs a parameter `rerun: Sinks`")
-        # Resolve the other annotations here: `Sinks` itself is imported only when it runs.
-        params = [
-            p.replace(annotation=_resolve(p.annotation, command))
-            for p in signature.parameters.values()
-            if p.name != "rerun"
-        ]
+        params = [p for p in signature.parameters.values() if p.name != "rerun"]
         for name in _SINK_NAMES:
             annotation, default = declared[name]
             params.append(
@@ -114,8 +105,6 @@ def rerun_options(*, save_help: str, serve_help: str) -> Callable[[F], F]:
 
         @functools.wraps(command)
         def wrapper(*args: Any, **kwargs: Any) -> Any:
-            from cell.dashboard.sinks import Sinks  # Rerun loads only when a command runs
-
             sinks = Sinks(**{name: kwargs.pop(name) for name in _SINK_NAMES})
             return command(*args, rerun=sinks, **kwargs)
 
