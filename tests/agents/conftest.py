@@ -1,9 +1,6 @@
-"""The simulated cell as processes, shared by the agents' tests that leave it as they found it.
+"""The controller's side of a module's simulated cell: its session and its clients.
 
-Each such test starts from a ``reset`` to a seed; tests that kill or freeze agents for good
-start a cell of their own. It runs with the description's seed: an agent restarted after a
-kill (`SimCell.restart`) comes back with that seed, so a test that restarts one resets the
-cell to it first.
+A module that drives a simulated cell as processes defines the fixture ``simcell``.
 """
 
 from __future__ import annotations
@@ -15,12 +12,6 @@ import pytest
 from cell.bus import Bus, deploy_config, open_session
 from cell.clients import CellClients
 from cell.launcher import SimCell
-
-
-@pytest.fixture(scope="package")
-def simcell(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SimCell]:
-    with SimCell(runs_dir=tmp_path_factory.mktemp("simcell")) as cell:
-        yield cell
 
 
 @pytest.fixture(scope="module")

@@ -2,7 +2,7 @@
 
 A fresh clone's README command: nothing is running, so ``cell execute`` starts the
 simulated cell itself; and what it says when no cell answers. The runs against a
-simulated cell that is already running are in tests/agents/test_simcell_execute.py.
+simulated cell that is already running are in tests/agents/test_simcell.py.
 """
 
 from __future__ import annotations
