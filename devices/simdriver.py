@@ -42,7 +42,9 @@ class SimDriver(Generic[U]):
     A subclass sets `worker` (the thread's name), builds its readers and publishers in
     ``__init__`` and then calls `_serve`; it implements `_build` (the model drawn from a
     seed), `_publish_truth` and `_run` (the worker's loop, which ends once ``_stopping``
-    is set). Everything the worker and the commands share is guarded by ``_lock``.
+    is set). Everything the worker and the commands share is guarded by ``_lock``. It also
+    spells `open` with its protocol's parameter names, as an agent may pass them by name
+    (tests/drivers/test_conformance.py checks them).
     """
 
     worker: ClassVar[str]

@@ -86,6 +86,8 @@ def rerun_options(*, save_help: str, serve_help: str) -> Callable[[F], F]:
 
     The command declares a parameter ``rerun: Sinks`` (`cell.dashboard.sinks.Sinks`, no
     typer annotation); ``save_help`` and ``serve_help`` say what those two mean for it.
+    With `cell.cli.bus_options.bus_options` it goes above that one, which resolves the
+    command's ``bus: BusOptions`` (imported only for the type checker) first.
     """
     declared = _sink_options(save_help, serve_help)
 

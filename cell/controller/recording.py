@@ -69,8 +69,11 @@ def start_recording(
     run_id: str,
     cell_file: Path | None = None,
     bus: Any | None = None,
+    keys: Path | None = None,
 ) -> tuple[Any | None, list[str]]:
     """The running recorder (or None) and lines saying where the recording goes.
+
+    Over TLS the recorder presents the dashboard's identity from the cell's ``keys``.
 
     A recorder that cannot start costs the run its recording, not the run: a line says so.
     The lines name every viewer's address as the recorder has opened it (the web viewer's
@@ -88,7 +91,14 @@ def start_recording(
     sinks = dataclasses.replace(sinks, save=save)
     recorder = None
     try:
-        recorder = start_recorder(endpoints, cell_id, sinks, run_id=run_id, cell_file=cell_file)
+        recorder = start_recorder(
+            endpoints,
+            cell_id,
+            sinks,
+            run_id=run_id,
+            cell_file=cell_file,
+            bus_args=["--keys", str(keys)] if keys is not None else [],
+        )
         recorder.wait_ready(READY_TIMEOUT_S, bus=bus)  # our bus sees it: no event is missed
     except (RecorderError, OSError) as exc:
         if recorder is not None and recorder.running:  # none runs behind "no recording"

@@ -19,6 +19,7 @@ import numpy as np
 from cell.bus import Bus, DeadlineError
 from cell.celldesc import CellDescription
 from cell.protocol import BodyPose, DeviceId, SimPlcTruth, SimRobotTruth
+from devices.agent import EventSink
 from devices.module.driver import ModuleStatus
 from devices.poses import matrix_of
 from devices.sim.end_effector import CHUCK_ACTUATION_S
@@ -48,6 +49,10 @@ class SimModuleDriver(SimDriver[Callable[[], None]]):
         self._body = link.body(f"{device.id}.capto")
         self._truth = link.truth()
         self._serve()
+
+    def open(self, on_change: Callable[[], None], on_event: EventSink | None = None) -> None:
+        """The protocol's ``open``, its parameters by their names (`SimDriver.open`)."""
+        super().open(on_change, on_event)
 
     def _build(self, seed: int) -> None:
         truth = resolve_truth(with_seed(self.cell, seed))

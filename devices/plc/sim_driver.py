@@ -29,7 +29,7 @@ from cell.protocol import (
     SimRobotTruth,
     TrackerSample,
 )
-from devices.agent import DriverError
+from devices.agent import DriverError, EventSink
 from devices.plc.driver import PlcImage
 from devices.poses import matrix_of
 from devices.sim.plc import InterlockError, SimPlc
@@ -70,6 +70,10 @@ class SimPlcDriver(SimDriver[Callable[[], None]]):
         self._robot = bus.latest(keys.state(DeviceId("robot", cell.robot.id)), RobotState)
         self._truth = link.truth()
         self._serve()
+
+    def open(self, on_change: Callable[[], None], on_event: EventSink | None = None) -> None:
+        """The protocol's ``open``, its parameters by their names (`SimDriver.open`)."""
+        super().open(on_change, on_event)
 
     def _build(self, seed: int) -> None:
         self.plc = SimPlc([m.id for m in self.cell.modules], self.cell.plc.cycle_ms / 1e3, seed)

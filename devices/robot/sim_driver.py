@@ -39,7 +39,7 @@ from cell.protocol import (
     SimPlcTruth,
     SimTrackerTruth,
 )
-from devices.agent import DriverError
+from devices.agent import DriverError, EventSink
 from devices.robot.driver import MotionDone, MotionKind, RobotReport
 from devices.sim.end_effector import ROBOT_TICK_S, EndEffector, ModuleLoad
 from devices.sim.robot import MotionStatus, RobotBusyError, SimRobot
@@ -94,6 +94,12 @@ class SimRobotDriver(SimDriver[Callable[[RobotReport], None]]):
         self._bodies: dict[str, BodyPublisher] = {}
         link.serve("mount_tool", self._mount_tool)
         self._serve()
+
+    def open(
+        self, on_report: Callable[[RobotReport], None], on_event: EventSink | None = None
+    ) -> None:
+        """The protocol's ``open``, its parameters by their names (`SimDriver.open`)."""
+        super().open(on_report, on_event)
 
     # -- the model ----------------------------------------------------------------------------
     def _build(self, seed: int) -> None:

@@ -30,7 +30,7 @@ from cell.protocol import (
     SimRobotTruth,
     TrackerMode,
 )
-from devices.agent import DriverError
+from devices.agent import DriverError, EventSink
 from devices.sim.reflector import LineOfSight, ReflectorMount, carrier_body, mount_refusal
 from devices.sim.seeding import rng_for
 from devices.sim.tracker import SimTracker, SpeedClass, TrackerReading, tracker_spec
@@ -68,6 +68,12 @@ class SimTrackerDriver(SimDriver[Callable[[Reading], None]]):
         link.serve("mount_reflector", self._mount_reflector)
         link.serve("break_beam", self._break_beam)
         self._serve()
+
+    def open(
+        self, on_reading: Callable[[Reading], None], on_event: EventSink | None = None
+    ) -> None:
+        """The protocol's ``open``, its parameters by their names (`SimDriver.open`)."""
+        super().open(on_reading, on_event)
 
     def _build(self, seed: int) -> None:
         cell = with_seed(self.cell, seed)

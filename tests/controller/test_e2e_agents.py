@@ -31,6 +31,7 @@ def test_a_fresh_clone_runs_the_hexapod_file_on_a_simulated_cell_it_starts(
     result = execute(str(HEXAPOD), "--yes", "--report", "copy/report.json", cwd=tmp_path)
     assert result.returncode == 0, result.stdout + result.stderr
     assert "starting the simulated cell here" in result.stdout
+    assert "plain TCP on loopback: no TLS and no access control" in result.stdout  # says so
     path = only_report(tmp_path / "runs")  # the runs folder is where the user is
     report = read_report(path)
     assert report.status == "completed"
@@ -101,7 +102,9 @@ def test_without_agents_no_sim_and_a_dead_router_say_where_they_looked(tmp_path:
         nowhere = free_endpoint()
         dead = runner.invoke(app, ["execute", str(path), "--yes", "--connect", nowhere])
     assert alone.exit_code == 1
-    assert "no agents of cell 'lab' answer at tcp/127.0.0.1:7447" in alone.stderr
+    assert "no agents of cell 'lab' answer at tls/localhost:7447" in alone.stderr
+    assert "not tried: no TLS keys for 'controller'" in alone.stderr  # nor silently plain
+    assert "or tcp/127.0.0.1:7447" in alone.stderr  # a `cell sim` on this host
     assert dead.exit_code == 1
     assert "cell execute: controller: cannot open a zenoh session" in dead.stderr
     assert nowhere in dead.stderr
