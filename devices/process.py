@@ -26,8 +26,14 @@ from devices.drivers import DriverContext, DriverRegistry, DriverType
 __all__ = ["build_agent", "check_agent", "default_id", "run_agent"]
 
 
+def _check_kind(kind: str) -> None:
+    if kind not in DEVICE_KINDS:
+        raise ValueError(f"unknown agent kind {kind!r}: expected one of {', '.join(DEVICE_KINDS)}")
+
+
 def default_id(kind: str, cell: CellDescription) -> str:
     """The device id of ``kind`` in the cell description (modules have no default)."""
+    _check_kind(kind)
     if kind == "tracker":
         return cell.tracker.id
     if kind == "robot":
@@ -40,8 +46,7 @@ def default_id(kind: str, cell: CellDescription) -> str:
 
 def check_agent(kind: str, device_id: str, cell: CellDescription, driver: str) -> DeviceId:
     """The device an agent would serve; raises `ValueError` / `KeyError` saying what is wrong."""
-    if kind not in DEVICE_KINDS:
-        raise ValueError(f"unknown agent kind {kind!r}: expected one of {', '.join(DEVICE_KINDS)}")
+    _check_kind(kind)
     driver_type(kind, driver)  # raises naming the installed drivers
     if kind == "module":
         cell.module(device_id)  # raises KeyError naming the cell's modules

@@ -9,6 +9,7 @@ import typer
 
 from cell.cli import app
 from cell.cli.bus_options import PanelOption, bus_options
+from cell.cli.options import CellFile
 
 if TYPE_CHECKING:
     from cell.bus import BusOptions
@@ -24,9 +25,7 @@ def agent(
     id: Annotated[
         str | None, typer.Option("--id", help="device id (default: the cell description's)")
     ] = None,
-    cell: Annotated[
-        Path | None, typer.Option(help="cell description, TOML (default: the shipped cell)")
-    ] = None,
+    cell: CellFile = None,
     seed: Annotated[int | None, typer.Option(min=0, help="seed of the simulated cell")] = None,
     driver: Annotated[
         str, typer.Option(help="device driver, e.g. sim, rsi, egm (see --list-drivers)")

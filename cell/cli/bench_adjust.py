@@ -10,6 +10,7 @@ import typer
 
 from cell.cli import bench_app
 from cell.cli.bus_options import bus_options
+from cell.cli.options import CellFile
 
 if TYPE_CHECKING:
     from cell.bus import BusOptions
@@ -25,9 +26,7 @@ def adjust(
         int, typer.Option(min=1, help="seeded simulated cells (100 for the full table)")
     ] = QUICK_RUNS,
     seed: Annotated[int, typer.Option(min=0, help="seed of the first cell")] = 0,
-    cell_file: Annotated[
-        Path | None, typer.Option("--cell", help="cell description (TOML), e.g. with [sim.truth]")
-    ] = None,
+    cell_file: CellFile = None,
     jobs: Annotated[int, typer.Option(min=1, help="seeds run in parallel processes")] = 2,
     agents: Annotated[
         bool,
@@ -73,9 +72,7 @@ def drill(
         int, typer.Option(min=1, help="seeded simulated cells (100 for the full table)")
     ] = QUICK_RUNS,
     seed: Annotated[int, typer.Option(min=0, help="seed of the first cell")] = 0,
-    cell_file: Annotated[
-        Path | None, typer.Option("--cell", help="cell description (TOML), e.g. with [sim.truth]")
-    ] = None,
+    cell_file: CellFile = None,
     jobs: Annotated[int, typer.Option(min=1, help="seeds run in parallel processes")] = 2,
     task_file: Annotated[
         Path | None,

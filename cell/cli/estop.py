@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from cell.cli import app
 from cell.cli.bus_options import PanelOption, bus_options
+from cell.cli.options import CellFile
 
 if TYPE_CHECKING:
     from cell.bus import BusOptions
@@ -29,9 +29,7 @@ def estop(
     clear: Annotated[bool, typer.Option("--clear", hidden=True)] = False,
     reason: Annotated[str, typer.Option(help="why, for the operators' log")] = "",
     panel: PanelOption = None,
-    cell: Annotated[
-        Path | None, typer.Option(help="cell description, TOML (default: the shipped cell)")
-    ] = None,
+    cell: CellFile = None,
     timeout_s: Annotated[float, typer.Option(min=0.1, help="how long to wait for the PLC")] = 5.0,
 ) -> None:
     """Raise the e-stop (every output drops, every agent stops motion), or reset it.

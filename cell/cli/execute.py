@@ -9,6 +9,8 @@ import typer
 
 from cell.cli import app
 from cell.cli.bus_options import bus_options
+from cell.cli.options import CellFile, rerun_options
+from cell.dashboard.sinks import Sinks
 from cell.store import DEFAULT_RUNS_DIR
 
 if TYPE_CHECKING:
@@ -28,14 +30,17 @@ HELP = (
 
 
 @app.command("execute", help=HELP)
+@rerun_options(
+    save_help="save the recording here instead of runs/<run>/recording.rrd",
+    serve_help="serve the web viewer live; its URL is printed, and it keeps serving the "
+    "run's recording after the run until Ctrl-C",
+)
 @bus_options("execute")
 def execute_command(
     bus: BusOptions,
+    rerun: Sinks,
     file: Annotated[Path, typer.Argument(help="task file exported from CAD (XML)")],
-    cell_file: Annotated[
-        Path | None,
-        typer.Option("--cell", help="cell description (TOML); default: the built-in cell"),
-    ] = None,
+    cell_file: CellFile = None,
     no_sim: Annotated[
         bool,
         typer.Option("--no-sim", help="never start the simulated cell; fail if no agents answer"),
@@ -55,14 +60,6 @@ def execute_command(
     ] = DEFAULT_RUNS_DIR,
     seed: Annotated[
         int | None, typer.Option(min=0, help="seed of a simulated cell started here")
-    ] = None,
-    rerun: Annotated[
-        str | None,
-        typer.Option(
-            metavar="MODE",
-            help="live view: serve (web viewer on localhost), spawn (native viewer), or "
-            "save=PATH (record there instead of runs/<run>/recording.rrd)",
-        ),
     ] = None,
     no_recording: Annotated[
         bool, typer.Option("--no-recording", help="do not record runs/<run>/recording.rrd")
@@ -90,7 +87,7 @@ def execute_command(
             report=report,
             runs_dir=runs_dir,
             seed=seed,
-            rerun=rerun,
+            sinks=rerun,
             no_recording=no_recording,
             allow_nominal=allow_nominal,
         )

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import signal
 import threading
-from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from cell.cli import app
 from cell.cli.bus_options import bus_options
+from cell.cli.options import CellFile
 
 if TYPE_CHECKING:
     from cell.bus import BusOptions
@@ -20,10 +20,7 @@ if TYPE_CHECKING:
 @bus_options("router", kind="router")
 def router(
     bus: BusOptions,
-    cell: Annotated[
-        Path | None,
-        typer.Option(help="cell description, TOML, whose access control to enforce"),
-    ] = None,
+    cell: CellFile = None,  # whose access control the router enforces
     simulated: Annotated[
         bool,
         typer.Option("--simulated", help="a simulated cell: let the sim agents use sim/**"),

@@ -11,6 +11,7 @@ import typer
 
 from cell.cli import app
 from cell.cli.bus_options import bus_options
+from cell.cli.options import CellFile
 
 if TYPE_CHECKING:
     from cell.bus import BusOptions
@@ -20,9 +21,7 @@ if TYPE_CHECKING:
 @bus_options("sim", kind="launcher")
 def sim(
     bus: BusOptions,
-    cell: Annotated[
-        Path | None, typer.Option(help="cell description, TOML (default: the shipped cell)")
-    ] = None,
+    cell: CellFile = None,
     seed: Annotated[int | None, typer.Option(min=0, help="seed of the simulated cell")] = None,
     logs: Annotated[
         Path | None,

@@ -22,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar, cast
 
 from cell.clients import DeviceError
 from cell.controller.chain import CALIBRATED_BY, Need, Relations
@@ -51,10 +51,11 @@ from cell.report import (
     ModuleLeft,
     NominalRelation,
     RunReport,
+    RunStatus,
     TaskReport,
     write_report,
 )
-from cell.store import StoreError, new_run_id
+from cell.store import RunState, StoreError, new_run_id
 from cell.tasks import TaskHandler, TaskRegistry, TaskStatus
 from cell.tasks.core import DockTask, LockTask, MessageTask, UndockTask, UnlockTask
 from cell.tasks.model import TaskModel
@@ -361,7 +362,7 @@ class Executor:
                 lambda: TaskStatus.ABORTED if self.watchdog.aborted else TaskStatus.FAILED,
             )
         report = handler.report()
-        status = handler.status.value
+        status = cast("RunState", handler.status.value)  # the handler has finished
         code = getattr(handler, "error_code", None) or (
             "aborted" if handler.status is TaskStatus.ABORTED else "failed"
         )
@@ -449,6 +450,7 @@ class Executor:
     def _finish(self, failed: TaskHandler[Any] | None) -> RunResult:
         store, context = self.store, self.context
         run_id = context.run_id
+        status: RunStatus
         if failed is None and self.watchdog.reason() is None and self.journal_error is None:
             status, error = "completed", None
         elif failed is not None:
@@ -466,7 +468,7 @@ class Executor:
             RunFinished(
                 t_s=self.events.now(),
                 run_id=run_id,
-                status=status,  # type: ignore[arg-type]
+                status=status,
                 reason=error or "",
                 report=f"{run_id}/report.json",  # relative to the runs folder: no host paths
             )
@@ -489,7 +491,7 @@ class Executor:
                 return report_path(self.store.runs_dir, report.run_id), problem
         raise AssertionError("unreachable")
 
-    def _report(self, status: str, error: str | None) -> RunReport:
+    def _report(self, status: RunStatus, error: str | None) -> RunReport:
         store, context = self.store, self.context
         try:
             started_at = store.run(context.run_id).started_at
@@ -506,7 +508,7 @@ class Executor:
         finished = datetime.now(UTC)
         return RunReport(
             run_id=context.run_id,
-            status=status,  # type: ignore[arg-type]
+            status=status,
             task_file=str(self.sequence.source),
             task_sha256=self.sequence.sha256,
             cell_id=self.cell.id,

@@ -53,16 +53,19 @@ from cell.controller.events import Events, EventSink
 from cell.controller.executor import Executor, RunResult, SetupError
 from cell.controller.handlers import bind_core_handlers
 from cell.controller.progress import PausingOperator, Progress, terminal_console
+from cell.controller.readiness import NotReady, readiness_problems
 from cell.controller.recording import (
     RECORDING_NAME,
     RecordingOptions,
     finish_recording,
+    serve_until_interrupted,
     start_recording,
 )
 from cell.controller.watchdog import Watchdog
 
 if TYPE_CHECKING:
     from cell.celldesc import CellDescription
+    from cell.dashboard.sinks import Sinks
     from cell.operator import Operator
     from cell.store import Store
     from cell.tasks import TaskRegistry
@@ -84,7 +87,7 @@ class ExecuteOptions:
     report: Path | None = None
     runs_dir: Path = Path("runs")
     seed: int | None = None
-    rerun: str | None = None
+    sinks: Sinks | None = None
     no_recording: bool = False
     allow_nominal: bool = False
     settings: ControllerSettings = field(default_factory=ControllerSettings)
@@ -165,6 +168,8 @@ def _execute(options: ExecuteOptions, console: Console | None, connector: Connec
         def say(text: str) -> None:
             console.print(text, markup=False, soft_wrap=True)
 
+        where = ", ".join(options.bus.connect) or "the router of deploy/controller.json5"
+        say(f"reaching cell {cell.id!r} at {where}")
         try:
             with connector(
                 cell,
@@ -188,6 +193,11 @@ def _execute(options: ExecuteOptions, console: Console | None, connector: Connec
         except ConnectError as exc:
             _error(f"cell execute: {exc}")
             return EXIT_FAILED
+        except NotReady as exc:
+            for problem in exc.problems:
+                _error(f"cell execute: the cell is not ready: {problem}")
+            _error(f"{options.file}: nothing was run")
+            return EXIT_FAILED
         except InvalidInput as exc:
             return _invalid(exc.lines, options.file)
 
@@ -205,7 +215,9 @@ def _inputs(options: ExecuteOptions) -> tuple[CellDescription, RecordingOptions]
     from cell.celldesc import CellDescriptionError, load_cell
 
     try:
-        recording = RecordingOptions.parse(options.rerun, options.no_recording)
+        if options.no_recording and options.sinks is not None and options.sinks.save is not None:
+            raise ValueError("give --save PATH or --no-recording, not both")
+        recording = RecordingOptions(options.sinks, off=options.no_recording)
         cell = load_cell(options.cell_file)
     except (ValueError, CellDescriptionError) as exc:
         raise InvalidInput([str(exc)]) from exc
@@ -279,7 +291,7 @@ def _sequence(
     return sequence
 
 
-def _operator(options: ExecuteOptions, sequence: TaskSequence, store: Store | None) -> object:
+def _operator(options: ExecuteOptions, sequence: TaskSequence, store: Store | None) -> Operator:
     from cell.operator import AutoOperator, TerminalOperator
     from cell.tasks import MessageTask
 
@@ -306,7 +318,7 @@ def _run(
     store: Store,
     registry: TaskRegistry,
     sequence: TaskSequence,
-    operator: object,
+    operator: Operator,
     connected: ConnectedCell,
     recording: RecordingOptions,
     console: Console,
@@ -317,7 +329,7 @@ def _run(
         cell=cell,
         store=store,
         registry=registry,
-        operator=PausingOperator(operator, progress),  # type: ignore[arg-type]
+        operator=PausingOperator(operator, progress),
         connected=connected,
         sinks=[progress],
         settings=options.settings,
@@ -328,6 +340,9 @@ def _run(
 
     if isinstance(operator, TerminalOperator):  # Ctrl-C also ends a prompt that waits
         operator.interrupted = watchdog.interrupt.is_set
+    problems = readiness_problems(connected.clients)
+    if problems:
+        raise NotReady(problems)
     try:
         executor.prepare(options.resume)
         if options.resume is not None and connected.started_here and executor.first > 0:
@@ -337,17 +352,19 @@ def _run(
         raise InvalidInput(str(exc).splitlines()) from exc
     _name_the_run(connected, executor.run_id)
     run_dir = store.run_dir(executor.run_id)
-    saved_to = recording.save or run_dir / RECORDING_NAME
+    saved_to = (recording.sinks.save if recording.sinks else None) or run_dir / RECORDING_NAME
     if recording.wanted() and not recording.off:
         free = free_bytes(saved_to)
-        if free < RECORDING_MIN_FREE_BYTES:
-            recording = dataclasses.replace(recording, off=True, save=None)
+        if free < RECORDING_MIN_FREE_BYTES:  # a live viewer may go on; nothing is saved
+            recording = dataclasses.replace(recording, off=True)
             _error(
                 f"warning: no recording: {megabytes(free)} free where it would go "
                 f"({saved_to.parent}), less than the {megabytes(RECORDING_MIN_FREE_BYTES)} "
                 "a recording needs; the run goes on without it"
             )
-    recorder, line = start_recording(
+    if recording.wanted() and connected.endpoints:
+        console.print("starting the recorder (cell dashboard) …", markup=False)
+    recorder, lines = start_recording(
         recording,
         endpoints=connected.endpoints,
         cell_id=cell.id,
@@ -357,13 +374,25 @@ def _run(
         bus=connected.bus,
         keys=connected.keys,
     )
-    console.print(line, markup=False, soft_wrap=True)
+    for line in lines:
+        console.print(line, markup=False, soft_wrap=True)
     guard = None
     if recorder is not None and not recording.off:
         guard = RecordingGuard(saved_to, recorder.process.kill, _error)
     try:
         with progress, _interruptible(watchdog, console):
             result = _in_worker(executor.run)
+        progress.summary(result.report)
+        if result.problem is not None:
+            _error(f"cell execute: {result.problem}")
+        if not result.report_written:
+            _error(f"cell execute: no report at {result.report_path}; the summary above is all")
+        else:
+            console.print(f"report: {result.report_path}", markup=False, soft_wrap=True)
+            if options.report is not None:
+                _copy_report(result.report_path, options.report, console)
+        if recording.serve:
+            serve_until_interrupted(recorder, lambda text: console.print(text, markup=False))
     finally:
         if guard is not None:
             guard.close()
@@ -373,21 +402,8 @@ def _run(
                 _error(f"warning: {problem}")
             with contextlib.suppress(OSError):
                 os.chmod(saved_to, 0o640)
-    progress.summary(result.report)
-    if result.problem is not None:
-        _error(f"cell execute: {result.problem}")
     if not result.report_written:
-        _error(f"cell execute: no report at {result.report_path}; the summary above is all")
         return EXIT_FAILED
-    console.print(f"report: {result.report_path}", markup=False, soft_wrap=True)
-    if options.report is not None:
-        try:
-            options.report.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(result.report_path, options.report)
-        except OSError as exc:  # the run and its own report stand; only the copy failed
-            _error(f"--report {options.report}: the copy failed: {exc}")
-        else:
-            console.print(f"report copied to {options.report}", markup=False, soft_wrap=True)
     return EXIT_COMPLETED if result.report.status == "completed" else EXIT_FAILED
 
 
@@ -400,6 +416,17 @@ def _name_the_run(connected: ConnectedCell, run_id: str) -> None:
     if holder is not None:
         with contextlib.suppress(DeviceError):
             clients.robot.take_lease(holder, run_id)
+
+
+def _copy_report(report_path: Path, copy: Path, console: Console) -> None:
+    """``--report PATH``: the run and its own report stand if only the copy fails."""
+    try:
+        copy.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(report_path, copy)
+    except OSError as exc:
+        _error(f"--report {copy}: the copy failed: {exc}")
+    else:
+        console.print(f"report copied to {copy}", markup=False, soft_wrap=True)
 
 
 def make_executor(

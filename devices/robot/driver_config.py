@@ -88,7 +88,7 @@ def raise_priority(priority: int) -> str | None:
     if priority <= 0:
         return None
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))  # type: ignore[attr-defined]
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (AttributeError, OSError) as exc:
         return f"cannot run at real-time priority {priority}: {exc}"
     return None

@@ -209,7 +209,7 @@ class StreamingDriver:
         target[2, 3] += 1e-3
         for kind in ("MoveL", "MoveJ"):
             try:
-                stream.start(stream.plan(kind, target, 0.1, None, None, q))  # type: ignore[arg-type]
+                stream.start(stream.plan(kind, target, 0.1, None, None, q))
                 for _ in range(3):
                     stream.step()
             except (KinematicsError, ValueError):

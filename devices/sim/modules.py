@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from cell.geometry import Pose
 from cell.pose_model import PoseModel
 from cell.protocol import ModuleContact
-from devices.sim.rotations import exp_rotation, log_rotation
+from cell.se3 import matrix_from_rotvec, rotvec_from_matrix
 from devices.sim.seeding import rng_for
 
 __all__ = [
@@ -155,7 +155,7 @@ class ContactLaw:
         """The held capto from the rest pose, per module axis: m ×3, rad ×3."""
         R = self.R_world_module
         dp = R.T @ (T_world_held[:3, 3] - self.T_world_rest[:3, 3])
-        dr = R.T @ log_rotation(T_world_held[:3, :3] @ self.T_world_rest[:3, :3].T)
+        dr = R.T @ rotvec_from_matrix(T_world_held[:3, :3] @ self.T_world_rest[:3, :3].T)
         return np.concatenate([dp, dr])
 
     def wrench(
@@ -322,7 +322,7 @@ class SimModule:
             raise RuntimeError(f"module {self.id} is not docked; dock() it before follow()")
         R = self._R_world_module
         delta_p = R.T @ (T_world_capto_held[:3, 3] - self._T[:3, 3])
-        delta_r = R.T @ log_rotation(T_world_capto_held[:3, :3] @ self._T[:3, :3].T)
+        delta_r = R.T @ rotvec_from_matrix(T_world_capto_held[:3, :3] @ self._T[:3, :3].T)
         dx = np.concatenate([delta_p, delta_r])
         velocity = dx / dt_s if dt_s > 0.0 else np.zeros(6)
         if self._locked:
@@ -354,7 +354,7 @@ class SimModule:
         R = self._R_world_module
         rest = self._T.copy()
         rest[:3, 3] -= R @ self._z[:3]
-        rest[:3, :3] = exp_rotation(-(R @ self._z[3:])) @ self._T[:3, :3]
+        rest[:3, :3] = matrix_from_rotvec(-(R @ self._z[3:])) @ self._T[:3, :3]
         sticking = self._sticking | self._locked
         slide = np.where(sticking, 0.0, -self._k * self._z)
         return ContactLaw(
@@ -387,7 +387,7 @@ class SimModule:
         """Move the capto by ``delta`` (translation, rotation vector) in the module axes."""
         R = self._R_world_module
         self._T[:3, 3] += R @ delta[:3]
-        self._T[:3, :3] = exp_rotation(R @ delta[3:]) @ self._T[:3, :3]
+        self._T[:3, :3] = matrix_from_rotvec(R @ delta[3:]) @ self._T[:3, :3]
 
 
 def contact_message(law: ContactLaw) -> ModuleContact:

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cell.celldesc import CellDescription, OccluderSpec
-from devices.sim.rotations import exp_rotation
+from cell.se3 import matrix_from_rotvec
 from devices.sim.truth import SimWorldError
 
 CAPTO_INDEXES = 3
@@ -36,7 +36,7 @@ def index_turn(index: int) -> NDArray[np.float64]:
             f"orientations, 0 to {CAPTO_INDEXES - 1}"
         )
     m = np.eye(4)
-    m[:3, :3] = exp_rotation(np.array([0.0, 0.0, 2.0 * np.pi * index / CAPTO_INDEXES]))
+    m[:3, :3] = matrix_from_rotvec(np.array([0.0, 0.0, 2.0 * np.pi * index / CAPTO_INDEXES]))
     return m
 
 

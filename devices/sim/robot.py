@@ -48,6 +48,7 @@ from cell.kinematics import (
     UnreachableError,
     irb4400,
 )
+from cell.se3 import transform_from_rotvec
 from devices.sim.drive import Servo, Transmission
 from devices.sim.latency import ControllerLatency
 from devices.sim.motion import JointMotion, LinearMotion, Motion, plan_move_j, plan_move_l
@@ -384,7 +385,7 @@ class SimRobot:
         if not (math.isfinite(mass_kg) and mass_kg >= 0.0) or com.shape != (3,):
             raise ValueError(
                 f"payload needs mass_kg ≥ 0 and a centre of mass (x, y, z) in m, "
-                f"got {mass_kg}, {com_flange_m}"
+                f"got {mass_kg}, {com.tolist()}"
             )
         self._payload_mass, self._payload_com = float(mass_kg), com
         self._quiescent = False
@@ -399,7 +400,9 @@ class SimRobot:
         """
         force, torque = np.asarray(force_N, dtype=float), np.asarray(torque_Nm, dtype=float)
         if force.shape != (3,) or torque.shape != (3,):
-            raise ValueError(f"external wrench needs two 3-vectors, got {force_N}, {torque_Nm}")
+            raise ValueError(
+                f"external wrench needs two 3-vectors, got {force.tolist()}, {torque.tolist()}"
+            )
         wrench = np.concatenate([force, torque])
         if not np.all(np.isfinite(wrench)):
             raise ValueError(f"external wrench must be finite, got {wrench.tolist()}")
@@ -519,6 +522,7 @@ class SimRobot:
         if q_path is not None and not corrected:
             return q_path
         if T_path is None:
+            assert q_path is not None, "a set-point needs a path pose or path joints"
             T_path = self.nominal.forward_matrix(q_path)
         if corrected:
             T_path = _corrected(T_path, self._correction_p, self._correction_R)
@@ -666,7 +670,8 @@ class SimRobot:
         self._deflection = deflection
         self._true_joints = q_true
         # The mounting tilts the whole robot about the base origin, θ = M_xy / k (small).
-        tilt = _tilt(moment[0] / self._mounting_stiffness, moment[1] / self._mounting_stiffness)
+        k = self._mounting_stiffness
+        tilt = transform_from_rotvec(np.array([moment[0] / k, moment[1] / k, 0.0]), _ZERO3)
         self._T_true = tilt @ F[6]
         return change
 
@@ -687,22 +692,6 @@ def _corrected(
     out[:3, 3] = T[:3, 3] + p
     out[:3, :3] = R @ T[:3, :3]
     return out
-
-
-def _tilt(theta_x: float, theta_y: float) -> NDArray[np.float64]:
-    """4×4 rotation by the vector (θx, θy, 0) about the base origin (Rodrigues)."""
-    T = np.eye(4)
-    angle = math.hypot(theta_x, theta_y)
-    if angle == 0.0:
-        return T
-    kx, ky = theta_x / angle, theta_y / angle
-    s, c = math.sin(angle), 1.0 - math.cos(angle)
-    T[:3, :3] = [
-        [1.0 - c * ky * ky, c * kx * ky, s * ky],
-        [c * kx * ky, 1.0 - c * kx * kx, -s * kx],
-        [-s * ky, s * kx, 1.0 - c * (kx * kx + ky * ky)],
-    ]
-    return T
 
 
 def _angle(R: NDArray[np.float64]) -> float:

@@ -37,9 +37,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cell.geometry import Pose
+from cell.se3 import matrix_from_rotvec
 from cell.uncertainty import TrackerModel
 from devices.sim.noise import ColouredNoise
-from devices.sim.rotations import exp_rotation
 from devices.sim.seeding import rng_for
 
 __all__ = [
@@ -335,7 +335,7 @@ class SimTracker:
         velocity = self._velocity(t_s, dt, p_true, velocity_mps)
         self._t_last, self._p_last = t_s, None if p_true is None else p_true.copy()
 
-        if T_world_reflector is None:
+        if T_world_reflector is None or p_true is None:
             return self._lost(TrackerStatus.NO_TARGET, t_s, target, "no reflector is mounted")
         distance = float(np.linalg.norm(p_true))
         problem = self._geometry_problem(T_world_reflector, distance, smr)
@@ -506,7 +506,7 @@ class SimTracker:
             + math.sqrt(o_white * o_white + dynamic) * white[3:]
         )
         m = np.eye(4)
-        m[:3, :3] = T_world_reflector.rotation_matrix @ exp_rotation(rotation_error)
+        m[:3, :3] = T_world_reflector.rotation_matrix @ matrix_from_rotvec(rotation_error)
         m[:3, 3] = position
         pose = Pose.from_matrix_unchecked(
             m

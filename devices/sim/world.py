@@ -37,13 +37,14 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from cell.celldesc import CellDescription, OccluderSpec
 from cell.geometry import Pose
+from cell.se3 import matrix_from_rotvec, rotvec_from_matrix
 from devices.sim.drill import DrilledHole, DrillFrame, SimDrill
 from devices.sim.end_effector import (
     CHUCK_ACTUATION_S,
@@ -55,7 +56,6 @@ from devices.sim.end_effector import (
 from devices.sim.modules import SimModule
 from devices.sim.plc import SimPlc
 from devices.sim.reflector import LineOfSight, ReflectorMount, mount_refusal
-from devices.sim.rotations import exp_rotation, log_rotation
 from devices.sim.seeding import rng_for
 from devices.sim.smr import SmrSite, ball_centre, site_body, site_refusal
 from devices.sim.tracker import SimTracker, TrackerReading, tracker_spec
@@ -107,7 +107,9 @@ def robot_at(cell: CellDescription, start: Pose = READY_T_BASE_FLANGE) -> SimRob
     from devices.sim.robot import SimRobot
     from devices.sim.robot_errors import RobotErrorParams
 
-    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in cell.sim.robot.items()}
+    overrides: dict[str, Any] = {
+        k: tuple(v) if isinstance(v, list) else v for k, v in cell.sim.robot.items()
+    }
     try:
         params = dataclasses.replace(RobotErrorParams(), **overrides)
     except TypeError as exc:
@@ -369,8 +371,8 @@ class SimWorld:
                 f = 1.0 - (t_tick - t_sample) / ROBOT_TICK_S  # between the last two ticks
                 T = np.eye(4)
                 T[:3, 3] = previous[:3, 3] + f * (current[:3, 3] - previous[:3, 3])
-                turn = log_rotation(current[:3, :3] @ previous[:3, :3].T)
-                T[:3, :3] = exp_rotation(f * turn) @ previous[:3, :3]
+                turn = rotvec_from_matrix(current[:3, :3] @ previous[:3, :3].T)
+                T[:3, :3] = matrix_from_rotvec(f * turn) @ previous[:3, :3]
                 velocity = (current[:3, 3] - previous[:3, 3]) / ROBOT_TICK_S
             pose = Pose.from_matrix_unchecked(
                 T

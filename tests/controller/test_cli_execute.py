@@ -1,13 +1,15 @@
-"""``cell execute`` driven as a user does, in subprocesses.
+"""``cell execute`` driven as a user does.
 
-Inputs are checked before anything connects, so those tests run the plain ``python -m
-cell``. Runs that need a cell go through
-``tests/controller/sim_cli.py``: the real command line and controller with the simulated
-cell in-process as the device layer.
+Inputs are checked before anything connects, so those tests run the plain command line in
+this process. Runs that need a cell go through ``tests/controller/sim_cli.py`` in a
+subprocess: the real command line and controller with the simulated cell in-process as the
+device layer. (The hexapod file's run, as a fresh clone's README command, is in
+tests/controller/test_e2e_agents.py.)
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -18,34 +20,18 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from typer.testing import CliRunner
 
+from cell.cli import app
 from cell.report import read_report
 from cell.store import Store
 from cell.tasks import ENTRY_POINT_GROUP
-from tests.controller.harness import start_until
+from tests.controller.harness import MOVES, start_until
 
 ROOT = Path(__file__).resolve().parents[2]
 SIM_CLI = ROOT / "tests" / "controller" / "sim_cli.py"
 HEXAPOD = ROOT / "tasks" / "hexapod.xml"
 A_P, A_R = 5e-5, 5e-4
-
-MOVES = """<?xml version="1.0" encoding="UTF-8"?>
-<tasks xmlns="urn:cell:tasks:1" version="1" length-unit="mm">
-  <references>
-    <location id="a"><position x="4000" y="-100" z="-250"/>
-      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
-    <location id="b"><position x="4040" y="-60" z="-210"/>
-      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
-  </references>
-  <sequence>
-    <message id="reflector"><text>Mount the reflector on c2.</text>
-      <simulate action="mount-reflector" body="c2"/></message>
-    <move id="to-a" to="a" point="c2" speed="200"/>
-    <move id="to-b" to="b" point="c2" compensated="true"/>
-    <move id="back" to="a" point="c2" compensated="true"/>
-  </sequence>
-</tasks>
-"""
 
 
 def env(**extra: str) -> dict[str, str]:
@@ -163,6 +149,13 @@ def test_runs_show_reads_the_run_back(
     assert "adjust" in shown.stdout
 
 
+def cell_here(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    """The plain command line in this process, for what is refused before anything connects."""
+    with contextlib.chdir(cwd):
+        result = CliRunner().invoke(app, list(args), prog_name="cell")
+    return subprocess.CompletedProcess(list(args), result.exit_code, result.stdout, result.stderr)
+
+
 @pytest.mark.parametrize(
     ("text", "line", "message"),
     [
@@ -177,7 +170,7 @@ def test_an_invalid_file_exits_2_at_its_line_before_anything_connects(
 ) -> None:
     path = tmp_path / "moves.xml"
     path.write_text(text)
-    result = cell("execute", str(path), "--yes", cwd=tmp_path, sim=False)
+    result = cell_here("execute", str(path), "--yes", cwd=tmp_path)
     assert result.returncode == 2, result.stdout + result.stderr
     assert f"{path}:{line}:" in result.stderr
     assert message in result.stderr
@@ -188,7 +181,7 @@ def test_an_invalid_file_exits_2_at_its_line_before_anything_connects(
 def test_messages_need_a_terminal_or_yes(tmp_path: Path) -> None:
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
-    result = cell("execute", str(path), cwd=tmp_path, sim=False)
+    result = cell_here("execute", str(path), cwd=tmp_path)
     assert result.returncode == 2
     assert f"{path}:10: message 'reflector' needs an operator's acknowledgement" in result.stderr
     assert "pass --yes" in result.stderr
@@ -197,19 +190,21 @@ def test_messages_need_a_terminal_or_yes(tmp_path: Path) -> None:
 def test_bad_options_and_missing_files_exit_2(tmp_path: Path) -> None:
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
-    bad = cell("execute", str(path), "--yes", "--rerun", "film", cwd=tmp_path, sim=False)
+    bad = cell_here(
+        "execute", str(path), "--yes", "--save", "x.rrd", "--no-recording", cwd=tmp_path
+    )
     assert bad.returncode == 2
-    assert "--rerun 'film': use serve" in bad.stderr
-    missing = cell("execute", "nowhere.xml", cwd=tmp_path, sim=False)
+    assert "give --save PATH or --no-recording, not both" in bad.stderr
+    missing = cell_here("execute", "nowhere.xml", cwd=tmp_path)
     assert missing.returncode == 2
     assert "nowhere.xml: no such task file" in missing.stderr
     cell_file = tmp_path / "cell.toml"
     cell_file.write_text('id = "lab"\n[robot]\nmodel = "KR120"\n')
-    wrong = cell("execute", str(path), "--cell", str(cell_file), cwd=tmp_path, sim=False)
+    wrong = cell_here("execute", str(path), "--cell", str(cell_file), cwd=tmp_path)
     assert wrong.returncode == 2
     assert "cell.toml" in wrong.stderr
     (tmp_path / "out").mkdir()
-    folder = cell("execute", str(path), "--yes", "--report", "out", cwd=tmp_path, sim=False)
+    folder = cell_here("execute", str(path), "--yes", "--report", "out", cwd=tmp_path)
     assert folder.returncode == 2
     assert "--report out: is a folder; give a file path" in folder.stderr
     assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").glob("*/report.json"))
@@ -278,7 +273,7 @@ def test_a_kill_9_leaves_a_consistent_journal_that_resumes(tmp_path: Path) -> No
         rows = db.execute("SELECT task_index, status FROM tasks ORDER BY task_index").fetchall()
         assert rows[:2] == [(0, "completed"), (1, "completed")]
         assert all(s in ("completed", "running") for _, s in rows)
-    shown = cell("runs", cwd=tmp_path, sim=False)
+    shown = cell_here("runs", cwd=tmp_path)
     assert "interrupted" in shown.stdout
     resumed = cell(
         "execute", str(path), "--yes", "--allow-nominal", "--resume", run_id, cwd=tmp_path
@@ -384,3 +379,30 @@ def test_calibrate_then_drill_run_through_the_command_line(calibrated_folder: Pa
     bushing = next(c for c in report.calibrations if c.name == "T_reflector_bushing")
     assert bushing.valid_for == {"mount": "c2", "depth_m": 0.003}
     assert bushing.uncertainty_k2 is not None
+    assert {c.name for c in report.calibrations} >= {"T_world_base", "T_flange_reflector"}
+
+
+def test_a_cell_with_its_estop_raised_runs_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from contextlib import contextmanager
+
+    from cell.controller.session import ExecuteOptions, execute
+    from tests.controller.simcell import connect_double
+
+    @contextmanager
+    def estopped(cell, **options):  # type: ignore[no-untyped-def]
+        with connect_double(cell, **options) as connected:
+            connected.clients.press_estop("the guard door is open")
+            yield connected
+
+    path = tmp_path / "moves.xml"
+    path.write_text(MOVES)
+    options = ExecuteOptions(file=path, yes=True, runs_dir=tmp_path / "runs")
+    assert execute(options, connector=estopped) == 1
+    err = capsys.readouterr().err
+    assert "cell execute: the cell is not ready: the cell's e-stop is active" in err
+    assert "cell estop --reset" in err
+    assert f"{path}: nothing was run" in err
+    with Store.open(tmp_path / "runs") as store:
+        assert store.runs() == []

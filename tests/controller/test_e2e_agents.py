@@ -1,54 +1,26 @@
 """``cell execute`` against the simulated cell's agents as processes (`cell.launcher.SimCell`).
 
-The first test is a fresh clone's README command: nothing is running, so ``cell execute``
-starts the simulated cell itself. The others share one simulated cell (reset to its seed
-before each) and connect to it, as a controller connects to a plant's router.
+A fresh clone's README command: nothing is running, so ``cell execute`` starts the
+simulated cell itself; and what it says when no cell answers. The runs against a
+simulated cell that is already running are in tests/agents/test_simcell.py.
 """
 
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
-import sys
-import time
-from collections.abc import Iterator
+import contextlib
 from pathlib import Path
 
 import pytest
+from typer.testing import CliRunner
 
+from cell.cli import app
 from cell.report import RunReport, read_report
 from cell.store import Store
-from tests.controller.harness import start_until, without_verify
+from tests.controller.harness import MOVES, execute, only_report, without_verify
 
 ROOT = Path(__file__).resolve().parents[2]
 HEXAPOD = ROOT / "tasks" / "hexapod.xml"
 A_P, A_R = 5e-5, 5e-4
-
-MOVES = (Path(__file__).parent / "test_cli_execute.py").read_text(encoding="utf-8")
-MOVES = MOVES[MOVES.index('MOVES = """') + len('MOVES = """') :]
-MOVES = MOVES[: MOVES.index('"""')]
-
-
-EXECUTE = (sys.executable, "-m", "cell", "execute")
-
-
-def execute(*args: str, cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess[str]:
-    environment = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run(
-        [sys.executable, "-m", "cell", "execute", *args],
-        cwd=cwd,
-        env=environment,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        stdin=subprocess.DEVNULL,
-    )
-
-
-def only_report(runs: Path) -> Path:
-    (report,) = runs.glob("*/report.json")
-    return report
 
 
 CALIBRATION = """<?xml version="1.0" encoding="UTF-8"?>
@@ -96,11 +68,19 @@ def test_a_fresh_clone_calibrates_with_the_ball_and_runs_the_hexapod_on_the_agen
         assert saved.detail["points"] == 4 + 3 * 2
     core = tmp_path / "hexapod-core.xml"
     core.write_text(without_verify(HEXAPOD))
-    result = execute(str(core), "--yes", "--allow-nominal", cwd=tmp_path)
+    result = execute(
+        str(core), "--yes", "--allow-nominal", "--report", "copy/report.json", cwd=tmp_path
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     (path,) = (tmp_path / "runs").glob("*hexapod-core*/report.json")
     report = read_report(path)
     assert report.status == "completed"
+    assert (tmp_path / "copy" / "report.json").read_text() == path.read_text()
+    assert f"run {report.run_id}: completed" in result.stdout
+    with contextlib.chdir(tmp_path):
+        shown = CliRunner().invoke(app, ["runs", "show", "latest"], prog_name="cell")
+    assert shown.exit_code == 0, shown.stderr
+    assert "completed" in shown.stdout
     assert {c.name for c in report.calibrations} == {"T_capto_reflector", "T_c2_capto"}
     assert {r.name for r in report.nominal_relations} == {"T_world_base", "T_flange_reflector"}
     for task in report.tasks:
@@ -145,178 +125,23 @@ def _the_recording_shows_the_report(runs: Path, report: RunReport) -> None:
     assert started == finished == [t.id for t in report.tasks]
 
 
-@pytest.fixture(scope="module")
-def sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[object]:
-    from cell.launcher import SimCell
-
-    with SimCell(runs_dir=tmp_path_factory.mktemp("simcell")) as cell:
-        yield cell
-
-
-@pytest.fixture
-def fresh(sim: object) -> object:
-    """The shared simulated cell, back at its seed: robot home, reflector on c2."""
-    from cell.bus import deploy_config, open_session
-    from cell.celldesc import load_cell
-    from cell.clients.sim import SimOperator
-
-    cell = load_cell()
-    with open_session(
-        deploy_config("controller"), cell_id=cell.id, name="test", connect=[sim.endpoint]
-    ) as bus:
-        SimOperator(bus).reset(cell.sim.seed)
-    sim.reset_estop()  # a test may have left it raised (a lost robot raises it)
-    time.sleep(0.3)  # the agents' views confirm the reset (150 ms)
-    return sim
-
-
-def _robot_still(endpoint: str) -> bool:
-    from cell.bus import deploy_config, open_session
-    from cell.celldesc import load_cell
-    from cell.clients.robot import Robot
-    from cell.protocol import DeviceId
-
-    cell = load_cell()
-    with open_session(
-        deploy_config("controller"), cell_id=cell.id, name="test", connect=[endpoint]
-    ) as bus:
-        robot = Robot(bus, DeviceId("robot", cell.robot.id))
-        robot.setup(10.0)
-        try:
-            return not robot.wait_state_after(time.monotonic(), 5.0).moving
-        finally:
-            robot.close()
-
-
-@pytest.mark.slow
-def test_a_killed_tracker_fails_the_run_stops_the_robot_and_resume_finishes(
-    fresh: object, tmp_path: Path
-) -> None:
-    sim = fresh
-    path = tmp_path / "moves.xml"
-    path.write_text(MOVES)
-    process = start_until(
-        [*EXECUTE, str(path), "--yes", "--allow-nominal", "--connect", sim.endpoint],
-        cwd=tmp_path,
-        env=dict(os.environ, PYTHONPATH=str(ROOT)),
-        marker="iteration 0",
-    )
-    sim.kill("tracker/t1")
-    out, err = process.communicate(timeout=120)
-    assert process.returncode == 1, out + err
-    report = read_report(only_report(tmp_path / "runs"))
-    assert report.status == "failed"
-    failed = next(t for t in report.tasks if t.status == "failed")
-    assert "tracker/t1" in failed.error
-    assert _robot_still(sim.endpoint)
-    with Store.open(tmp_path / "runs", create=False) as store:
-        assert store.integrity_check() == "ok"
-        assert "tracker/t1" in [f.device for f in store.faults(report.run_id)]
-        assert all(t.status != "running" for t in store.tasks(report.run_id))
-    sim.restart("tracker/t1")
-    resumed = execute(
-        str(path),
-        "--yes",
-        "--allow-nominal",
-        "--connect",
-        sim.endpoint,
-        "--resume",
-        report.run_id,
-        cwd=tmp_path,
-    )
-    assert resumed.returncode == 0, resumed.stdout + resumed.stderr
-    again = read_report(only_report(tmp_path / "runs"))
-    assert again.status == "completed"
-    assert again.tasks[-1].residual.position_m <= A_P
-
-
-@pytest.mark.slow
-def test_ctrl_c_stops_the_robot_on_the_agents(fresh: object, tmp_path: Path) -> None:
-    sim = fresh
-    path = tmp_path / "moves.xml"
-    path.write_text(MOVES)
-    process = start_until(
-        [*EXECUTE, str(path), "--yes", "--allow-nominal", "--connect", sim.endpoint],
-        cwd=tmp_path,
-        env=dict(os.environ, PYTHONPATH=str(ROOT)),
-        marker="to-b",
-    )
-    process.send_signal(signal.SIGINT)
-    out, err = process.communicate(timeout=120)
-    assert process.returncode == 1, out + err
-    report = read_report(only_report(tmp_path / "runs"))
-    assert report.status == "aborted"
-    assert _robot_still(sim.endpoint)
-
-
 def test_without_agents_no_sim_and_a_dead_router_say_where_they_looked(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
     from cell.bus import free_endpoint
+    from cell.cli import app
 
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
-    alone = execute(str(path), "--yes", "--no-sim", cwd=tmp_path, timeout=120)
-    assert alone.returncode == 1
+    runner = CliRunner()
+    with contextlib.chdir(tmp_path):  # in this process: the refusal is what is tested
+        alone = runner.invoke(app, ["execute", str(path), "--yes", "--no-sim"])
+        nowhere = free_endpoint()
+        dead = runner.invoke(app, ["execute", str(path), "--yes", "--connect", nowhere])
+    assert alone.exit_code == 1
     assert "no agents of cell 'lab' answer at tls/localhost:7447" in alone.stderr
     assert "not tried: no TLS keys for 'controller'" in alone.stderr  # nor silently plain
     assert "or tcp/127.0.0.1:7447" in alone.stderr  # a `cell sim` on this host
-    nowhere = free_endpoint()
-    dead = execute(str(path), "--yes", "--connect", nowhere, cwd=tmp_path, timeout=120)
-    assert dead.returncode == 1
+    assert dead.exit_code == 1
     assert "cell execute: controller: cannot open a zenoh session" in dead.stderr
     assert nowhere in dead.stderr
-
-
-@pytest.mark.slow
-def test_a_second_cell_execute_is_refused_at_once_naming_who_holds_the_cell(
-    fresh: object, tmp_path: Path
-) -> None:
-    sim = fresh
-    path = tmp_path / "moves.xml"
-    path.write_text(MOVES)
-    first = start_until(
-        [sys.executable, "-m", "cell", "execute", str(path), "--yes", "--allow-nominal",
-         "--connect", sim.endpoint, "--no-recording"],
-        cwd=tmp_path, env=dict(os.environ, PYTHONPATH=str(ROOT)), marker="iteration 0",
-    )  # fmt: skip
-    try:
-        second = execute(
-            str(path), "--yes", "--allow-nominal", "--connect", sim.endpoint, "--no-recording",
-            "--runs-dir", str(tmp_path / "second"), cwd=tmp_path, timeout=120,
-        )  # fmt: skip
-        assert second.returncode == 1, second.stdout + second.stderr
-        assert "the cell is held by controller/" in second.stderr
-        assert f"(pid {first.pid} on " in second.stderr
-        assert " since " in second.stderr
-        assert not list((tmp_path / "second").glob("*/report.json"))  # nothing ran
-    finally:
-        first.send_signal(signal.SIGINT)
-        first.communicate(timeout=120)
-
-
-@pytest.mark.slow
-def test_a_frozen_controller_is_named_as_such_and_the_robot_stops(
-    fresh: object, tmp_path: Path
-) -> None:
-    """SIGSTOP mid-move for longer than every lease: the robot stops on its watchdog, and
-    the run names the controller's freeze, not the tracker whose state looked old."""
-    sim = fresh
-    path = tmp_path / "moves.xml"
-    path.write_text(MOVES)
-    process = start_until(
-        [sys.executable, "-m", "cell", "execute", str(path), "--yes", "--allow-nominal",
-         "--connect", sim.endpoint, "--no-recording"],
-        cwd=tmp_path, env=dict(os.environ, PYTHONPATH=str(ROOT)), marker="iteration 0",
-    )  # fmt: skip
-    process.send_signal(signal.SIGSTOP)
-    time.sleep(2.1)
-    process.send_signal(signal.SIGCONT)
-    out, err = process.communicate(timeout=120)
-    assert process.returncode == 1, out + err
-    assert "Traceback" not in out + err
-    report = read_report(only_report(tmp_path / "runs"))
-    assert report.status in ("failed", "aborted")
-    assert "frozen" in (report.error or ""), report.error
-    assert "s old" not in (report.error or "")
-    with Store.open(tmp_path / "runs", create=False) as store:
-        assert "frozen" in [f.code for f in store.faults(report.run_id)]
-    assert _robot_still(sim.endpoint)

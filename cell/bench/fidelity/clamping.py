@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from cell.celldesc import load_cell
 from cell.geometry import Pose
-from devices.sim.rotations import log_rotation
+from cell.se3 import rotvec_from_matrix
 from devices.sim.world import ROBOT_TICK_S, SimWorld
 
 __all__ = ["MISALIGNMENT", "SOFTACT", "ClampResult", "clamp_locked_module", "describe"]
@@ -86,7 +86,7 @@ def _offset(
 ) -> NDArray[np.float64]:
     """T_to from T_from per module axis: translation, rotation vector."""
     dp = R.T @ (T_to[:3, 3] - T_from[:3, 3])
-    dr = R.T @ log_rotation(T_to[:3, :3] @ T_from[:3, :3].T)
+    dr = R.T @ rotvec_from_matrix(T_to[:3, :3] @ T_from[:3, :3].T)
     return np.concatenate([dp, dr])
 
 
