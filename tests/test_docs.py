@@ -33,16 +33,24 @@ def test_ci_runs_the_readme_test_command_which_type_checks_then_tests() -> None:
 
 def test_the_readme_install_is_one_line_without_test_extras() -> None:
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    [command] = _block_after(readme, "it starts\nby itself when no cell is reachable):")
+    [command] = _block_after(readme, "by itself when no cell is reachable):")
     assert "pip install -e . " in command
 
 
 PAGES = sorted([ROOT / "README.md", *(ROOT / "docs").glob("*.md")])
 FENCE = re.compile(r"^```(\w*)\n(.*?)^```", re.MULTILINE | re.DOTALL)
 
-FRAGMENTS: dict[tuple[str, str], str] = {}
+FRAGMENTS: dict[tuple[str, str], str] = {
+    (
+        "task-files.md",
+        '<calibrate id="calibrate" around="calibration-centre" mount="c2" poses="10"/>',
+    ): ("the calibration tasks as they sit in a sequence; tasks/calibrate.xml holds them whole"),
+    ("task-files.md", '<verify id="verify-hexapod" module="hexapod-1" against="hexapod-1.ref"'): (
+        "the verify tasks as they sit in a sequence; tasks/hexapod.xml and drill.xml hold them"
+    ),
+}
 """(page, first line) of an XML example that is not a whole task file, and why it is shown.
-Empty today: every XML example in the docs is a whole file."""
+The shipped task files these fragments come from are validated by their own tests."""
 
 
 def blocks(page: Path) -> list[tuple[int, str, str]]:
@@ -78,7 +86,9 @@ def test_every_xml_example_validates_as_a_task_file(
     result = taskxml.validate(path, environment=environment)
     where = f"{page.relative_to(ROOT)}:{line}"
     assert result.sequence is not None, f"{where}: " + "; ".join(map(str, result.problems))
-    assert not result.problems, f"{where}: " + "; ".join(map(str, result.problems))
+    # a warning (a tolerance inside U(P) under the simple rule) is what the user is told too
+    errors = [problem for problem in result.problems if problem.severity == "error"]
+    assert not errors, f"{where}: " + "; ".join(map(str, errors))
 
 
 def test_every_block_that_looks_like_xml_is_marked_xml() -> None:

@@ -83,4 +83,5 @@ def test_a_worker_that_dies_reports_a_fault(bus: cb.Bus) -> None:
     driver.open(lambda count: None, on_event)
     assert failed.wait(5.0)
     driver.close()
-    assert events == [("fault", "module/m1 counter failed: RuntimeError: the model broke")]
+    # the reason stays in the agent's log: no exception text goes onto the bus
+    assert events == [("fault", "module/m1 counter failed (see the agent's log)")]
