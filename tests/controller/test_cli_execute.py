@@ -388,11 +388,11 @@ def test_a_cell_with_its_estop_raised_runs_nothing(
     from contextlib import contextmanager
 
     from cell.controller.session import ExecuteOptions, execute
-    from tests.controller.simcell import connect_double
+    from devices.inproc import connect_inproc
 
     @contextmanager
     def estopped(cell, **options):  # type: ignore[no-untyped-def]
-        with connect_double(cell, **options) as connected:
+        with connect_inproc(cell, **options) as connected:
             connected.clients.press_estop("the guard door is open")
             yield connected
 
