@@ -43,7 +43,7 @@ from cell.protocol import (
 )
 from cell.uncertainty import TrackerModel
 from devices.sim.plc import InterlockError
-from devices.sim.robot import RobotBusyError
+from devices.sim.robot import RobotBusyError, SimRobot
 from devices.sim.smr import SmrSite
 from devices.sim.tracker import TrackerReading, uncertainty_model
 from devices.sim.truth import SimWorldError
@@ -194,13 +194,13 @@ class Robot:
 
     def state(self) -> RobotState:
         self._cell.faults.raise_for(self.device)
-        robot = self._cell.world.robot
+        robot = self._cell.sim_robot
         q = tuple(float(v) for v in robot.joints_rad)
         return RobotState(
             seq=self._state_seq(),
             t_s=self._cell.world.t_s,
             T_base_flange=PoseModel.from_pose(robot.reported_flange_pose()),
-            joints_rad=q,  # type: ignore[arg-type]
+            joints_rad=q,
             moving=robot.moving,
             settled=robot.settled,
         )
@@ -217,7 +217,7 @@ class Robot:
     def _move_locked(self, command: Callable[[], None], timeout_s: float) -> MotionResult:
         self._cell.faults.raise_for(self.device)
         world = self._cell.world
-        robot = world.robot
+        robot = self._cell.sim_robot
         world.step(float(robot.latency.write_variable_s()))
         try:
             command()
@@ -229,7 +229,7 @@ class Robot:
         start = world.t_s
 
         def ended(w: SimWorld) -> bool:
-            status = w.robot.motion
+            status = robot.motion
             return status is not None and status.phase in ("done", "stopped")
 
         if not world.run_until(ended, timeout_s):
@@ -248,7 +248,7 @@ class Robot:
         q = tuple(float(v) for v in robot.joints_rad)
         return MotionResult(
             T_base_flange=PoseModel.from_pose(robot.reported_flange_pose()),
-            joints_rad=q,  # type: ignore[arg-type]
+            joints_rad=q,
             duration_s=world.t_s - start,
         )
 
@@ -260,13 +260,13 @@ class Robot:
         zone_m: float | None = None,
         timeout_s: float = 60.0,
     ) -> MotionResult:
-        robot = self._cell.world.robot
+        robot = self._cell.sim_robot
         return self._move(lambda: robot.move_l(T_base_flange, speed_mps=speed_mps), timeout_s)
 
     def move_j(
         self, T_base_flange: Pose, *, speed_mps: float, timeout_s: float = 60.0
     ) -> MotionResult:
-        robot = self._cell.world.robot
+        robot = self._cell.sim_robot
         fraction = min(1.0, max(0.05, speed_mps / 2.0))
         return self._move(lambda: robot.move_j(T_base_flange, speed_fraction=fraction), timeout_s)
 
@@ -282,7 +282,7 @@ class Robot:
 
     def soft_servo(self, active: bool, softness_percent: tuple[float, ...] | None = None) -> None:
         self._cell.faults.raise_for(self.device)
-        robot = self._cell.world.robot
+        robot = self._cell.sim_robot
         if active:
             softness = softness_percent or (70.0, 100.0, 100.0, 100.0, 100.0, 100.0)
             robot.soft_servo({axis + 1: value for axis, value in enumerate(softness)})
@@ -394,7 +394,13 @@ class SimCellClients:
     """The controller's view of the simulated cell, as `cell.clients.CellClients` gives it."""
 
     def __init__(self, world: SimWorld) -> None:
+        if not isinstance(world.robot, SimRobot):
+            raise TypeError(
+                f"the in-process cell drives the simulated IRB4400 (SimRobot), "
+                f"not a {type(world.robot).__name__}: build the world with SimWorld.from_cell"
+            )
         self.world = world
+        self.sim_robot: SimRobot = world.robot
         self.description = world.cell
         self.faults = Faults()
         self.lock = threading.RLock()  # the operator's Ctrl-C stops the robot from another thread

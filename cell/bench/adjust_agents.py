@@ -145,11 +145,9 @@ class _QuietOperator(AutoOperator):
 
 @contextmanager
 def _recorder(connected: ConnectedCell, cell: CellDescription, folder: Path) -> Iterator[None]:
-    from cell.dashboard import start_recorder  # type: ignore[attr-defined]
+    from cell.dashboard import Sinks, start_recorder
 
-    recorder = start_recorder(
-        connected.endpoints, cell.id, save=folder / "bench.rrd", serve=False, spawn=False
-    )
+    recorder = start_recorder(connected.endpoints, cell.id, Sinks(save=folder / "bench.rrd"))
     recorder.wait_ready(15.0, bus=connected.bus)
     try:
         yield

@@ -47,6 +47,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TypeVar
 
+import zenoh
+from pydantic import BaseModel
 from rich.console import Console
 from rich.table import Table
 
@@ -152,16 +154,18 @@ class Bench:
         """Every agent up, the e-stop reset, the robot at its start, this bench's lease."""
         clients = self.clients
         _wait(lambda: all(d.present for d in clients.devices), 60.0)
-        assert clients.sim is not None
-        _wait(lambda: _try(lambda: clients.sim.reset(seed)), 30.0)  # type: ignore[union-attr]
+        sim = clients.sim
+        assert sim is not None
+        _wait(lambda: _try(lambda: sim.reset(seed)), 30.0)
         self.cell.reset_estop()
         _wait(lambda: not clients.plc.estop_status().active, 10.0)
         _wait(lambda: all(d.fault is None for d in clients.devices), 10.0)
-        assert clients.holder is not None
+        holder = clients.holder
+        assert holder is not None
         if clients.robot.lease is None:
-            _wait(lambda: _try(lambda: clients.robot.take_lease(clients.holder)), 10.0)
+            _wait(lambda: _try(lambda: clients.robot.take_lease(holder)), 10.0)
         else:
-            clients.robot.take_lease(clients.holder)
+            clients.robot.take_lease(holder)
         clients.tracker.start()  # a flood of stop commands may have stopped it
         _wait(lambda: _try(lambda: clients.tracker.wait_ok(5.0)), 30.0)
         self.faults.clear()
@@ -430,7 +434,7 @@ def floods(bench: Bench, seconds: float) -> list[FloodRow]:
     return rows
 
 
-EXAMPLES: dict[type[p.Message], p.Message] = {
+EXAMPLES: dict[type[BaseModel], BaseModel] = {
     p.MoveRequest: p.MoveRequest.model_validate(
         {"T_base_flange": {"position_m": (1.0, 0.0, 1.0)}, "speed_mps": 0.1}
     ),
@@ -452,16 +456,20 @@ EXAMPLES: dict[type[p.Message], p.Message] = {
 }
 
 
-def _example(model: type[p.Message]) -> p.Message:
+def _example(model: type[BaseModel]) -> BaseModel:
     return EXAMPLES.get(model) or model()
 
 
 def _samples(bus: Bus, keys: list[str], seconds: float) -> dict[str, bytes]:
     found: dict[str, bytes] = {}
-    subscribers = [
-        bus.session.declare_subscriber(k, lambda s, k=k: found.setdefault(k, s.payload.to_bytes()))
-        for k in keys
-    ]
+
+    def keep(key: str) -> Callable[[zenoh.Sample], None]:
+        def on_sample(sample: zenoh.Sample) -> None:
+            found.setdefault(key, sample.payload.to_bytes())
+
+        return on_sample
+
+    subscribers = [bus.session.declare_subscriber(k, keep(k)) for k in keys]
     time.sleep(seconds)
     for subscriber in subscribers:
         subscriber.undeclare()
@@ -504,19 +512,21 @@ def _tables(console: Console, fault_rows: list[FaultRow], flood_rows: list[Flood
     table = Table(title="Faults: the robot moving 0.3 m at 0.1 m/s, the fault 0.5 s into it")
     for column in ("fault", "reported ms", "still ms", "travel mm", "note"):
         table.add_column(column, justify="left" if column in ("fault", "note") else "right")
-    for row in fault_rows:
-        table.add_row(row.fault, _ms(row.reported_s), _ms(row.still_s), _mm(row.travel_m), row.note)
+    for fault in fault_rows:
+        table.add_row(
+            fault.fault, _ms(fault.reported_s), _ms(fault.still_s), _mm(fault.travel_m), fault.note
+        )
     console.print(table)
     table = Table(title="Floods: one kind of message as fast as one process sends it")
     for column in ("kind", "key", "s", "sent", "peak growth MB", "agent", "reaction", "works"):
         table.add_column(
             column, justify="right" if column in ("s", "sent", "peak growth MB") else "left"
         )
-    for row in flood_rows:
-        growth = "-" if row.growth_mb is None else f"{row.growth_mb:.1f}"
-        sent = "-" if row.sent is None else f"{row.sent:,}"
-        table.add_row(row.kind, row.key, f"{row.seconds:g}", sent, growth, row.grown,
-                      row.reaction, row.works)  # fmt: skip
+    for flood in flood_rows:
+        growth = "-" if flood.growth_mb is None else f"{flood.growth_mb:.1f}"
+        sent = "-" if flood.sent is None else f"{flood.sent:,}"
+        table.add_row(flood.kind, flood.key, f"{flood.seconds:g}", sent, growth, flood.grown,
+                      flood.reaction, flood.works)  # fmt: skip
     console.print(table)
 
 

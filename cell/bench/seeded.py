@@ -91,12 +91,17 @@ class _Stopwatch:
         self.took: dict[int, float] = {}
 
     def publish(self, event: Message) -> None:
+        if not isinstance(event, TaskStarted | TaskFinished | TaskFailed):
+            return
+        index = event.task_index
+        if index is None:  # not a task of the sequence: nothing to time
+            return
         if isinstance(event, TaskStarted):
-            self.started[event.task_index] = self.now()
-        elif isinstance(event, TaskFinished | TaskFailed):
-            start = self.started.get(event.task_index)
+            self.started[index] = self.now()
+        else:
+            start = self.started.get(index)
             if start is not None:
-                self.took[event.task_index] = self.now() - start
+                self.took[index] = self.now() - start
 
 
 def run_seed(seed: int, cell: CellDescription, files: Sequence[Path]) -> SeedRun:
@@ -128,7 +133,7 @@ def run_seed(seed: int, cell: CellDescription, files: Sequence[Path]) -> SeedRun
                 cell=cell,
                 store=store,
                 registry=registry,
-                operator=_Quiet(),  # type: ignore[arg-type]
+                operator=_Quiet(),
                 connected=connected,
                 sinks=[stopwatch],
             )

@@ -68,7 +68,10 @@ class AliveWatch:
         )
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        key = str(sample.key_expr)
+        self._on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+    def _on_change(self, key: str, appeared: bool) -> None:
+        """The token on ``key`` appeared (or vanished), from zenoh or from `resync`."""
         try:
             device = parse_key(key).device
         except ValueError:
@@ -76,7 +79,6 @@ class AliveWatch:
         if device is None:
             self.drops.add(UNKNOWN_KEY, key[:200])
             return
-        appeared = sample.kind == zenoh.SampleKind.PUT
         with self._cond:
             known = device in self._alive or device in self._pending
             if not known and len(self._alive) + len(self._pending) >= MAX_TRACKED:
@@ -137,7 +139,7 @@ class AliveWatch:
                 missed = device not in self._alive
             if missed:
                 log.warning("%s: %s holds a token this watch had missed", self.key, device)
-                self._on_sample(_Resynced(self._bus.keys.alive(device)))
+                self._on_change(self._bus.keys.alive(device), True)
         return frozenset(found)
 
     def alive(self) -> frozenset[DeviceId]:
@@ -174,12 +176,3 @@ class AliveWatch:
             self._subscriber.undeclare()
         with contextlib.suppress(ValueError):
             self._bus._readers.remove(self.drops)
-
-
-class _Resynced:
-    """A token's appearance learnt by `AliveWatch.resync`, shaped as zenoh's sample."""
-
-    kind = zenoh.SampleKind.PUT
-
-    def __init__(self, key: str) -> None:
-        self.key_expr = key

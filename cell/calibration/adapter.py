@@ -33,7 +33,7 @@ t_z and φ_z), pose residuals divided by σ_position and σ_rotation, point resi
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping, Sequence, Sized
 from dataclasses import dataclass
 
 import numpy as np
@@ -159,9 +159,8 @@ def fit_reflector_adapter(
             raise CalibrationError(
                 f"adapter fit: index {index} is not one of the Capto's {indexes} orientations"
             )
-    face = (
-        check_points(face_points, "Capto face points", 0) if len(face_points) else np.empty((0, 3))
-    )
+    no_face = isinstance(face_points, Sized) and len(face_points) == 0
+    face = np.empty((0, 3)) if no_face else check_points(face_points, "Capto face points", 0)
     flats = {
         int(j): check_points(points, f"Capto flat {j} points", 1)
         for j, points in (flat_points or {}).items()

@@ -376,7 +376,7 @@ class Executor:
                 index,
                 status,
                 error=report.error,
-                result=result,  # type: ignore[arg-type]
+                result=result,
             )
         )
         if handler.status is TaskStatus.COMPLETED:
@@ -461,7 +461,7 @@ class Executor:
             error = self.watchdog.reason() or self.journal_error
         if self.journal_error is not None:
             status = "failed"
-        self._journal(lambda: store.finish_run(run_id, status, error))  # type: ignore[arg-type]
+        self._journal(lambda: store.finish_run(run_id, status, error))
         report = self._report(status, error)
         path, problem = self._write_report(report)
         self.events.publish(

@@ -135,7 +135,7 @@ def instruct(
         raise AbortError(answer.reason or "the operator did not acknowledge")
     sim = ctx.clients.sim
     if simulate is not None and sim is not None:
-        simulate(sim)  # type: ignore[arg-type]
+        simulate(sim)
 
 
 def track(ctx: ControllerContext, index: int, target: str) -> None:
@@ -206,11 +206,11 @@ def probe_points(
     for point in points:
         ctx.check()
         if sim is not None:
-            sim.place_smr(  # type: ignore[attr-defined]
+            sim.place_smr(
                 point.body, point.feature, point.u, point.v, point.hole, timeout_s=timeout_s
             )
         track(ctx, index, SMR)
         centres.append(measure_point(ctx, index, settle_s=settle_s, window_s=window_s).position_m)
     if sim is not None:
-        sim.place_smr(None, timeout_s=timeout_s)  # type: ignore[attr-defined]
+        sim.place_smr(None, timeout_s=timeout_s)
     return np.array(centres)

@@ -244,7 +244,7 @@ class Progress:
                 f"{task.uncertainty.position_m * 1e6:.0f}" if task.uncertainty else "",
             ]
             if report.simulation:
-                truth = _residual(task.truth_residual)
+                truth: tuple[Text | str, Text | str] = _residual(task.truth_residual)
                 if task.truth_hole_position_error_m is not None:
                     truth = (f"hole {task.truth_hole_position_error_m * 1e6:.0f}", "")
                 if task.truth_verified is not None:

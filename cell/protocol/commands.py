@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+from pydantic import BaseModel
+
 from cell.protocol.events import ControllerEvent
 from cell.protocol.keys import Keys
 from cell.protocol.messages import Ack, DeviceEvent, Empty, Message, StreamMessage
@@ -114,7 +116,7 @@ def command(kind: str, verb: str) -> Command:
         raise KeyError(f"{kind} has no command {verb!r} (its commands: {verbs})") from None
 
 
-def streams(keys: Keys) -> list[tuple[str, type[Message]]]:
+def streams(keys: Keys) -> list[tuple[str, type[BaseModel]]]:
     """Every published (not queried) key expression of a cell, with its message model.
 
     Wildcards cover every device of a kind: each kind's state (`STATE_MODELS`) and sim
@@ -124,7 +126,7 @@ def streams(keys: Keys) -> list[tuple[str, type[Message]]]:
     """
     from cell.protocol.sim import BodyPose
 
-    listed: list[tuple[str, type[Message]]] = [
+    listed: list[tuple[str, type[BaseModel]]] = [
         (keys.estop(), EStop),
         (keys.heartbeats(), Heartbeat),
         (keys.events(), DeviceEvent),

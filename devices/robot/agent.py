@@ -43,6 +43,7 @@ from cell.safety.lease import (
     HEARTBEAT_PERIOD_S,
     WATCHDOG_S,
     CellLease,
+    Lease,
     LeaseHeld,
     LeaseRefused,
 )
@@ -187,7 +188,7 @@ class RobotAgent(Agent):
                     f"{self.lease.watchdog_s:g} s)"
                 )
 
-    def _heard_late(self) -> tuple[object, float]:
+    def _heard_late(self) -> tuple[Lease | None, float]:
         """Before a stop, let a heartbeat that this busy process has not taken in yet arrive
         (zenoh hands it over on a thread that waits for the same interpreter)."""
         for _ in range(2):

@@ -160,7 +160,7 @@ class ContactCoupling:
         """The wrench to apply now, from the module's wrench, its stiffness and the robot's C."""
         KC = K @ C
         answered = self._history[0]
-        wrench = np.linalg.solve(np.eye(6) + KC, module + KC @ answered)
+        wrench = np.asarray(np.linalg.solve(np.eye(6) + KC, module + KC @ answered), np.float64)
         self._history.append(wrench)
         self.applied = wrench
         return wrench

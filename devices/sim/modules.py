@@ -402,7 +402,7 @@ def contact_message(law: ContactLaw) -> ModuleContact:
         rest=PoseModel.from_pose(Pose.from_matrix_unchecked(law.T_world_rest)),
         axes=PoseModel.from_pose(Pose.from_matrix_unchecked(axes)),
         stiffness=six(law.stiffness),
-        sticking=tuple(bool(x) for x in law.sticking),  # type: ignore[arg-type]
+        sticking=tuple(bool(x) for x in law.sticking),
         sliding_wrench=six(law.sliding_wrench),
         viscous=six(law.viscous),
         at_end_stop=law.at_end_stop,

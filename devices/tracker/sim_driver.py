@@ -33,6 +33,7 @@ from cell.protocol import (
     SimModuleTruth,
     SimRobotTruth,
     TrackerMode,
+    TrackerStatus,
 )
 from cell.uncertainty import TrackerModel
 from devices.agent import DriverError, EventSink
@@ -46,6 +47,7 @@ from devices.sim.tracker import (
     tracker_spec,
     uncertainty_model,
 )
+from devices.sim.tracker import TrackerStatus as SimStatus
 from devices.sim.truth import SimWorldError, capto_clamping, resolve_truth, with_seed
 from devices.simdriver import SimDriver
 from devices.tracker.driver import Reading
@@ -60,6 +62,14 @@ SMR = "smr"
 
 STOPPED_PERIOD_S = 0.1  # a stopped tracker still says so ten times a second
 _FACTOR = {SpeedClass.STATIC: 1.0, SpeedClass.SLOW: 2.0, SpeedClass.FAST: 4.0}
+_STATUS: dict[SimStatus, TrackerStatus] = {
+    SimStatus.OK: "ok",
+    SimStatus.NO_TARGET: "no_target",
+    SimStatus.BEAM_BROKEN: "beam_broken",
+    SimStatus.OUT_OF_ANGLE: "out_of_angle",
+    SimStatus.OUT_OF_RANGE: "out_of_range",
+    SimStatus.ACQUIRING: "acquiring",
+}  # the simulated tracker's status as the protocol spells it
 
 
 class SimTrackerDriver(SimDriver[Callable[[Reading], None]]):
@@ -212,10 +222,10 @@ class SimTrackerDriver(SimDriver[Callable[[Reading], None]]):
         return None if T_world_carrier is None else T_world_carrier @ mount.T_body_reflector
 
     def _reading(self, t_s: float, target: str, reading: TrackerReading) -> Reading:
-        status = str(reading.status)
-        mode = "3dof" if target == SMR else None
+        status = _STATUS[reading.status]
+        mode: TrackerMode | None = "3dof" if target == SMR else None
         if not reading.ok:
-            return Reading(t_s, target, status, reason=reading.reason, mode=mode)  # type: ignore[arg-type]
+            return Reading(t_s, target, status, reason=reading.reason, mode=mode)
         assert reading.position_m is not None
         distance = float(np.linalg.norm(reading.position_m))
         factor = _FACTOR[reading.speed_class or SpeedClass.STATIC]

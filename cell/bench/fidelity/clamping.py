@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from cell.celldesc import load_cell
 from cell.geometry import Pose
 from cell.se3 import rotvec_from_matrix
+from devices.sim.robot import SimRobot
 from devices.sim.world import ROBOT_TICK_S, SimWorld
 
 __all__ = ["MISALIGNMENT", "SOFTACT", "ClampResult", "clamp_locked_module", "describe"]
@@ -71,6 +72,13 @@ class ClampResult:
         )
 
 
+def _robot(world: SimWorld) -> SimRobot:
+    """The simulated IRB4400 that `SimWorld.from_cell` builds."""
+    robot = world.robot
+    assert isinstance(robot, SimRobot)
+    return robot
+
+
 def _settle(world: SimWorld, timeout_s: float = 30.0) -> None:
     robot = world.robot
     if not world.run_until(lambda w: not robot.moving and robot.settled, timeout_s):
@@ -92,7 +100,7 @@ def _offset(
 
 def _align(world: SimWorld, desired: NDArray[np.float64]) -> None:
     """Bring the chuck's true seat onto ``desired`` (truth feedback, a few MoveL)."""
-    robot = world.robot
+    robot = _robot(world)
     for _ in range(6):
         seat = _seat(world)
         T_world_flange = world.end_effector.T_world_flange
@@ -150,13 +158,13 @@ def clamp_locked_module(
     R = capto[:3, :3]
     _align(world, capto @ misalignment.matrix)
     if soft:
-        world.robot.soft_servo(SOFTACT)  # type: ignore[attr-defined]
+        _robot(world).soft_servo(SOFTACT)
         world.step(0.6)  # SoftAct takes 0.5 s (thesis app. A)
     C = _probe_compliance(world, R)
     world.step(SETTLE_S)
     m = _offset(R, capto, _seat(world))  # after the probes: the servo may still creep
     K = np.diag([*held.params.stiffness_N_per_m, *held.params.stiffness_Nm_per_rad])
-    equilibrium = np.linalg.solve(np.eye(6) + C @ K, m)
+    equilibrium = np.asarray(np.linalg.solve(np.eye(6) + C @ K, m), dtype=np.float64)
     world.plc.request_outputs({"chuck_release": False})
     world.step(CLAMPED_S - RIPPLE_S)
     wrenches = []

@@ -245,8 +245,8 @@ class CalibrateAdapterHandler(_Calibration):
             )
         except CalibrationError as exc:
             raise ControllerError(f"{task.label}: {exc}", code="calibration") from exc
-        points = np.concatenate([[fit.rms_by_set_m["face"]], [fit.rms_by_set_m["flats"]]])
-        rms_m = float(np.sqrt(np.mean(points**2)))
+        set_rms = np.array([fit.rms_by_set_m["face"], fit.rms_by_set_m["flats"]])
+        rms_m = float(np.sqrt(np.mean(set_rms**2)))
         self.check_rms(rms_m, task.max_rms_m, "adapter")
         std_p, std_r = fit.adapter_std()
         uncertainty = expanded([*std_p, TWO_ACQUISITIONS_M], list(std_r))
