@@ -31,6 +31,7 @@ from cell.clients import (
 )
 from cell.geometry import Pose, pose_error
 from cell.launcher import SimCell, agents_reachable, cell_devices
+from cell.protocol import DeviceId
 from cell.report import read_report
 from cell.simtruth import TruthMonitor
 from cell.store import Store
@@ -248,8 +249,9 @@ def test_docking_drags_a_module_across_agents(
 
 # -- cell execute on the running cell ------------------------------------------------------------
 @pytest.fixture
-def fresh(simcell: SimCell) -> SimCell:
-    """The shared simulated cell, back at its seed: robot home, reflector on c2."""
+def fresh(simcell: SimCell, clients: CellClients) -> Iterator[SimCell]:
+    """The shared simulated cell, back at its seed (robot home, reflector on c2), its lease
+    given back by this module's controller for the run of ``cell execute``, and taken again."""
     from cell.bus import deploy_config, open_session
     from cell.celldesc import load_cell
     from cell.clients.sim import SimOperator
@@ -261,7 +263,22 @@ def fresh(simcell: SimCell) -> SimCell:
         SimOperator(bus).reset(cell.sim.seed)
     simcell.reset_estop()  # a test may have left it raised (a lost robot raises it)
     time.sleep(0.3)  # the agents' views confirm the reset (150 ms)
-    return simcell
+    clients.robot.release_lease()
+    try:
+        yield simcell
+    finally:
+        holder = clients.holder
+        assert holder is not None
+        wait_until(lambda: _retake(clients, holder), 30.0)
+
+
+def _retake(clients: CellClients, holder: DeviceId) -> bool:
+    """The module's controller takes the lease again once cell execute's has gone."""
+    try:
+        clients.robot.take_lease(holder)
+    except DeviceError:
+        return False
+    return True
 
 
 def _robot_still(endpoint: str) -> bool:
