@@ -6,6 +6,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cell.cli import app
+from tests.test_task_limits import ADJUST_LINE, DOCK_LINE
 
 runner = CliRunner()
 
@@ -18,8 +19,8 @@ def bench(*args: str) -> str:
 
 def test_bench_uncertainty_lists_every_compensated_task() -> None:
     out = bench("uncertainty", "tasks/hexapod.xml")
-    assert "tasks/hexapod.xml:26" in out  # the dock
-    assert "tasks/hexapod.xml:29" in out  # the adjust
+    assert f"tasks/hexapod.xml:{DOCK_LINE}" in out  # the dock
+    assert f"tasks/hexapod.xml:{ADJUST_LINE}" in out  # the adjust
     assert "56.4" in out  # U(P) at the capto, µm
 
 

@@ -61,6 +61,13 @@ def rows(runs: Sequence[SeedRun]) -> list[tuple[str, str, tuple[float, float, fl
         ]
 
     measured_p = [t.residual.position_m * 1e6 for t in drills if t.residual is not None]
+    u_p = [t.uncertainty.position_m * 1e6 for t in drills if t.uncertainty is not None]
+    verify_u = [
+        task.uncertainty.position_m * 1e6
+        for run in runs
+        for task in tasks_of(run.last, "verify")
+        if task.uncertainty is not None
+    ]
     true_p = [t.truth_residual.position_m * 1e6 for t in drills if t.truth_residual is not None]
     corrections = [t.iterations for t in drills if t.iterations is not None]
     bushing, frame = "calibrate-bushing", "calibrate-frame"
@@ -68,7 +75,9 @@ def rows(runs: Sequence[SeedRun]) -> list[tuple[str, str, tuple[float, float, fl
     return [
         ("hole: true position error (pre-pressure)", "µm", stats([e * 1e6 for e in _holes(runs)])),
         ("hole: measured position error (verify, ball)", "µm", stats(measured)),
+        ("hole: U(P) of the verification's ball (k = 2)", "µm", stats(verify_u)),
         ("drill loop: measured ε_p at the stand-off", "µm", stats(measured_p)),
+        ("drill loop: U(P) of that measurement (k = 2)", "µm", stats(u_p)),
         ("drill loop: true ε_p of the bushing", "µm", stats(true_p)),
         ("drill loop: corrections", "", stats(corrections)),
         ("drill: simulated time per hole", "s", stats(drill_s)),

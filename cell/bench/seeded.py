@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing
+import os
 import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -207,5 +208,13 @@ def header(what: str, runs: Sequence[SeedRun], jobs: int, wall_s: float) -> list
         f"wall time {wall_s:.0f} s ({per_run:.1f} s a seed: 100 seeds about "
         f"{per_run * 100 / 60:.0f} min on this host now); CPU {cpu:.1f} s a seed: 100 seeds "
         f"about {cpu * 100 / jobs / 60:.0f} min on {jobs} idle core(s), for "
-        f"{cell_s:.0f} s of the cell's time a seed",
+        f"{cell_s:.0f} s of the cell's time a seed; load average {_load()}",
     ]
+
+
+def _load() -> str:
+    """The host's 1, 5 and 15 min load averages: the wall time depends on what else runs."""
+    try:
+        return " ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        return "unknown"

@@ -30,11 +30,16 @@ def test_the_adjust_bench_calibrates_reconfigures_and_judges_the_released_module
     p50, _, worst = table[("released: true ε_p", "µm")]
     assert p50 == worst == verify.truth_verified.position_m * 1e6
     assert table[("adjust: simulated time, approach included", "s")][0] > 0.5
+    assert verify.uncertainty is not None
+    u = table[("released: U(P) of the verification (k = 2)", "µm")]
+    assert u[0] == verify.uncertainty.position_m * 1e6
+    assert table[("adjust: U(P) of that measurement (k = 2)", "µm")][0] > 0.0
     out = io.StringIO()
     adjust.print_report(runs, 1, run.wall_s, Console(file=out, width=200))
     text = out.getvalue()
     assert "in simulated time (devices.inproc: no agents, no bus)" in text
     assert "100 seeds about" in text
+    assert "load average" in text
     assert "goal, released module true p95 ≤ 50 µm and ≤ 500 µrad" in text
 
 
@@ -48,6 +53,8 @@ def test_the_drill_bench_judges_each_hole_by_its_truth() -> None:
     table = {(name, unit): value for name, unit, value in drill.rows(runs)}
     holes = table[("hole: true position error (pre-pressure)", "µm")]
     assert holes[2] == max(t.truth_hole_position_error_m for t in drilled) * 1e6
+    assert table[("hole: U(P) of the verification's ball (k = 2)", "µm")][0] > 0.0
+    assert table[("drill loop: U(P) of that measurement (k = 2)", "µm")][0] > 0.0
     out = io.StringIO()
     drill.print_report(runs, 1, run.wall_s, Console(file=out, width=200))
     assert "goal, holes with pre-pressure true p95 ≤ 0.1 mm" in out.getvalue()
