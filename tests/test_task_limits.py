@@ -45,7 +45,7 @@ def errors_at(lines: list[str], path: Path, line: int) -> list[str]:
 
 
 def adjusted(attributes: str) -> str:
-    old = 'position-tolerance="0.05" rotation-tolerance="0.0005" gain="1" timeout="10"/>'
+    old = 'position-tolerance="0.03" rotation-tolerance="0.0003" gain="1" timeout="20"/>'
     assert old in HEXAPOD
     return HEXAPOD.replace(old, attributes + "/>")
 
@@ -91,8 +91,10 @@ def test_guarded_acceptance_inside_U_is_refused(tmp_path):
 def test_radians_in_a_degree_file_go_beyond_the_travel(tmp_path):
     """The issue's file: angle-unit="deg" with radians; its approach turned the docked,
     unlocked hexapod about 175° until the tracker lost the reflector."""
-    text = HEXAPOD.replace('angle-unit="rad"', 'angle-unit="deg"').replace(
-        'rotation-tolerance="0.0005"', 'rotation-tolerance="0.03"'
+    text = (
+        HEXAPOD.replace('angle-unit="rad"', 'angle-unit="deg"')
+        .replace('rotation-tolerance="0.0005"', 'rotation-tolerance="0.03"')
+        .replace('rotation-tolerance="0.0003"', 'rotation-tolerance="0.03"')
     )
     code, lines = validate(tmp_path, text)
     assert code == 2
