@@ -39,7 +39,7 @@ def test_validate_a_good_file_prints_a_summary(tmp_path: Path) -> None:
     )
     assert "adjust" in lines[6]
     assert "hexapod-1.ref" in lines[6]
-    assert "±50 µm" in lines[6]
+    assert "±30 µm" in lines[6]
     assert not (tmp_path / "cell.sqlite").exists()  # validating creates no store
 
 

@@ -95,9 +95,10 @@ def test_hexapod_file_follows_the_thesis_dock_and_adjust_sequence() -> None:
         ProbeTask, DockTask, UnlockTask, AdjustTask, LockTask, UndockTask, VerifyTask
     ]  # fmt: skip
     adjust = next(t for t in sequence.tasks if isinstance(t, AdjustTask))
-    assert adjust.position_tolerance_m == pytest.approx(50e-6)
-    assert adjust.rotation_tolerance_rad == pytest.approx(5e-4)
-    assert adjust.timeout_s == 10.0
+    # inside the ±50 µm / ±0.0005 rad the verification accepts
+    assert adjust.position_tolerance_m == pytest.approx(30e-6)
+    assert adjust.rotation_tolerance_rad == pytest.approx(3e-4)
+    assert adjust.timeout_s == 20.0
     reflector = [a.body for t in sequence.tasks if isinstance(t, MessageTask) for a in t.simulate]
     assert reflector == ["hexapod-1", "c2", "hexapod-1"]
 

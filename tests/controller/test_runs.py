@@ -142,7 +142,7 @@ def test_the_events_tell_the_whole_run_in_order(hexapod: tuple[Cell, RunResult])
     start = events[0]
     assert [t.kind for t in start.tasks][5] == "adjust"
     assert start.tasks[5].subject == "hexapod-1"
-    assert start.tasks[5].sourceline == 32
+    assert start.tasks[5].sourceline == 34
     assert start.calibration.startswith("T_world_base #")
     assert start.simulated
     saved = [e for e in events if isinstance(e, PoseSaved)]
