@@ -17,9 +17,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rich.console import Console
-from rich.table import Table
 
-from cell.bench.seeded import CALIBRATE, TASKS, SeedRun, header, run_seeds, stats, tasks_of
+from cell.bench import seeded
+from cell.bench.seeded import CALIBRATE, TASKS, SeedRun, run_seeds, stats, tasks_of
 from cell.celldesc import load_cell
 from cell.controller.progress import terminal_console
 
@@ -108,23 +108,15 @@ def verdict(runs: Sequence[SeedRun]) -> list[str]:
 
 
 def print_report(runs: Sequence[SeedRun], jobs: int, wall_s: float, console: Console) -> None:
-    for line in header("calibrate.xml then drill.xml", runs, jobs, wall_s):
-        console.print(line, markup=False, soft_wrap=True)
-    table = Table(title="frame-1, judged by each drilled hole", title_justify="left")
-    for column in ("quantity", "unit", "p50", "p95", "max"):
-        table.add_column(column, justify="left" if column == "quantity" else "right")
-    for name, unit, (p50, p95, worst) in rows(runs):
-        table.add_row(name, unit, f"{p50:.3g}", f"{p95:.3g}", f"{worst:.3g}")
-    console.print(table)
-    for line in verdict(runs):
-        console.print(line, markup=False, soft_wrap=True)
-    for run in runs:
-        if run.status != "completed":
-            console.print(
-                f"  seed {run.seed}: {run.status}: {run.error}", markup=False, soft_wrap=True
-            )
-    console.print(
-        "true: simulation ground truth, never seen by the controller", markup=False, style="dim"
+    seeded.print_report(
+        runs,
+        jobs,
+        wall_s,
+        console,
+        what="calibrate.xml then drill.xml",
+        title="frame-1, judged by each drilled hole",
+        rows=rows(runs),
+        verdict=verdict(runs),
     )
 
 

@@ -223,3 +223,38 @@ def _load() -> str:
         return " ".join(f"{x:.2f}" for x in os.getloadavg())
     except OSError:
         return "unknown"
+
+
+def print_report(
+    runs: Sequence[SeedRun],
+    jobs: int,
+    wall_s: float,
+    console: Any,
+    *,
+    what: str,
+    title: str,
+    rows: Sequence[tuple[str, str, tuple[float, float, float]]],
+    verdict: Sequence[str],
+) -> None:
+    """A seeded bench's header, its table of (quantity, unit, p50/p95/max), its verdict lines
+    and every seed that did not complete (`cell.bench.adjust`, `cell.bench.drill`)."""
+    from rich.table import Table
+
+    for line in header(what, runs, jobs, wall_s):
+        console.print(line, markup=False, soft_wrap=True)
+    table = Table(title=title, title_justify="left")
+    for column in ("quantity", "unit", "p50", "p95", "max"):
+        table.add_column(column, justify="left" if column == "quantity" else "right")
+    for name, unit, (p50, p95, worst) in rows:
+        table.add_row(name, unit, f"{p50:.3g}", f"{p95:.3g}", f"{worst:.3g}")
+    console.print(table)
+    for line in verdict:
+        console.print(line, markup=False, soft_wrap=True)
+    for run in runs:
+        if run.status != "completed":
+            console.print(
+                f"  seed {run.seed}: {run.status}: {run.error}", markup=False, soft_wrap=True
+            )
+    console.print(
+        "true: simulation ground truth, never seen by the controller", markup=False, style="dim"
+    )
