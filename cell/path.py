@@ -231,8 +231,8 @@ class ToolPath:
             if np.linalg.norm(points[i] - points[i - 1]) <= 0.0:
                 raise ValueError(f"polyline poses {i} and {i + 1} are at the same point")
         if zone_m == 0.0 or len(points) == 2:
-            segments = [Line(points[i], points[i + 1]) for i in range(len(points) - 1)]
-            return cls(segments, rotations)
+            lines = [Line(points[i], points[i + 1]) for i in range(len(points) - 1)]
+            return cls(lines, rotations)
         segments: list[Segment] = []
         seg_rotations: list[NDArray[np.float64]] = [rotations[0]]
         current = points[0]

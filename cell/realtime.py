@@ -71,44 +71,51 @@ HISTORY_S = 0.25
 class RealtimeConfig(BaseModel):
     """Gains, limits and switches of the real-time loop; SI units, per 4 ms cycle."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
     mode: Literal["position", "path"] = Field(
         "path", description="position error b = A − B, or the path error of seed eqs. 8-13"
     )
-    dead_band_m: float = Field(20e-6, ge=0.0, description="seed 5.1: 20 µm")
+    dead_band_m: float = Field(20e-6, ge=0.0, le=0.01, description="seed 5.1: 20 µm")
     release_m: float | None = Field(
         None,
         ge=0.0,
+        le=0.01,
         description="once above the dead band, correct until the error is below this "
         "(hysteresis); None: the dead band itself, as the seed",
     )
     kp: float = Field(0.15, ge=0.0, lt=2.0, description="share of each error added per update")
     kd: float = Field(0.05, ge=0.0, lt=2.0, description="derivative gain on the error change")
-    max_step_m: float = Field(50e-6, gt=0.0, description="saturation of one update's increment")
-    max_correction_m: float = Field(3e-3, gt=0.0, description="bound of the total offset")
+    max_step_m: float = Field(
+        50e-6, gt=0.0, le=1.0, description="saturation of one update's increment"
+    )
+    max_correction_m: float = Field(3e-3, gt=0.0, le=1.0, description="bound of the total offset")
     cut_in_speed_mps: float = Field(
-        1e-3, ge=0.0, description="below it, position error (seed 5.2: 1 mm/s)"
+        1e-3, ge=0.0, le=10.0, description="below it, position error (seed 5.2: 1 mm/s)"
     )
     rotation: bool = Field(False, description="correct the orientation too (6DOF tracker)")
-    dead_band_rad: float = Field(20e-6, ge=0.0)
+    dead_band_rad: float = Field(20e-6, ge=0.0, le=0.1)
     kp_rotation: float = Field(0.2, ge=0.0, lt=2.0)
     kd_rotation: float = Field(0.0, ge=0.0, lt=2.0)
-    max_step_rad: float = Field(50e-6, gt=0.0)
-    max_correction_rad: float = Field(5e-3, gt=0.0)
+    max_step_rad: float = Field(50e-6, gt=0.0, le=1.0)
+    max_correction_rad: float = Field(5e-3, gt=0.0, le=1.0)
     asc: bool = Field(False, description="automatic speed control (seed 9)")
     asc_gain_per_m: float = Field(
         1e4,
         ge=0.0,
+        le=1e7,
         description="seed 9's gain of 1000 (% per mm): 100 µm of error takes 100 % off the speed",
     )
     asc_min_override: float = Field(0.2, gt=0.0, le=1.0, description="seed 9: 20 %")
     asc_ramp_per_cycle: float = Field(0.0025, gt=0.0, le=1.0, description="seed 9: 0.25 %")
-    hold_after_s: float = Field(0.02, gt=0.0, description="no new measurement: hold")
-    stop_after_s: float = Field(0.1, gt=0.0, description="no new measurement: stop the path")
+    hold_after_s: float = Field(0.02, gt=0.0, le=10.0, description="no new measurement: hold")
+    stop_after_s: float = Field(
+        0.1, gt=0.0, le=60.0, description="no new measurement: stop the path"
+    )
     max_clock_skew_s: float = Field(
         0.002,
         ge=0.0,
+        le=1.0,
         description="a measurement stamped this far after the newest cycle is "
         "taken as of that cycle; further ahead it is refused (the clocks disagree)",
     )

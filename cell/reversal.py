@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -49,6 +50,8 @@ __all__ = [
 MAX_LOST_MOTION_RAD = 1e-3
 """An identified dead band above this (0.06°, ten times a robot gearbox's) is taken as the
 fit's failure to tell apart axes that reverse together, and bounded."""
+LostMotion = Annotated[float, Field(ge=-0.1, le=0.1)]
+"""An axis's lost motion, rad: a model beyond ±0.1 rad (5.7°) is garbage, not a gearbox."""
 MIN_TRAVEL_RAD = 2e-4
 """An axis must travel this far one way before and after a turn for it to count as a
 reversal (a wiggle smaller than the dead band reverses nothing)."""
@@ -57,15 +60,15 @@ reversal (a wiggle smaller than the dead band reverses nothing)."""
 class ReversalModel(BaseModel):
     """Each axis's lost motion at a reversal, and how far ahead the feed-forward looks."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
-    lost_motion_rad: tuple[float, float, float, float, float, float] = Field(
-        description="b_j per axis 1-6, rad: what a reversal loses"
-    )
+    lost_motion_rad: tuple[
+        LostMotion, LostMotion, LostMotion, LostMotion, LostMotion, LostMotion
+    ] = Field(description="b_j per axis 1-6, rad: what a reversal loses")
     lookahead_m: float = Field(
-        2e-4, ge=0.0, description="the direction ahead of the set-point: the servo's lag"
+        2e-4, ge=0.0, le=0.1, description="the direction ahead of the set-point: the servo's lag"
     )
-    events: int = Field(0, ge=0, description="reversals the model was identified from")
+    events: int = Field(0, ge=0, le=2**31, description="reversals the model was identified from")
 
 
 @dataclass(frozen=True)
@@ -266,7 +269,7 @@ def identify(
     fit = lsq_linear(A[:, seen], y, bounds=(0.0, MAX_LOST_MOTION_RAD))
     b[seen] = fit.x
     return ReversalModel(
-        lost_motion_rad=tuple(float(v) for v in b),  # type: ignore[arg-type]
+        lost_motion_rad=tuple(float(v) for v in b),
         lookahead_m=lookahead_m,
         events=len(rows),
     )
@@ -278,7 +281,7 @@ def combine(models: list[ReversalModel]) -> ReversalModel:
     b = np.array([m.lost_motion_rad for m in models])
     mean = (weights[:, None] * b).sum(axis=0) / max(weights.sum(), 1.0)
     return ReversalModel(
-        lost_motion_rad=tuple(float(v) for v in mean),  # type: ignore[arg-type]
+        lost_motion_rad=tuple(float(v) for v in mean),
         lookahead_m=models[0].lookahead_m,
         events=int(weights.sum()),
     )

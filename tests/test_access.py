@@ -60,7 +60,7 @@ def _key_methods() -> list[str]:
 def test_every_key_of_the_tree_has_a_writer_or_is_a_pattern_to_read() -> None:
     """A key family added to `Keys` without a grant fails here (or is listed as read-only)."""
     read_patterns = {"alive_all", "alive_kind", "states", "events", "sim_states", "sim_bodies",
-                     "sim_alive_all", "sim_all"}  # fmt: skip
+                     "sim_alive_all", "sim_all", "heartbeats", "realtimes"}  # fmt: skip
     sim_grants = grants(CELL.id, DEVICES, simulation=True)
     for name in _key_methods():
         method = getattr(KEYS, name)
@@ -87,6 +87,8 @@ def test_only_the_plc_publishes_the_estop_and_each_device_its_own_keys() -> None
         assert _who(Action.PUBLISH, KEYS.state(device)) == {identity(device)}
         assert _who(Action.PUBLISH, KEYS.event(device)) == {identity(device)}
         assert _who(Action.TOKEN, KEYS.alive(device)) == {identity(device)}
+    robot = DeviceId("robot", "r1")
+    assert _who(Action.PUBLISH, KEYS.realtime(robot)) == {"robot-r1"}  # its loop's state
     tracker = DeviceId("tracker", "t1")
     assert _who(Action.SERVE, KEYS.cmd(tracker, "measure")) == {"tracker-t1"}
     assert _who(Action.TOKEN, KEYS.alive(DeviceId("controller", "main"))) == {CONTROLLER}

@@ -18,6 +18,8 @@ from cell import taskxml
 from cell.celldesc import load_cell
 from cell.compensation import LoopConfig
 from cell.geometry import Pose
+from cell.kinematics import JointLimitError
+from cell.reachability import default_inverse_kinematics
 from cell.tasks import (
     CORE_TASKS,
     AdjustTask,
@@ -31,6 +33,7 @@ from cell.tasks import (
     TaskRegistry,
     UndockTask,
     UnlockTask,
+    VerifyTask,
 )
 from cell.tasks.fields import xml_name
 
@@ -63,7 +66,7 @@ def errors(path: Path, **env: object) -> list[str]:
 HEXAPOD_REFERENCE = """
   <references>
     <location id="hexapod-1.ref" module="hexapod-1">
-      <position x="3905" y="-592.5" z="712"/>
+      <position x="4003" y="352.5" z="-288"/><quaternion q0="0" q1="0" q2="0" q3="1"/>
     </location>
   </references>
 """
@@ -86,14 +89,18 @@ def test_every_shipped_task_file_is_valid() -> None:
 def test_hexapod_file_follows_the_thesis_dock_and_adjust_sequence() -> None:
     sequence = taskxml.load(ROOT / "tasks" / "hexapod.xml", environment=environment())
     motions = [type(t) for t in sequence.tasks if not isinstance(t, MessageTask)]
-    # thesis fig. 8.6: probe, dock, docked + unlocked, move/adjust, locked + released
-    assert motions == [ProbeTask, DockTask, UnlockTask, AdjustTask, LockTask, UndockTask]
+    # thesis fig. 8.6: probe, dock, docked + unlocked, move/adjust, locked + released; then
+    # the released module is verified
+    assert motions == [
+        ProbeTask, DockTask, UnlockTask, AdjustTask, LockTask, UndockTask, VerifyTask
+    ]  # fmt: skip
     adjust = next(t for t in sequence.tasks if isinstance(t, AdjustTask))
-    assert adjust.position_tolerance_m == pytest.approx(50e-6)
-    assert adjust.rotation_tolerance_rad == pytest.approx(5e-4)
-    assert adjust.timeout_s == 10.0
+    # inside the ±50 µm / ±0.0005 rad the verification accepts
+    assert adjust.position_tolerance_m == pytest.approx(30e-6)
+    assert adjust.rotation_tolerance_rad == pytest.approx(3e-4)
+    assert adjust.timeout_s == 20.0
     reflector = [a.body for t in sequence.tasks if isinstance(t, MessageTask) for a in t.simulate]
-    assert reflector == ["hexapod-1", "c2"]
+    assert reflector == ["hexapod-1", "c2", "hexapod-1"]
 
 
 def test_full_cell_calibrates_reconfigures_both_modules_and_drills() -> None:
@@ -109,7 +116,7 @@ def test_sequence_records_source_hash_units_and_lines() -> None:
     sequence = taskxml.load(path, environment=environment())
     assert sequence.sha256 == hashlib.sha256(path.read_bytes()).hexdigest()
     assert (sequence.length_unit, sequence.angle_unit) == ("mm", "rad")
-    tags = re.compile(r"^\s*<(message|probe|dock|unlock|adjust|lock|undock)[\s>/]")
+    tags = re.compile(r"^\s*<(message|probe|dock|unlock|adjust|lock|undock|verify)[\s>/]")
     text = path.read_text(encoding="utf-8").splitlines()
     lines = [number for number, line in enumerate(text, start=1) if tags.match(line)]
     assert [t.sourceline for t in sequence.tasks] == lines  # the start tag's line
@@ -133,7 +140,7 @@ def _calibrate_file(tmp_path: Path, unit: str, name: str) -> Path:
         <sequence>
           <calibrate around="c" spread="{0.25 * k!r}" tilt="{0.3 * a!r}"/>
           <move to="c" compensated="true" speed="{0.2 * k!r}"
-                position-tolerance="{2e-5 * k!r}" rotation-tolerance="{2e-4 * a!r}"/>
+                position-tolerance="{4e-5 * k!r}" rotation-tolerance="{2e-4 * a!r}"/>
         </sequence>
         """,
         name=name,
@@ -161,7 +168,7 @@ def test_units_are_converted_once_to_si() -> None:
         assert calibrate.spread_m == pytest.approx(0.25)
         assert calibrate.tilt_rad == pytest.approx(0.3)
         assert move.speed_mps == pytest.approx(0.2)
-        assert move.position_tolerance_m == pytest.approx(2e-5)
+        assert move.position_tolerance_m == pytest.approx(4e-5)
         assert move.rotation_tolerance_rad == pytest.approx(2e-4)
 
 
@@ -198,7 +205,7 @@ def test_loop_settings_reach_the_compensation_loop(tmp_path: Path) -> None:
         + """
         <sequence>
           <move to="hexapod-1.ref" compensated="true" gain="0.8" max-iterations="7"
-                position-tolerance="0.02" rotation-tolerance="0.0002" timeout="5"
+                position-tolerance="0.03" rotation-tolerance="0.0002" timeout="5"
                 max-step-position="1" max-step-rotation="0.005"/>
         </sequence>
         """,
@@ -207,7 +214,7 @@ def test_loop_settings_reach_the_compensation_loop(tmp_path: Path) -> None:
     assert move.loop_config() == LoopConfig(  # type: ignore[attr-defined]
         gain=0.8,
         max_iterations=7,
-        position_tolerance_m=2e-5,
+        position_tolerance_m=3e-5,
         rotation_tolerance_rad=2e-4,
         timeout_s=5.0,
         max_step_position_m=1e-3,
@@ -436,7 +443,7 @@ def test_locations_stored_by_earlier_runs_are_known(tmp_path: Path) -> None:
         '<undock module="hexapod-1"/></sequence>',
     )
     assert "hexapod-1.as-found" in errors(path)[0]
-    stored = {"hexapod-1.as-found": Pose.from_translation([3.9, -0.6, 0.7])}
+    stored = {"hexapod-1.as-found": Pose.from_quat([4.0, 0.35, -0.3], [0, 0, 0, 1])}
     assert errors(path, locations=stored) == []
 
 
@@ -477,7 +484,8 @@ def test_reach_is_checked_through_base_and_tool_offsets(tmp_path: Path) -> None:
     )
     assert len(found) == 1
     assert found[0].startswith(
-        f"{path}:11: move 'too-far': the target for c2 is out of the robot's reach: target"
+        f"{path}:11: move 'too-far': the target for c2, at (1000.0, 0.0, 1200.0 mm) in world, "
+        "is out of the robot's reach: target"
     )
     assert "T_world_base from test" in found[0]
     # the independent composition: T_base_flange = T_world_base⁻¹ · B · T_flange_c2⁻¹
@@ -488,6 +496,61 @@ def test_reach_is_checked_through_base_and_tool_offsets(tmp_path: Path) -> None:
     T_flange_c2[:3, 3] = [0.0, -0.125, 0.095]
     expected = np.linalg.inv(T_world_base.matrix) @ B @ np.linalg.inv(T_flange_c2)
     assert_allclose(arm.targets[0].matrix, expected, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("root", "far", "at", "wrist"),
+    [
+        (' length-unit="mm"', 'x="1000" y="0" z="1200"', "(1000.0, 0.0, 1200.0 mm)", " mm from"),
+        (' length-unit="m"', 'x="1" y="0" z="1.2"', "(1.0000, 0.0000, 1.2000 m)", " m from"),
+    ],
+)
+def test_a_reach_error_speaks_in_the_file_s_units(
+    tmp_path: Path, root: str, far: str, at: str, wrist: str
+) -> None:
+    path = write(
+        tmp_path,
+        f"""
+        <references><location id="far"><position {far}/></location></references>
+        <sequence><move id="too-far" to="far" point="c2"/></sequence>
+        """,
+        root=root,
+    )
+    [found] = errors(
+        path,
+        T_world_base=Pose.from_euler_zyx([5.3, 0.0, 0.0], math.pi, 0.0, 0.0),
+        T_world_base_source="test",
+        inverse_kinematics=default_inverse_kinematics(),
+    )
+    assert f"the target for c2, at {at} in world, is out of the robot's reach" in found
+    assert "the wrist centre would be " in found
+    assert wrist in found
+    assert "Pose(" not in found
+
+
+def test_a_joint_limit_error_speaks_in_the_file_s_angle_unit(tmp_path: Path) -> None:
+    def beyond_axis_5(T_base_flange: Pose) -> np.ndarray:
+        raise JointLimitError(
+            "IRB4400: axis 5 would be at 131.8°",
+            axis=5,
+            value_rad=2.3,
+            limit_rad=2.0944,
+            range_rad=(-2.0944, 2.0944),
+        )
+
+    path = write(
+        tmp_path,
+        """
+        <references><location id="far"><position x="1" y="0" z="1.2"/></location></references>
+        <sequence><move to="far" point="c2"/></sequence>
+        """,
+        root=' length-unit="m" angle-unit="deg"',
+    )
+    [found] = errors(path, T_world_base=Pose.identity(), inverse_kinematics=beyond_axis_5)
+    assert (
+        "axis 5 would be at 131.78°, above its upper limit 120.00° (range -120.00° to 120.00°)"
+        in found
+    )
 
 
 def test_calibrations_in_the_store_take_precedence_over_file_offsets(tmp_path: Path) -> None:

@@ -138,7 +138,8 @@ def run_grid(
                 robot.move_j(Pose.from_matrix(start @ np.linalg.inv(T_flange_tip)), 0.2)
                 rig.settle(law)
                 path = ToolPath.constant([Line(above, bottom)], rotation)
-                tips, axes = [], []
+                tips: list[NDArray[np.float64]] = []
+                axes: list[NDArray[np.float64]] = []
 
                 def cut(
                     run: object,

@@ -30,6 +30,7 @@ from cell.kinematics import KinematicsError
 from cell.path import ToolPath
 from cell.realtime import Cycle, CycleOutput, Measurement, PathCompensation, RealtimeConfig
 from cell.reversal import FeedForward
+from cell.se3 import invert_transform
 from devices.robot.realtime import PathPlan
 from devices.sim.robot import SimRobot
 from devices.sim.seeding import rng_for
@@ -60,7 +61,7 @@ class Calibration:
 
     @property
     def T_base_world(self) -> NDArray[np.float64]:
-        return np.linalg.inv(self.T_world_base)
+        return invert_transform(self.T_world_base)
 
     def T_flange_smr(self) -> NDArray[np.float64]:
         T = np.eye(4)

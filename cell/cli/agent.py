@@ -8,7 +8,8 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from cell.cli import app
-from cell.cli.bus_options import bus_options
+from cell.cli.bus_options import PanelOption, bus_options
+from cell.cli.options import CellFile
 
 if TYPE_CHECKING:
     from cell.bus import BusOptions
@@ -24,9 +25,7 @@ def agent(
     id: Annotated[
         str | None, typer.Option("--id", help="device id (default: the cell description's)")
     ] = None,
-    cell: Annotated[
-        Path | None, typer.Option(help="cell description, TOML (default: the shipped cell)")
-    ] = None,
+    cell: CellFile = None,
     seed: Annotated[int | None, typer.Option(min=0, help="seed of the simulated cell")] = None,
     driver: Annotated[
         str, typer.Option(help="device driver, e.g. sim, rsi, egm (see --list-drivers)")
@@ -37,6 +36,7 @@ def agent(
     list_drivers: Annotated[
         bool, typer.Option("--list-drivers", help="list the installed drivers and exit")
     ] = False,
+    panel: PanelOption = None,
 ) -> None:
     """Run one device agent until Ctrl-C or SIGTERM.
 
@@ -45,6 +45,8 @@ def agent(
     """
     from cell.bus import BusConfigError
     from cell.celldesc import CellDescriptionError, load_cell
+    from cell.safety.panel import PanelError
+    from devices.agent import AgentError
     from devices.process import run_agent
 
     if list_drivers:
@@ -63,13 +65,14 @@ def agent(
             seed=seed,
             driver=driver,
             driver_config=driver_config,
+            panel=panel,
             say=typer.echo,
         )
     except (CellDescriptionError, ValueError, KeyError) as exc:
         message = exc.args[0] if isinstance(exc, KeyError) else exc
         typer.echo(f"cell agent {kind}: {message}", err=True)
         raise typer.Exit(2) from None
-    except BusConfigError as exc:
+    except (BusConfigError, AgentError, PanelError) as exc:
         typer.echo(f"cell agent {kind}: {exc}", err=True)
         raise typer.Exit(1) from None
     raise typer.Exit(status)

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from cell.cli import app
+from cell.cli.options import CellFile
 
 keys_app = typer.Typer(
     help="The cell's keys: mutual TLS identities for the bus.", no_args_is_help=True
@@ -20,9 +21,7 @@ def init(
     out: Annotated[
         Path, typer.Option("--out", metavar="DIR", help="directory to write the keys into")
     ] = Path("keys"),
-    cell: Annotated[
-        Path | None, typer.Option(help="cell description, TOML (default: the shipped cell)")
-    ] = None,
+    cell: CellFile = None,
     router_host: Annotated[
         list[str] | None,
         typer.Option(
@@ -96,9 +95,7 @@ def init(
 
 @keys_app.command("acl")
 def acl(
-    cell: Annotated[
-        Path | None, typer.Option(help="cell description, TOML (default: the shipped cell)")
-    ] = None,
+    cell: CellFile = None,
     simulated: Annotated[
         bool, typer.Option("--simulated", help="include the sim agents' grants on sim/**")
     ] = False,

@@ -11,6 +11,7 @@ import typer
 
 from cell.cli import app
 from cell.cli.bus_options import bus_options
+from cell.cli.options import CellFile
 
 if TYPE_CHECKING:
     from cell.bus import BusOptions
@@ -20,9 +21,7 @@ if TYPE_CHECKING:
 @bus_options("sim", kind="launcher")
 def sim(
     bus: BusOptions,
-    cell: Annotated[
-        Path | None, typer.Option(help="cell description, TOML (default: the shipped cell)")
-    ] = None,
+    cell: CellFile = None,
     seed: Annotated[int | None, typer.Option(min=0, help="seed of the simulated cell")] = None,
     logs: Annotated[
         Path | None,
@@ -42,6 +41,7 @@ def sim(
     """
     from cell.celldesc import CellDescriptionError, cell_devices, load_cell
     from cell.launcher import SIM_ENDPOINT, SimCell, SimCellError
+    from cell.safety.panel import default_panel_path
 
     try:
         description = load_cell(cell)
@@ -62,6 +62,7 @@ def sim(
             runs_dir=logs,
             quiet=not verbose,
             keys=bus.keys,
+            panel=default_panel_path(description.id, description.plc.id),
         )
         with simcell as cell_:
             devices = ", ".join(str(d) for d in cell_devices(cell_.cell))
@@ -70,6 +71,10 @@ def sim(
                 f"{cell_.endpoint}: {devices} alive after {cell_.startup_s:.1f} s; Ctrl-C stops"
             )
             typer.echo(f"cell sim: {cell_.transport}")
+            typer.echo(
+                "cell sim: the e-stop was reset at the PLC's panel at start; after an e-stop, "
+                "reset it with `cell estop --reset`"
+            )
             if not verbose:
                 typer.echo(f"cell sim: logs in {cell_.directory}")
             while not stop.wait(0.5):

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 __all__ = [
     "BeamBroken",
+    "CellHeld",
+    "ControllerFault",
     "DeviceDeadline",
     "DeviceError",
     "DeviceLost",
@@ -60,3 +62,13 @@ class ProvenanceError(DeviceError):
     """What arrived cannot be the device's: another session holds its token or answered in
     its name, or a measurement disagrees with its own stream. ``code``: ``impostor``,
     ``second_reply`` or ``stream``."""
+
+
+class CellHeld(DeviceError):
+    """Another controller holds the cell's lease: the reason says who, and since when."""
+
+
+class ControllerFault(DeviceError):
+    """This controller itself failed: ``device`` is the controller, ``code`` ``frozen`` (it
+    was stopped or starved, so every device looked stale) or ``monitor`` (its fault
+    monitor failed)."""

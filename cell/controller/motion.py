@@ -37,10 +37,12 @@ from cell.compensation import (
 )
 from cell.controller.chain import PointChain
 from cell.controller.errors import ControllerError, LoopError
+from cell.controller.limits import guard_carried_module
 from cell.controller.measure import Measurement, measure_reflector, min_samples
 from cell.geometry import Pose, pose_error
 from cell.pose_model import PoseModel
 from cell.protocol import CompensationIteration, MotionResult
+from cell.uncertainty import point_uncertainty
 
 if TYPE_CHECKING:
     from cell.controller.context import ControllerContext
@@ -135,6 +137,7 @@ class CompensatedMotion:
         context.sleep(self.settle_s)
         here = self._measure_here()
         target = self.reference
+        measured = reported = None
         if here is not None:
             measured, reported = here
             offset = pose_error(measured, reported)
@@ -150,6 +153,9 @@ class CompensatedMotion:
                     code="model_error",
                 )
             target = steer_pose(self.reference, measured, reported)
+        guard_carried_module(
+            context, chain, target, "the approach", measured=measured, reported=reported
+        )
         if via is not None:
             move_point(context, chain, target @ via, speed_mps=self.speed_mps)
         move_point(context, chain, target, speed_mps=self.speed_mps)
@@ -218,7 +224,10 @@ class CompensatedMotion:
         reported = chain.reported(state.T_base_flange.to_pose())
         self._paused_s += measurement.paused_s  # a beam break pauses the loop's clock
         elapsed_s = context.clock.now() - self._t0 - self._paused_s
-        iteration = self.loop.update(measured, reported, elapsed_s)
+        uncertainty = point_uncertainty(
+            context.tracker_model, measurement.T_world_reflector, chain.T_reflector_P, self.window_s
+        )
+        iteration = self.loop.update(measured, reported, elapsed_s, uncertainty)
         command = chain.command(iteration.steer) if iteration.steer is not None else None
         computed = time.perf_counter()
         context.store.record_iteration(
@@ -245,12 +254,24 @@ class CompensatedMotion:
                 status=iteration.status.value,
                 tolerance_position_m=config.position_tolerance_m,
                 tolerance_rotation_rad=config.rotation_tolerance_rad,
+                uncertainty_position_m=uncertainty.position_m,
+                uncertainty_rotation_rad=uncertainty.rotation_rad,
+                decision_rule=config.decision_rule,
             )
         )
         context.timings.record(self.task_index, computed - started, time.perf_counter() - started)
         self.last_measurement = measurement
         if command is not None:
             context.check()
+            assert iteration.steer is not None
+            guard_carried_module(
+                context,
+                chain,
+                iteration.steer,
+                "the loop's correction",
+                measured=measured,
+                reported=reported,
+            )
             robot.move_l(
                 command, speed_mps=self.speed_mps, timeout_s=context.settings.motion_timeout_s
             )

@@ -99,6 +99,7 @@ class Dashboard:
         self._reflector_m: np.ndarray | None = None
         self._holes: dict[str, _Hole] = {}
         self._tolerance_m: dict[str, float] = {}
+        self._convergence: series.Convergence | None = None
         self._warned: set[str] = set()
         self._status_text = ""
         self._frame = scene.FrameLog(rec)
@@ -142,9 +143,9 @@ class Dashboard:
                 estop = p.decode(arrival.payload, p.EStop, key=arrival.key)
                 self._lines(self.timeline.on_estop(estop))
             elif arrival.channel == "alive":
-                device = p.parse_key(arrival.key).device
-                if device is not None and device.kind != "dashboard":
-                    self._lines(self.timeline.on_presence(device, arrival.appeared))
+                alive = p.parse_key(arrival.key).device
+                if alive is not None and alive.kind != "dashboard":
+                    self._lines(self.timeline.on_presence(alive, arrival.appeared))
         except ValueError as exc:  # DecodeError and keys outside the tree
             self._decode_error(arrival.key, exc)
         self._log_status()
@@ -182,6 +183,16 @@ class Dashboard:
 
     def _on_iteration(self, event: p.CompensationIteration) -> None:
         B, L, R, S = (m.to_pose() for m in (event.B, event.L, event.R, event.S))
+        if self._convergence is None or self._convergence.task_id != event.task_id:
+            self._convergence = series.Convergence(event.task_id)
+        self._convergence.add(
+            event.iteration,
+            event.eps_p_m,
+            event.eps_r_rad,
+            event.tolerance_position_m or series.DEFAULT_TOLERANCE_POSITION_M,
+            event.tolerance_rotation_rad or series.DEFAULT_TOLERANCE_ROTATION_RAD,
+        )
+        series.log_convergence(self.rec, self._convergence)
         series.log_iteration(
             self.rec,
             B,
@@ -344,9 +355,10 @@ class Dashboard:
             < _JOINTS_UNCHANGED_RAD
         ):
             return
-        self._robot = _Robot(joints, state.T_base_flange.to_pose(), label)
+        T_base_flange = state.T_base_flange.to_pose()
+        self._robot = _Robot(joints, T_base_flange, label)
         colour = scene.RED if state.fault else (scene.AMBER if state.moving else scene.GREY)
-        scene.log_robot(self.rec, self.arm, joints, self._robot.T_base_flange, label, colour)
+        scene.log_robot(self.rec, self.arm, joints, T_base_flange, label, colour)
 
     def _on_tracker(self, device: p.DeviceId, sample: p.TrackerSample) -> None:
         ok = sample.status == "ok"

@@ -11,6 +11,7 @@ Key tree (``<cell>`` is the cell description's id, e.g. ``lab``)::
     ├── <kind>/<id>/state        the device's state stream (latest value wins)
     ├── robot/<id>/realtime      RealtimeState: the robot's real-time loop (`realtime`)
     ├── <kind>/<id>/event        the device's events, DeviceEvent (lossless queue)
+    ├── robot/<id>/heartbeat     Heartbeat: the lease holder's cyclic heartbeat to the robot
     ├── <kind>/<id>/cmd/<verb>   a queryable: request → reply, or reply_err(ErrorReply)
     ├── alive/<kind>/<id>        liveliness token of each agent and of the controller
     ├── estop                    EStop, the one key everyone subscribes to
@@ -57,6 +58,7 @@ from cell.protocol.commands import (
     STATE_MODELS,
     Command,
     command,
+    streams,
 )
 from cell.protocol.events import (
     BallbarPolar,
@@ -88,6 +90,7 @@ from cell.protocol.keys import (
     parse_key,
 )
 from cell.protocol.messages import (
+    MAX_TEXT,
     Ack,
     DeviceEvent,
     Empty,
@@ -115,7 +118,11 @@ from cell.protocol.realtime import (
     RealtimeSummary,
 )
 from cell.protocol.robot import (
+    Heartbeat,
     Joints6,
+    LeaseGrant,
+    LeaseRelease,
+    LeaseRequest,
     MotionResult,
     MoveRequest,
     RobotState,
@@ -125,8 +132,10 @@ from cell.protocol.robot import (
 from cell.protocol.sim import (
     BodyPose,
     DrilledHole,
+    ModuleContact,
     MountReflector,
     MountTool,
+    PlaceSmr,
     SimBeamBreak,
     SimModuleTruth,
     SimPlcTruth,
@@ -142,6 +151,7 @@ from cell.protocol.tracker import (
     TrackerMode,
     TrackerSample,
     TrackerStatus,
+    TrackerUncertainty,
 )
 
 __all__ = [
@@ -149,6 +159,7 @@ __all__ = [
     "COMMANDS",
     "DEVICE_KINDS",
     "HEADER_SIZE",
+    "MAX_TEXT",
     "PROTOCOL_VERSION",
     "ROOT",
     "SIM_COMMANDS",
@@ -175,11 +186,16 @@ __all__ = [
     "ErrorCode",
     "ErrorReply",
     "EtherCatState",
+    "Heartbeat",
     "HoleDrilled",
     "Joints6",
     "Keys",
+    "LeaseGrant",
+    "LeaseRelease",
+    "LeaseRequest",
     "LineModel",
     "Message",
+    "ModuleContact",
     "ModuleState",
     "MotionResult",
     "MountReflector",
@@ -189,6 +205,7 @@ __all__ = [
     "OutputsApplied",
     "ParsedKey",
     "PathModel",
+    "PlaceSmr",
     "PoseSaved",
     "ProcessImage",
     "ProtocolVersionError",
@@ -219,6 +236,7 @@ __all__ = [
     "TrackerMode",
     "TrackerSample",
     "TrackerStatus",
+    "TrackerUncertainty",
     "UnknownEvent",
     "command",
     "decode",
@@ -228,4 +246,5 @@ __all__ = [
     "encode",
     "encode_deadline",
     "parse_key",
+    "streams",
 ]

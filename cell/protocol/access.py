@@ -7,9 +7,11 @@ the router's access control (`cell.bus.acl`). `grants` says, from the key tree o
 package, what each identity may do besides reading:
 
 - a device publishes its state and events, serves its commands (`COMMANDS`) and holds its
-  own liveliness token; only the PLC publishes the e-stop;
-- the controller queries every device command, publishes the controller events and holds
-  a controller token; the dashboard only reads and holds a dashboard token;
+  own liveliness token; only the PLC publishes the e-stop; a robot publishes its real-time
+  loop's state;
+- the controller queries every device command, publishes the controller events and the
+  robots' heartbeats (`cell.safety.lease`) and holds a controller token; the dashboard
+  only reads and holds a dashboard token;
 - under ``sim/`` (only when the cell is simulated): each sim agent publishes bodies and its
   own truth, holds its sim token and serves its kind's simulation commands
   (`SIM_SERVERS`), which only the controller queries.
@@ -47,6 +49,7 @@ ROUTER = "router"
 
 SIM_SERVERS: dict[str, tuple[str, ...]] = {
     "mount_reflector": ("tracker",),
+    "place_smr": ("tracker",),
     "break_beam": ("tracker",),
     "mount_tool": ("robot",),
     "reset": DEVICE_KINDS,
@@ -135,6 +138,9 @@ def grants(cell_id: str, devices: Iterable[DeviceId], *, simulation: bool) -> li
                 grant(CONTROLLER, Action.QUERY, keys.cmd(device, verb))
         if device.kind == "plc":
             grant(me, Action.PUBLISH, keys.estop())
+        if device.kind == "robot":  # the lease holder's heartbeat (cell.safety.lease)
+            grant(CONTROLLER, Action.PUBLISH, keys.heartbeat(device))
+            grant(me, Action.PUBLISH, keys.realtime(device))  # its real-time loop's state
         grant(me, Action.PUBLISH, keys.sim_state(device), sim=True)
         grant(me, Action.PUBLISH, keys.sim_bodies(), sim=True)
         grant(me, Action.TOKEN, keys.sim_alive(device), sim=True)

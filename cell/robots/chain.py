@@ -53,7 +53,9 @@ def _rot(axis: NDArray[np.float64], angle: float) -> NDArray[np.float64]:
 
 
 def chain_forward(
-    joints: Sequence[ChainJoint], T_last_tip: NDArray[np.float64], q: Sequence[float]
+    joints: Sequence[ChainJoint],
+    T_last_tip: NDArray[np.float64],
+    q: Sequence[float] | NDArray[np.float64],
 ) -> NDArray[np.float64]:
     """T_base_tip of the chain at joint values ``q`` (its own forward kinematics)."""
     T = np.eye(4)

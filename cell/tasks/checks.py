@@ -9,6 +9,7 @@ reflector sits and what the chuck holds are known only once a message's
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -18,11 +19,13 @@ from pydantic import BaseModel
 
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
+from cell.kinematics import JointLimitError, UnreachableError
 from cell.pose_model import PoseModel
-from cell.reachability import InverseKinematics, unreachable_reason
+from cell.reachability import InverseKinematics, reach_problem
 from cell.store import Store
+from cell.tasks import limits
 from cell.tasks.fields import RefKind, ref_of, xml_name
-from cell.tasks.model import TaskModel
+from cell.tasks.model import CompensatedTask, TaskModel
 from cell.tasks.plant import ROBOT_MOUNTS, SimAction
 from cell.tasks.references import KNOWN_OFFSETS
 from cell.tasks.sequence import TaskSequence
@@ -127,6 +130,8 @@ class SequenceState:
         self.reflector: str | None = None
         self.reflector_line = 0
         self.saved: dict[str, _Saved] = {}
+        self.uncertainties: list[limits.PlannedUncertainty] = []
+        """U(P) at each compensated task's planned pose, as `require_decidable` found it."""
         self._noted: set[str] = set()
 
     # -- problems ------------------------------------------------------------------------
@@ -144,6 +149,8 @@ class SequenceState:
         if key not in self._noted:
             self._noted.add(key)
             self.warning(where, message)
+
+    note_once = _note_once
 
     # -- names -----------------------------------------------------------------------
     def known_locations(self) -> list[str]:
@@ -454,17 +461,22 @@ class SequenceState:
             return None
         if located_by is None:
             return frame.T_world_hole(hole)
-        if frame.capto is None:
+        calibrated = self.environment.offsets.get("T_capto_frame")  # eq. 6.14, calibrated
+        if frame.capto is None and calibrated is None:
             self.error(
                 task,
                 f"{task.label} locates frame {frame_id!r} by {located_by!r}, but its "
-                f"<drill-frame> (line {frame.sourceline}) has no <capto>: add T_frame_capto",
+                f"<drill-frame> (line {frame.sourceline}) has no <capto> and the store no "
+                "calibration of T_capto_frame: add T_frame_capto or run calibrate-frame",
             )
             return None
         T_world_capto = self.location_pose(located_by)
         if T_world_capto is None:
             return None
-        return frame.T_world_hole(hole, T_world_capto @ frame.capto.to_pose().inv())
+        if calibrated is None:
+            assert frame.capto is not None
+            calibrated = frame.capto.to_pose().inv()
+        return frame.T_world_hole(hole, T_world_capto @ calibrated)
 
     # -- reach ---------------------------------------------------------------------
     def T_flange(self, point: str) -> Pose | None:
@@ -495,6 +507,46 @@ class SequenceState:
         }.get(name)
         return nominal.to_pose() if nominal is not None else None
 
+    def offset(self, name: str) -> Pose | None:
+        """A relation by name: calibrated, else the file's offset, else the cell's nominal."""
+        return self._offset(name)
+
+    # -- limits: travel, the joints while docked, decidable tolerances (cell.tasks.limits) --
+    def require_within_travel(
+        self, task: TaskModel, module: str, target: Pose | None, what: str
+    ) -> bool:
+        """A module's capto at ``target`` within its travel; False after an error."""
+        if target is None or self._module(module) is None:
+            return True
+        return limits.require_within_travel(self, task, module, target, what)
+
+    def require_joints_while_docked(
+        self, task: TaskModel, module: str, target: Pose | None, point: str
+    ) -> None:
+        if target is not None and self._module(module) is not None:
+            limits.require_joints_while_docked(self, task, module, target, point)
+
+    def require_decidable(
+        self, task: CompensatedTask, target: Pose | None, point: str, where: str
+    ) -> None:
+        """The tolerances are ones the tracker can decide at ``target`` (U(P))."""
+        if target is not None:
+            limits.require_decidable(self, task, target, point, where)
+
+    def carried_module(self) -> str | None:
+        """The docked, unlocked module a motion of the robot carries along, if any."""
+        if self.docked is not None and self.modules[self.docked] is ModuleCondition.UNLOCKED:
+            return self.docked
+        return None
+
+    def planned_capto(self, module: str, location: str | None) -> Pose | None:
+        """Where a module's capto will be: its location if known, else where it is installed."""
+        pose = self.location_pose(location) if location is not None else None
+        if pose is not None or self._module(module) is None:
+            return pose
+        spec = self.environment.cell.module(module)
+        return spec.capto.to_pose() if spec.capto is not None else None
+
     def require_reachable(
         self, task: TaskModel, what: str, T_world_point: Pose, point: str
     ) -> None:
@@ -523,16 +575,58 @@ class SequenceState:
                 f"<references>, the store nor the cell description ({hint})",
             )
             return
-        reason = unreachable_reason(
+        problem = reach_problem(
             env.inverse_kinematics, env.T_world_base, T_world_point, T_flange_point
         )
-        if reason is not None:
+        if problem is not None:
+            at = self._lengths(*T_world_point.position)
             self.error(
                 task,
-                f"{task.label}: {what} for {point} is out of the robot's reach: {reason} "
-                f"(T_world_base from {env.T_world_base_source or 'the environment'}); move the "
-                "target, or recalibrate if the robot was moved",
+                f"{task.label}: {what} for {point}, at ({at}) in world, is out of the robot's "
+                f"reach: {self._why(problem)} (T_world_base from "
+                f"{env.T_world_base_source or 'the environment'}); move the target, or "
+                "recalibrate if the robot was moved",
             )
+
+    def _lengths(self, *metres: float) -> str:
+        """Lengths in the file's unit: ``1.0, 2.5 mm``."""
+        if self.sequence.length_unit == "mm":
+            return ", ".join(f"{m * 1e3:.1f}" for m in metres) + " mm"
+        return ", ".join(f"{m:.4f}" for m in metres) + " m"
+
+    def _angle(self, radians: float) -> str:
+        """An angle in the file's unit."""
+        if self.sequence.angle_unit == "deg":
+            return f"{math.degrees(radians):.2f}°"
+        return f"{radians:.4f} rad"
+
+    def _why(self, problem: ValueError) -> str:
+        """The kinematics' reason, in the file's units where the arm says it in numbers."""
+        if isinstance(problem, UnreachableError) and problem.wrist_distance_m is not None:
+            reach = ""
+            if problem.reach_m is not None:
+                lo, hi = problem.reach_m
+                reach = f"; the arm reaches {self._lengths(lo)} to {self._lengths(hi)}"
+            return (
+                f"the wrist centre would be {self._lengths(problem.wrist_distance_m)} from "
+                f"axis 2{reach}"
+            )
+        if (
+            isinstance(problem, JointLimitError)
+            and problem.axis is not None
+            and problem.value_rad is not None
+            and problem.limit_rad is not None
+        ):
+            side = "below its lower" if problem.value_rad < problem.limit_rad else "above its upper"
+            text = (
+                f"axis {problem.axis} would be at {self._angle(problem.value_rad)}, {side} "
+                f"limit {self._angle(problem.limit_rad)}"
+            )
+            if problem.range_rad is not None:
+                lo, hi = problem.range_rad
+                text += f" (range {self._angle(lo)} to {self._angle(hi)})"
+            return f"{text}, in every configuration that reaches it"
+        return str(problem)
 
 
 _OFFSET_CHAINS = {
@@ -572,6 +666,20 @@ def check_sequence(
     ``unreadable`` are names the file defines in elements that could not be
     read; they are not reported again as undefined.
     """
+    return sorted(
+        walk_sequence(sequence, environment, plant_state, unreadable).problems,
+        key=lambda p: p.line,
+    )
+
+
+def walk_sequence(
+    sequence: TaskSequence,
+    environment: Environment,
+    plant_state: bool = True,
+    unreadable: frozenset[str] = frozenset(),
+) -> SequenceState:
+    """`check_sequence`'s walk: the state it leaves, with its problems (in walk order) and
+    the U(P) it found at each compensated task's planned pose."""
     state = SequenceState(sequence, environment, unreadable)
     seen: dict[str, int] = {}
     for task in sequence.tasks:
@@ -594,7 +702,7 @@ def check_sequence(
             state.save(task, name, target)
     if plant_state:
         state.finish()
-    return sorted(state.problems, key=lambda p: p.line)
+    return state
 
 
 def _check_reference_ids(state: SequenceState) -> None:

@@ -208,7 +208,7 @@ class PathTask(RealtimeTask):
                 poses[i][:3, :3] = R
             poses[0][:3, 3] = segments[0].start
             for i, s in enumerate(segments):
-                poses[i + 1][:3, 3] = s.end  # type: ignore[union-attr]
+                poses[i + 1][:3, 3] = s.end
             return ToolPath.polyline(poses, self.zone_m)
         return ToolPath(segments, np.array(rotations))
 

@@ -22,14 +22,15 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from cell.bus import STREAM, Bus, CommandContext, DeadlineError
+from cell.bus import STREAM, Bus, CommandContext, DeadlineError, QueueOverflowError
 from cell.kinematics import SerialArm
 from cell.path import ToolPath
+from cell.pose_model import MAX_POSITION_M
 from cell.protocol import (
     Ack,
     DeviceId,
@@ -42,7 +43,7 @@ from cell.protocol import (
     RealtimeSummary,
     TrackerSample,
 )
-from cell.realtime import Cycle, LoopState, Measurement, PathCompensation
+from cell.realtime import Cycle, CycleOutput, LoopState, Measurement, PathCompensation
 from cell.reversal import (
     FeedForward,
     ReversalModel,
@@ -51,9 +52,12 @@ from cell.reversal import (
     identify,
     point_jacobians,
 )
-from devices.agent import Agent, DriverError
+from devices.agent import DriverError
 from devices.poses import matrix_of, pose_model
 from devices.robot.driver import Correction, RobotCycle
+
+if TYPE_CHECKING:
+    from devices.robot.agent import RobotAgent
 
 __all__ = ["PathPlan", "RealtimeRunner", "RealtimeService", "percentiles"]
 
@@ -172,12 +176,14 @@ class RealtimeRunner:
         self.cycles = 0
         self.stale_cycles = 0
         self.dropped = 0
+        self.dropped_states = 0  # states the publisher could not send
         self.stopped: str | None = None
-        self._latest: tuple[RealtimeState | None] = (None,)
+        self._latest: tuple[CycleOutput, float] | None = None  # this cycle's, for the publisher
         self._seq = 0
-        self._last_ff = np.zeros(3)
         tracker = DeviceId("tracker", request.tracker)
-        self._samples = bus.queue(bus.keys.state(tracker), TrackerSample, capacity=2048)
+        self._samples = bus.queue(
+            bus.keys.state(tracker), TrackerSample, capacity=2048, on_drop=self._drop
+        )
         self._publisher = bus.publisher(bus.keys.realtime(robot), STREAM)
         self._threads = [
             threading.Thread(target=self._read, name=f"{robot} realtime reader", daemon=True),
@@ -190,7 +196,10 @@ class RealtimeRunner:
     def follow(
         self, path: ToolPath, T_flange_tcp: NDArray[np.float64], q_start: NDArray[np.float64]
     ) -> None:
-        """A path motion starts: sample it for the feed-forward and for the record."""
+        """A path motion starts: sample it for the feed-forward and for the record (it needs
+        the driver's nominal arm; without one the loop runs without a plan)."""
+        if self.arm is None:
+            return
         target = matrix_of(self.request.T_flange_target)[:3, 3]
         plan = PathPlan.sample(
             self.arm, path, T_flange_tcp, q_start, self.request.feed_forward, target
@@ -215,13 +224,22 @@ class RealtimeRunner:
             self._identified.append(model)
 
     # -- threads ------------------------------------------------------------------------------
+    def _drop(self, reason: str, detail: str) -> None:
+        """A tracker sample that did not decode (garbage, out of range, oversized)."""
+        self.dropped += 1
+
     def _read(self) -> None:
-        """Decode the tracker's samples of the loop's target into measurements."""
+        """Decode the tracker's samples of the loop's target into measurements; what cannot
+        be one is dropped and counted, and the reader goes on (a stale stream holds, then
+        stops the path: `cell.realtime`)."""
         target = self.request.target
         while not self._stopping.is_set():
             try:
                 sample = self._samples.get(0.1)
             except DeadlineError:
+                continue
+            except QueueOverflowError as exc:
+                self.dropped += exc.dropped
                 continue
             except Exception:
                 if self._stopping.is_set():
@@ -233,6 +251,9 @@ class RealtimeRunner:
             position = sample.position
             if position is None:
                 continue
+            if not all(math.isfinite(v) and abs(v) <= MAX_POSITION_M for v in position):
+                self.dropped += 1  # no point of the cell: garbage that decoded
+                continue
             rotation = None
             if sample.T_world_reflector is not None and self.request.config.rotation:
                 rotation = matrix_of(sample.T_world_reflector)[:3, :3]
@@ -241,14 +262,40 @@ class RealtimeRunner:
                 self._measurements.append((measurement, time.monotonic()))
 
     def _publish(self) -> None:
+        """The loop's state at 50 Hz, built here from the newest cycle's output (the cycle
+        itself builds no message)."""
+        published = None
         while not self._stopping.wait(PUBLISH_PERIOD_S):
-            state = self._latest[0]
-            if state is not None:
-                try:
-                    self._publisher.put(state)
-                except Exception:
-                    if self._stopping.is_set():
-                        return
+            latest = self._latest
+            if latest is None or latest is published:
+                continue
+            published = latest
+            try:
+                self._publisher.put(self._state(*latest))
+            except Exception:
+                if self._stopping.is_set():
+                    return
+                self.dropped_states += 1
+
+    def _state(self, out: CycleOutput, t_s: float) -> RealtimeState:
+        error = float(np.linalg.norm(out.error_m))
+        self._seq += 1
+        return RealtimeState(
+            seq=self._seq - 1,
+            t_s=t_s,
+            state=out.state.value,
+            error_m=_v(out.error_m),
+            error_norm_m=min(error, 1.0),
+            path_mode=out.path_mode,
+            correction_m=_v(out.translation_m),
+            correction_rad=_v(out.rotation_rad),
+            feed_forward_m=_v(out.feed_forward_m),
+            override=min(max(out.override, 0.0), 1.0),
+            age_s=min(out.age_s, 1e6) if math.isfinite(out.age_s) else None,
+            cycles=self.cycles,
+            stale_cycles=self.stale_cycles,
+            dropped_samples=self.dropped,
+        )
 
     # -- the cycle (driver thread) --------------------------------------------------------------
     def cycle(self, cycle: RobotCycle) -> Correction | None:
@@ -292,30 +339,16 @@ class RealtimeRunner:
             self.stopped = (
                 f"no tracker measurement for {out.age_s:.3f} s (beam broken or tracker lost)"
             )
-        self._latest = (
-            RealtimeState(
-                seq=self._seq,
-                t_s=cycle.t_s,
-                state=out.state.value,
-                error_m=_v(out.error_m),
-                error_norm_m=float(np.linalg.norm(out.error_m)),
-                path_mode=out.path_mode,
-                correction_m=_v(out.translation_m),
-                correction_rad=_v(out.rotation_rad),
-                feed_forward_m=_v(out.feed_forward_m),
-                override=out.override,
-                age_s=out.age_s if math.isfinite(out.age_s) else None,
-                cycles=self.cycles,
-                stale_cycles=self.stale_cycles,
-                dropped_samples=self.dropped,
-            ),
-        )
-        self._seq += 1
+        self._latest = (out, cycle.t_s)
         return Correction(out.translation_m, out.rotation_rad, out.override, stop)
 
     # -- the end --------------------------------------------------------------------------------
-    def close(self, late_cycles: int) -> RealtimeSummary:
-        """Stop the threads and the subscription; what the loop did."""
+    def close(self, late_cycles: int, why: str | None = None) -> RealtimeSummary:
+        """Stop the threads and the subscription; what the loop did. ``why``: the loop was
+        disarmed from the robot's side (the lease ended, the e-stop), which the summary
+        says as the loop's stop."""
+        if why is not None and self.stopped is None:
+            self.stopped = f"the robot disarmed the loop: {why}"
         self._stopping.set()
         for thread in self._threads:
             thread.join(1.0)
@@ -340,7 +373,12 @@ class RealtimeRunner:
 
 
 def _v(a: NDArray[np.float64]) -> tuple[float, float, float]:
-    return (float(a[0]), float(a[1]), float(a[2]))
+    """A loop's vector for its state message, within the message's ±1 (m or rad)."""
+    return (_clip(a[0]), _clip(a[1]), _clip(a[2]))
+
+
+def _clip(x: float) -> float:
+    return min(max(float(x), -1.0), 1.0)
 
 
 class RealtimeService:
@@ -348,21 +386,36 @@ class RealtimeService:
 
     A driver without a real-time cycle (no ``set_cycle_handler``) refuses them with a
     message that says so; the loop needs the driver's nominal arm (``arm``) only for the
-    feed-forward.
+    feed-forward. A path is a motion as `RobotAgent`'s others: it needs the cell's lease and
+    the e-stop clear, and the agent's watchdog watches its heartbeat. Arming the loop needs
+    them too, since it corrects the robot at rest as well; the agent disarms it (`disarm`)
+    when that lease ends or goes silent, its holder vanishes or the e-stop is raised, and
+    the next ``realtime_stop`` answers with the summary, saying why. ``realtime_stop`` needs
+    no lease: like ``stop``, anyone may end the corrections.
     """
 
     def __init__(
-        self, agent: Agent, driver: object, joints: Callable[[], NDArray[np.float64] | None]
+        self,
+        agent: RobotAgent,
+        driver: object,
+        joints: Callable[[], NDArray[np.float64] | None],
     ) -> None:
         self.agent = agent
         self.driver = driver
         self._joints = joints
         self._runner: RealtimeRunner | None = None
+        self._armed_by: str | None = None
+        self._ended: RealtimeSummary | None = None  # disarmed by the robot, not yet asked for
         self._late_at_start = 0
         self._lock = threading.Lock()
         agent.serve("move_path", self._move_path)
         agent.serve("realtime_start", self._start)
         agent.serve("realtime_stop", self._stop)
+
+    @property
+    def armed_by(self) -> str | None:
+        """The lease that armed the loop, while it is armed."""
+        return self._armed_by
 
     def _realtime_driver(self, what: str) -> Any:
         if not hasattr(self.driver, "set_cycle_handler"):
@@ -375,6 +428,8 @@ class RealtimeService:
 
     def _start(self, request: RealtimeStart, context: CommandContext) -> Ack:
         driver = self._realtime_driver("realtime_start")
+        self.agent.refuse_during_estop("realtime_start")
+        lease = self.agent.authorise(request.lease, "realtime_start")
         arm = getattr(driver, "arm", None)
         if request.feed_forward is not None and arm is None:
             raise DriverError(
@@ -384,10 +439,12 @@ class RealtimeService:
             )
         with self._lock:
             self._close_runner()
+            self._ended = None
             runner = RealtimeRunner(
                 self.agent.bus, self.agent.device, request, arm, self.agent.driver_event
             )
             self._runner = runner
+            self._armed_by = lease.id
             self._late_at_start = driver.late_cycles
             driver.set_cycle_handler(runner.cycle)
         mode = "path" if request.config.mode == "path" else "position"
@@ -396,21 +453,35 @@ class RealtimeService:
     def _stop(self, request: Empty, context: CommandContext) -> RealtimeSummary:
         with self._lock:
             summary = self._close_runner()
+            if summary is None:
+                summary, self._ended = self._ended, None
         if summary is None:
             raise DriverError(ErrorCode.INVALID, "realtime_stop: no real-time loop is armed")
         return summary
 
-    def _close_runner(self) -> RealtimeSummary | None:
+    def disarm(self, why: str) -> None:
+        """End the loop from the robot's side; the next ``realtime_stop`` gets its summary."""
+        with self._lock:
+            summary = self._close_runner(why)
+            if summary is None:
+                return
+            self._ended = summary
+        self.agent.event(f"real-time loop disarmed: {why}", "warning", "realtime")
+
+    def _close_runner(self, why: str | None = None) -> RealtimeSummary | None:
         runner, self._runner = self._runner, None
+        self._armed_by = None
         if runner is None:
             return None
         driver = self.driver
         driver.set_cycle_handler(None)  # type: ignore[attr-defined]
-        return runner.close(driver.late_cycles - self._late_at_start)  # type: ignore[attr-defined]
+        late = driver.late_cycles - self._late_at_start  # type: ignore[attr-defined]
+        return runner.close(late, why)
 
     def _move_path(self, request: MovePath, context: CommandContext) -> MotionResult:
         driver = self._realtime_driver("move_path")
         self.agent.refuse_during_estop("move_path")
+        self.agent.authorise(request.lease, "move_path")
         try:
             path = request.path.to_path()
         except ValueError as exc:
@@ -421,13 +492,14 @@ class RealtimeService:
         if runner is not None and runner.arm is not None and joints is not None:
             runner.follow(path, T_flange_tcp, joints)
         try:
-            done = driver.move_path(
-                path,
-                T_flange_tcp,
-                speed_mps=request.speed_mps,
-                accel_mps2=request.accel_mps2,
-                deadline=context.deadline,
-            )
+            with self.agent.motion():
+                done = driver.move_path(
+                    path,
+                    T_flange_tcp,
+                    speed_mps=request.speed_mps,
+                    accel_mps2=request.accel_mps2,
+                    deadline=context.deadline,
+                )
         finally:
             if runner is not None:
                 runner.path_done()

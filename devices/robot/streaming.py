@@ -209,7 +209,7 @@ class StreamingDriver:
         target[2, 3] += 1e-3
         for kind in ("MoveL", "MoveJ"):
             try:
-                stream.start(stream.plan(kind, target, 0.1, None, None, q))  # type: ignore[arg-type]
+                stream.start(stream.plan(kind, target, 0.1, None, None, q))
                 for _ in range(3):
                     stream.step()
             except (KinematicsError, ValueError):
@@ -443,10 +443,10 @@ class StreamingDriver:
             f"the robot did not settle within {self.settle.timeout_s:g} s of the fine point{off}",
         )
 
-    def stop(self) -> None:
+    def stop(self, code: str = ErrorCode.STOPPED, reason: str = "by a stop command") -> None:
         with self._lock:
             if self._stream is not None:
-                self._stream.stop(ErrorCode.STOPPED, "by a stop command")
+                self._stream.stop(code, reason)
             self._changed.notify_all()
 
     def estop(self, active: bool) -> None:

@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from cell.geometry import Pose
 from cell.kinematics import JointLimitError, SerialArm, UnreachableError
 from cell.path import ToolPath
+from cell.se3 import invert_transform
 from devices.sim.motion import Motion, Profile
 
 __all__ = ["PATH_GRID_M", "PathMotion", "plan_path"]
@@ -130,7 +131,7 @@ def plan_path(
     for name, value in (("speed_mps", speed_mps), ("accel_mps2", accel_mps2)):
         if not (math.isfinite(value) and value > 0.0):
             raise ValueError(f"path {name} must be a positive number, got {value}")
-    T_tcp_flange = np.linalg.inv(T_flange_tcp)
+    T_tcp_flange = invert_transform(T_flange_tcp)
     T_start = arm.forward_matrix(q_start) @ T_flange_tcp
     gap = float(np.linalg.norm(T_start[:3, 3] - path.position(0.0)))
     if gap > start_tolerance_m:

@@ -7,7 +7,7 @@ of `devices.sim.robot_errors`. Per 4 ms interpolation tick:
 1. the interpolator gives the set-point u (MoveL/MoveJ, plus the summed
    set-point corrections, Bath 5.1);
 2. the servo turns it into motor angles m, which the encoders see; under soft
-   servo an external wrench also displaces the motors;
+   servo an external wrench also displaces the motors, and the arm with them;
 3. the gearbox turns m into arm angles through backlash and stick-slip;
 4. gravity, payload and the external wrench deflect the gearboxes, δq = K⁻¹·τ,
    and tilt the mounting;
@@ -49,6 +49,7 @@ from cell.kinematics import (
     irb4400,
 )
 from cell.path import ToolPath
+from cell.se3 import matrix_from_rotvec, transform_from_rotvec
 from devices.sim.drive import Servo, Transmission
 from devices.sim.latency import ControllerLatency
 from devices.sim.motion import JointMotion, LinearMotion, Motion, plan_move_j, plan_move_l
@@ -59,16 +60,19 @@ from devices.sim.robot_errors import (
     payload_wrench,
     perturbed_arm,
 )
-from devices.sim.rotations import exp_rotation as exp_so3
 from devices.sim.stiction import Stiction
 
-__all__ = ["HOME_JOINTS_RAD", "MotionStatus", "RobotBusyError", "SimRobot"]
+__all__ = ["HOME_JOINTS_RAD", "WRENCH_LAG_TICKS", "MotionStatus", "RobotBusyError", "SimRobot"]
 
 TICK_S = 0.004
 """Interpolation and RSI cycle of the controller (Bath 5.1: every 4 ms)."""
 
 HOME_JOINTS_RAD = np.array([0.0, 0.0, 0.0, 0.0, math.radians(30.0), 0.0])
 """Where a new robot stands: the calibration position with axis 5 off its singularity."""
+
+WRENCH_LAG_TICKS = 2
+"""A wrench set after tick n moves the true flange from tick n + 2: the gearboxes deflect on
+the arm as it stood one tick ago, and the soft servo moves the motors in the next tick."""
 
 FINE_BAND_RAD = 2e-6
 """A fine point is reached when every axis's servo error is below this (≈ 4 µm at 2 m)."""
@@ -182,6 +186,7 @@ class SimRobot:
         self._reported: Pose | None = None
         self._true_joints = q0.copy()
         self._T_true = self.true_arm.forward_matrix(q0)
+        self._frames: NDArray[np.float64] | None = None
         for _ in range(8):  # start at rest, sagged under gravity
             self._statics()
 
@@ -247,6 +252,29 @@ class SimRobot:
     def true_flange_pose(self) -> Pose:
         """Simulation truth: T_base_flange of the real arm. Never reported to the controller."""
         return Pose.from_matrix_unchecked(self._T_true.copy())
+
+    @property
+    def wrench_lag_ticks(self) -> int:
+        return WRENCH_LAG_TICKS
+
+    def flange_compliance(self) -> NDArray[np.float64]:
+        """6×6 compliance of the true flange under a wrench on it, as `_statics` applies one:
+        (v, ω) per (f, τ), base axes, about the flange.
+
+        J·diag(1/k + softness/(100·ratio·k))·Jᵀ for the gearboxes and the soft servo, plus
+        the mounting's tilt about the base origin, θ = M_xy / k_mounting.
+        """
+        F = self._frames if self._frames is not None else self.true_arm.frames(self._true_joints)
+        J = self.true_arm.jacobian_from_frames(F)
+        joint = (
+            1.0 + self._softness / (100.0 * self.params.soft_servo_min_ratio)
+        ) / self._stiffness
+        C = (J * joint) @ J.T
+        x, y, z = F[6, :3, 3]
+        G = np.zeros((6, 2))  # the flange's twist per unit tilt about base x and y
+        G[:3, 0], G[:3, 1] = (0.0, -z, y), (z, 0.0, -x)
+        G[3, 0] = G[4, 1] = 1.0
+        return C + (G @ G.T) / self._mounting_stiffness
 
     # -- commands -----------------------------------------------------------------------
     def move_l(
@@ -384,7 +412,7 @@ class SimRobot:
             or not (np.all(np.isfinite(p)) and np.all(np.isfinite(w)))
         ):
             raise ValueError(f"realtime correction needs two finite 3-vectors, got {p}, {w}")
-        R = exp_so3(w)
+        R = matrix_from_rotvec(w)
         step = float(np.linalg.norm(p - self._realtime_p))
         turn = _angle(R @ self._realtime_R.T)
         if step > MAX_CORRECTION_M or turn > MAX_CORRECTION_RAD:
@@ -467,7 +495,7 @@ class SimRobot:
         if not (math.isfinite(mass_kg) and mass_kg >= 0.0) or com.shape != (3,):
             raise ValueError(
                 f"payload needs mass_kg ≥ 0 and a centre of mass (x, y, z) in m, "
-                f"got {mass_kg}, {com_flange_m}"
+                f"got {mass_kg}, {com.tolist()}"
             )
         self._payload_mass, self._payload_com = float(mass_kg), com
         self._quiescent = False
@@ -482,7 +510,9 @@ class SimRobot:
         """
         force, torque = np.asarray(force_N, dtype=float), np.asarray(torque_Nm, dtype=float)
         if force.shape != (3,) or torque.shape != (3,):
-            raise ValueError(f"external wrench needs two 3-vectors, got {force_N}, {torque_Nm}")
+            raise ValueError(
+                f"external wrench needs two 3-vectors, got {force.tolist()}, {torque.tolist()}"
+            )
         wrench = np.concatenate([force, torque])
         if not np.all(np.isfinite(wrench)):
             raise ValueError(f"external wrench must be finite, got {wrench.tolist()}")
@@ -542,8 +572,10 @@ class SimRobot:
             return
         self._setpoint = u
         self._reported = None
-        motor = self._stiction.update(u, self._servo.update(u)) + self._soft_deflection
-        self._motor = motor
+        motor = self._stiction.update(u, self._servo.update(u))
+        # Soft servo: the load displaces the motors (the encoders see it) and, the gear teeth
+        # held on their loaded flank, the arm by as much: past the backlash and stick-slip.
+        self._motor = motor + self._soft_deflection
         self._transmission.update(motor)
         ramping = self._ramp_softness()
         at_rest = self._motion is None
@@ -621,6 +653,7 @@ class SimRobot:
         if q_path is not None and not corrected and not realtime:
             return q_path
         if T_path is None:
+            assert q_path is not None, "a set-point needs a path pose or path joints"
             T_path = self.nominal.forward_matrix(q_path)
         if corrected:
             T_path = _corrected(T_path, self._correction_p, self._correction_R)
@@ -755,8 +788,9 @@ class SimRobot:
         fixed-point iteration that converges in a few ticks at rest, and within
         the structure's own response time in motion).
         """
-        q_true = self._transmission.arm + self._deflection
+        q_true = self._transmission.arm + self._soft_deflection + self._deflection
         F = self.true_arm.frames(q_true)
+        self._frames = F
         tau, moment = self._gravity.torques(F)
         wrench = self._external_wrench
         soft_deflection = _ZERO6
@@ -779,7 +813,8 @@ class SimRobot:
         self._deflection = deflection
         self._true_joints = q_true
         # The mounting tilts the whole robot about the base origin, θ = M_xy / k (small).
-        tilt = _tilt(moment[0] / self._mounting_stiffness, moment[1] / self._mounting_stiffness)
+        k = self._mounting_stiffness
+        tilt = transform_from_rotvec(np.array([moment[0] / k, moment[1] / k, 0.0]), _ZERO3)
         self._T_true = tilt @ F[6]
         return change
 
@@ -800,22 +835,6 @@ def _corrected(
     out[:3, 3] = T[:3, 3] + p
     out[:3, :3] = R @ T[:3, :3]
     return out
-
-
-def _tilt(theta_x: float, theta_y: float) -> NDArray[np.float64]:
-    """4×4 rotation by the vector (θx, θy, 0) about the base origin (Rodrigues)."""
-    T = np.eye(4)
-    angle = math.hypot(theta_x, theta_y)
-    if angle == 0.0:
-        return T
-    kx, ky = theta_x / angle, theta_y / angle
-    s, c = math.sin(angle), 1.0 - math.cos(angle)
-    T[:3, :3] = [
-        [1.0 - c * ky * ky, c * kx * ky, s * ky],
-        [c * kx * ky, 1.0 - c * kx * kx, -s * kx],
-        [-s * ky, s * kx, 1.0 - c * (kx * kx + ky * ky)],
-    ]
-    return T
 
 
 def _angle(R: NDArray[np.float64]) -> float:

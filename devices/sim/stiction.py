@@ -52,7 +52,9 @@ class Stiction:
     ) -> None:
         self._breakaway = np.asarray(breakaway_rad, dtype=float)
         if self._breakaway.shape != (6,) or np.any(self._breakaway < 0.0):
-            raise ValueError(f"stiction breakaway needs 6 values ≥ 0 rad, got {breakaway_rad}")
+            raise ValueError(
+                f"stiction breakaway needs 6 values ≥ 0 rad, got {self._breakaway.tolist()}"
+            )
         if not (integral_s > 0.0 and release_s > 0.0):
             raise ValueError("stiction integral_s and release_s must be positive")
         self.active = bool(self._breakaway.any())

@@ -29,6 +29,7 @@ from cell.protocol import (
     TrackerMeasure,
     TrackerMeasurement,
     TrackerSample,
+    TrackerUncertainty,
 )
 from devices.agent import Agent, DriverError
 from devices.poses import pose_model
@@ -84,6 +85,7 @@ class TrackerAgent(Agent):
         self.serve("select_target", self._select_target)
         self.serve("start", self._start)
         self.serve("stop", self._stop)
+        self.serve("uncertainty", self._uncertainty)
         self.driver.open(self._on_reading, self.driver_event)
 
     def _close(self) -> None:
@@ -102,8 +104,9 @@ class TrackerAgent(Agent):
     def _sample(self, reading: Reading) -> TrackerSample:
         seq, self._seq = self._seq, self._seq + 1
         fields: dict[str, object] = {}
+        mode = reading.mode or self.driver.mode
         if reading.status == "ok":
-            if self.driver.mode == "6dof" and reading.T_world_reflector is not None:
+            if mode == "6dof" and reading.T_world_reflector is not None:
                 fields["T_world_reflector"] = pose_model(reading.T_world_reflector)
             elif reading.position_m is not None:
                 p = reading.position_m
@@ -114,7 +117,7 @@ class TrackerAgent(Agent):
             seq=seq,
             t_s=reading.t_s,
             target=reading.target,
-            mode=self.driver.mode,
+            mode=mode,
             status=reading.status,
             reason=reading.reason,
             **fields,
@@ -127,7 +130,11 @@ class TrackerAgent(Agent):
         with self._collectors_lock:
             self._collectors.append(collector)
         period = 1.0 / self.driver.rate_hz
-        wanted = request.window_s if request.window_s is not None else request.samples * period
+        if request.window_s is not None:
+            wanted = request.window_s
+        else:
+            assert request.samples is not None  # a TrackerMeasure gives exactly one of them
+            wanted = request.samples * period
         until = start + wanted + 3.0 * period  # the window's last sample is in by then
         if context.deadline is not None:
             until = min(until, context.deadline - REPLY_MARGIN_S)
@@ -170,3 +177,6 @@ class TrackerAgent(Agent):
     def _stop(self, request: Empty, context: CommandContext) -> Ack:
         self.driver.stop()
         return Ack(detail="stopped")
+
+    def _uncertainty(self, request: Empty, context: CommandContext) -> TrackerUncertainty:
+        return TrackerUncertainty(uncertainty=self.driver.uncertainty())

@@ -11,13 +11,16 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
+from inprocess import InProcessCell
 
 from cell import protocol as p
-from cell.bus import Bus, deploy_config, free_endpoint, open_session
+from cell.bench.fidelity.clamping import MISALIGNMENT
+from cell.bus import Bus, deploy_config, open_session
 from cell.celldesc import load_cell
 from cell.clients import BeamBroken, CellClients, DeviceRefused
 from cell.geometry import Pose, pose_error
-from cell.launcher import cell_devices
+from cell.simtruth import TruthMonitor
+from cell.uncertainty import LTD800
 from devices.agent import Agent
 from devices.process import build_agent, default_id
 from devices.sim.world import READY_T_BASE_FLANGE
@@ -27,27 +30,8 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def cell_agents() -> Iterator[tuple[str, dict[str, Agent]]]:
-    endpoint = free_endpoint()
-    cell = load_cell()
-    with open_session(name="router", mode="router", listen=[endpoint], multicast_scouting=False):
-        buses: list[Bus] = []
-        agents: dict[str, Agent] = {}
-        try:
-            for device in cell_devices(cell):
-                bus = open_session(
-                    deploy_config(device.kind), cell_id=cell.id, name=str(device),
-                    connect=[endpoint],
-                )  # fmt: skip
-                buses.append(bus)
-                agent = build_agent(bus, device.kind, device.id, cell, "sim")
-                agent.start()
-                agents[str(device)] = agent
-            yield endpoint, agents
-        finally:
-            for agent in agents.values():
-                agent.close()
-            for bus in buses:
-                bus.close()
+    with InProcessCell(load_cell()) as cell:
+        yield cell.endpoint, cell.agents
 
 
 @pytest.fixture(scope="module")
@@ -119,7 +103,7 @@ def test_a_stopped_tracker_says_so_and_measures_nothing(fresh: CellClients) -> N
 
 
 def test_an_unknown_target_is_refused_naming_the_known_ones(fresh: CellClients) -> None:
-    with pytest.raises(DeviceRefused, match=r"no reflector 'smr-9'; reflectors: reflector") as no:
+    with pytest.raises(DeviceRefused, match=r"no reflector 'smr-9'; targets: reflector, smr") as no:
         fresh.tracker.select_target("smr-9")
     assert no.value.code == "no_target"
 
@@ -138,6 +122,13 @@ def test_the_reflector_moves_with_the_operator_and_the_beam_reacquires(
 
 
 # -- robot ----------------------------------------------------------------------------------
+
+
+def test_the_tracker_states_its_uncertainty_model(fresh: CellClients) -> None:
+    """The simulated LTD800 states the model it samples, which is the cell's LTD800."""
+    stated = fresh.tracker.uncertainty_model(timeout_s=5.0)
+    assert stated.model_dump(exclude={"source"}) == LTD800.model_dump(exclude={"source"})
+    assert "simulated LTD800" in stated.source
 
 
 def test_the_robot_starts_at_the_ready_pose_and_reports_faster_while_moving(
@@ -208,6 +199,53 @@ def test_soft_servo_is_reported(fresh: CellClients) -> None:
     wait_until(lambda: not fresh.robot.state().soft_servo)
 
 
+@pytest.mark.parametrize("soft", [False, True], ids=["stiff", "soft-servo"])
+def test_clamping_a_locked_module_across_agents(fresh: CellClients, bus: Bus, soft: bool) -> None:
+    """The robot and module agents each own their side of the contact: the module publishes
+    its contact law, the robot solves it with its compliance each tick. Clamped 0.5 mm /
+    1.9 mrad off a locked hexapod's Capto the contact settles, stiff and under soft servo,
+    and under soft servo the robot, not the module, gives way (as in one process:
+    tests/sim/test_clamp_fidelity.py)."""
+    truth = TruthMonitor(bus)
+    module_truth = bus.latest(
+        bus.keys.sim_state(p.DeviceId("module", "hexapod-1")), p.SimModuleTruth
+    )
+    try:
+        robot, plc = fresh.robot, fresh.plc
+        plc.release_chuck()
+        time.sleep(0.6)
+        seat_wanted = truth.pose("hexapod-1.capto") @ MISALIGNMENT
+        for _ in range(4):  # align the open chuck's seat by the truth
+            time.sleep(0.3)
+            seat, flange = truth.pose("chuck.capto"), truth.pose("flange")
+            correction = flange.inv() @ seat_wanted @ seat.inv() @ flange
+            here = robot.state().T_base_flange.to_pose()
+            robot.move_l(here @ correction, speed_mps=0.05, timeout_s=30.0)
+        if soft:
+            robot.soft_servo(True)
+        plc.clamp_chuck()
+        plc.wait_input("docked.hexapod-1", True, timeout_s=5.0)
+        time.sleep(2.0)
+        first = module_truth.latest()
+        time.sleep(0.5)
+        last = module_truth.latest()
+        assert first is not None
+        assert last is not None
+        assert last.locked
+        assert robot.state().fault is None
+        force = np.linalg.norm(last.force_N)
+        assert np.linalg.norm(np.subtract(last.force_N, first.force_N)) < 0.01 * force
+        if soft:  # the robot gives way: the module is pushed by µm, not a third of the offset
+            assert last.wind_up_m < 25e-6
+            assert force < 50.0
+        else:
+            assert 120e-6 < last.wind_up_m < 260e-6
+            assert force > 200.0
+    finally:
+        module_truth.close()
+        truth.close()
+
+
 def test_set_tool_names_the_active_tool(fresh: CellClients) -> None:
     fresh.robot.set_tool("drill", Pose.from_translation([0.0, 0.0, 0.38]), mass_kg=6.0)
     wait_until(lambda: fresh.robot.state().tool == "drill")
@@ -274,7 +312,7 @@ def test_default_ids_come_from_the_cell_description() -> None:
         build_agent(None, "robot", "r1", cell, "ads")  # type: ignore[arg-type]
 
 
-def test_the_robot_stops_when_the_last_controller_vanishes(
+def test_the_robot_stops_when_its_lease_holder_vanishes(
     cell_agents: tuple[str, dict[str, Agent]], fresh: CellClients
 ) -> None:
     import threading
@@ -283,22 +321,30 @@ def test_the_robot_stops_when_the_last_controller_vanishes(
     robot = fresh.robot
     start = robot.state().T_base_flange.to_pose()
     errors: list[Exception] = []
-    with open_session(
-        deploy_config("controller"), cell_id="lab", name="controller/other", connect=[endpoint]
-    ) as other:
-        other.declare_alive(p.DeviceId("controller", "other"))
-        wait_until(lambda: robot.bus.presence().is_alive(p.DeviceId("controller", "other")))
+    robot.release_lease()
+    try:
+        with open_session(
+            deploy_config("controller"), cell_id="lab", name="controller/other",
+            connect=[endpoint],
+        ) as other:  # fmt: skip
+            holder = CellClients.connect(other, load_cell(), stop_robot_on_fault=False)
 
-        def move() -> None:
-            try:
-                robot.move_l(Pose.from_translation([0.0, 0.25, 0.0]) @ start, speed_mps=0.05)
-            except DeviceRefused as exc:
-                errors.append(exc)
+            target = Pose.from_translation([0.0, 0.25, 0.0]) @ start
 
-        mover = threading.Thread(target=move)
-        mover.start()
-        wait_until(lambda: robot.state().moving)
-    mover.join(15.0)  # the controller's session closed: its token is gone
-    [error] = errors
-    assert error.code == "stopped"
-    wait_until(lambda: not robot.state().moving)
+            def move() -> None:
+                try:
+                    holder.robot.move_l(target, speed_mps=0.05)
+                except Exception as exc:  # its session closes under it
+                    errors.append(exc)
+
+            mover = threading.Thread(target=move)
+            mover.start()
+            wait_until(lambda: robot.state().moving)
+        mover.join(15.0)  # the holder's session closed: its token is gone
+        wait_until(lambda: not robot.state().moving)
+        end = robot.state().T_base_flange.to_pose()
+        assert pose_error(end, target).position_m > 0.1  # stopped well short
+    finally:
+        assert fresh.holder is not None
+        wait_until(lambda: fresh.robot.present)
+        fresh.robot.take_lease(fresh.holder)

@@ -6,17 +6,21 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import pytest
+from typer.testing import CliRunner
 
 from cell.bus import free_endpoint
+from cell.cli import app
 
 pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parents[2]
-ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
+PANELS = Path(tempfile.mkdtemp(prefix="cell-panels-"))  # the PLC's panel, this module's own
+ENV = {**os.environ, "PYTHONPATH": str(ROOT), "XDG_RUNTIME_DIR": str(PANELS)}
 
 
 def children_of(pid: int) -> list[int]:
@@ -75,8 +79,11 @@ def test_cell_sim_serves_cell_estop_and_stops_on_ctrl_c_even_with_a_hung_agent()
         assert raised.returncode == 0, raised.stderr
         assert "e-stop ACTIVE (by operator: test)" in raised.stdout
         cleared = cell("estop", "--clear", "--connect", endpoint)
-        assert cleared.returncode == 0, cleared.stderr
-        assert "e-stop cleared" in cleared.stdout
+        assert cleared.returncode == 2  # nobody on the bus clears it
+        assert "reset only at the PLC" in cleared.stderr
+        reset = cell("estop", "--reset")  # the local panel, on the PLC agent's host
+        assert reset.returncode == 0, reset.stderr
+        assert "cell estop: e-stop reset" in reset.stdout
 
         hung = children[-1]
         os.kill(hung, signal.SIGSTOP)  # an agent that will not answer SIGINT or SIGTERM
@@ -95,13 +102,21 @@ def test_cell_sim_serves_cell_estop_and_stops_on_ctrl_c_even_with_a_hung_agent()
 
 
 def test_cell_estop_without_a_cell_says_what_is_wrong() -> None:
-    result = cell("estop", "--connect", free_endpoint(), "--timeout-s", "1")
-    assert result.returncode == 1
+    args = ["estop", "--connect", free_endpoint(), "--timeout-s", "1"]
+    result = CliRunner().invoke(app, args, prog_name="cell")
+    assert result.exit_code == 1
     assert "cell estop:" in result.stderr
     assert "is the router running and reachable?" in result.stderr
 
 
 def test_cell_agent_refuses_a_module_that_is_not_in_the_cell() -> None:
-    result = cell("agent", "module", "--id", "tripod-9", "--connect", free_endpoint())
-    assert result.returncode == 2
+    args = ["agent", "module", "--id", "tripod-9", "--connect", free_endpoint()]
+    result = CliRunner().invoke(app, args, prog_name="cell")
+    assert result.exit_code == 2
     assert "no module 'tripod-9' in cell 'lab' (modules: hexapod-1, pogo-1)" in result.stderr
+
+
+def test_cell_agent_names_the_kinds_it_knows() -> None:
+    result = CliRunner().invoke(app, ["agent", "foo"], prog_name="cell")
+    assert result.exit_code == 2
+    assert "unknown agent kind 'foo': expected one of tracker, robot, plc, module" in result.output

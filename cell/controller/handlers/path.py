@@ -120,7 +120,7 @@ class _RealtimeHandler(ControllerHandler[RealtimeTask]):
 class PathHandler(_RealtimeHandler):
     """Follows a `PathTask`'s path under the real-time loop."""
 
-    task: PathTask  # type: ignore[assignment]
+    task: PathTask
 
     def prepare(self) -> None:
         self.ctx.relations.world_base()
@@ -149,7 +149,7 @@ class PathHandler(_RealtimeHandler):
 class BallbarHandler(_RealtimeHandler):
     """Runs the seed's ballbar test; in simulation, adds the ballbar's reading (truth)."""
 
-    task: BallbarTask  # type: ignore[assignment]
+    task: BallbarTask
 
     def prepare(self) -> None:
         self.ctx.relations.world_base()
