@@ -57,10 +57,13 @@ def test_every_recording_command_spells_the_sinks_the_same_way(command: list[str
     assert "no-serve" not in result.output  # a flag, not a --serve/--no-serve pair
 
 
-@pytest.mark.parametrize(
-    "command",
-    [["execute"], ["dashboard"], ["validate"], ["agent"], ["estop"], ["sim"], ["bench", "adjust"]],
-)
+CELL_COMMANDS = [
+    ["execute"], ["dashboard"], ["validate"], ["agent"], ["estop"], ["sim"], ["bench", "adjust"],
+    ["bench", "ballbar"], ["bench", "drill-grid"], ["bench", "realtime"],
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("command", CELL_COMMANDS)
 def test_every_command_that_reads_a_cell_description_calls_it_cell(command: list[str]) -> None:
     result = CliRunner().invoke(app, [*command, "--help"], prog_name="cell", env={"COLUMNS": "200"})
     assert result.exit_code == 0

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from cell.cli import bench_app
+from cell.cli.options import BathCellFile
 
 
 @bench_app.command("ballbar")
@@ -23,9 +23,7 @@ def ballbar(
         int, typer.Option(min=1, max=4, help="circles each way (the seed ran 2)")
     ] = 1,
     seed: Annotated[int | None, typer.Option(help="seed of the simulated cell")] = None,
-    cell_file: Annotated[
-        Path | None, typer.Option("--cell", help="cell description (default: the Bath cell)")
-    ] = None,
+    cell_file: BathCellFile = None,
     jobs: Annotated[
         int, typer.Option(min=1, max=8, help="feeds run at once, one process each")
     ] = 1,
@@ -44,6 +42,7 @@ def ballbar(
         modes=modes,
         circles=circles,
         seed=seed,
+        jobs=jobs,
     )
 
 
@@ -51,9 +50,7 @@ def ballbar(
 def realtime(
     duration: Annotated[float, typer.Option(min=5.0, help="seconds of path under the loop")] = 60.0,
     feed: Annotated[float, typer.Option(min=1.0, help="feed, mm/min")] = 1000.0,
-    cell_file: Annotated[
-        Path | None, typer.Option("--cell", help="cell description (default: the Bath cell)")
-    ] = None,
+    cell_file: BathCellFile = None,
 ) -> None:
     """The loop's timing in the robot agent's process, wall clock: cycle period, compute time,
     late cycles and the latency from a tracker sample to its correction."""
@@ -71,9 +68,7 @@ def drill_grid(
     jobs: Annotated[
         int, typer.Option(min=1, max=3, help="modes run at once, one process each")
     ] = 1,
-    cell_file: Annotated[
-        Path | None, typer.Option("--cell", help="cell description (default: the Bath cell)")
-    ] = None,
+    cell_file: BathCellFile = None,
 ) -> None:
     """The Bath seed's block drilling, 5×5 holes per block, with and without the loop, in
     simulated time: hole position error p50 / p95 / max and normality."""

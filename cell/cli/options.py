@@ -1,6 +1,7 @@
 """Options that every command spells the same way: the cell description and Rerun's sinks.
 
-- ``--cell TOML``: the cell description, in every command that reads one (`CellFile`).
+- ``--cell TOML``: the cell description, in every command that reads one (`CellFile`; the
+  real-time benchmarks default to the Bath cell, `BathCellFile`).
 - ``--save PATH``, ``--serve``, ``--spawn``, ``--url URL``, with ``--bind``, ``--grpc-port``
   and ``--web-port`` for the served viewer: where a Rerun recording goes, in every command
   that records (`rerun_options`). They follow Rerun's ``rr.script_add_args``: ``--save``
@@ -21,7 +22,7 @@ import typer
 
 from cell.dashboard.sinks import Sinks  # the choice of sinks only: Rerun loads when they open
 
-__all__ = ["RERUN_PANEL", "CellFile", "rerun_options"]
+__all__ = ["RERUN_PANEL", "BathCellFile", "CellFile", "rerun_options"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -33,6 +34,16 @@ CellFile = Annotated[
         help="the cell description (default: the shipped one, cell/data/default_cell.toml)",
     ),
 ]
+
+BathCellFile = Annotated[
+    Path | None,
+    typer.Option(
+        "--cell",
+        metavar="TOML",
+        help="the cell description (default: the Bath cell, cell/data/bath_cell.toml)",
+    ),
+]
+"""``--cell`` of the real-time benchmarks, which run the Bath seed's cell unless told."""
 
 RERUN_PANEL = "Rerun viewer (several at once are fine)"
 
