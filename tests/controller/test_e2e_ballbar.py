@@ -1,9 +1,10 @@
 """A short ``ballbar`` task through the real agents: ``cell execute`` starts the Bath cell's
 simulated agents (router, PLC, robot, FARO ION tracker) and runs the circles with the
 real-time loop in the robot agent's process, fed by the tracker's stream over Zenoh. The
-cell is not calibrated (its nominal base is ±5 mm off the truth), so the correction may grow
-to 10 mm; the stale stop is 1 s: on a loaded two-core machine an agent process can miss its
-CPU for longer than RSI's 0.1 s, which this test does not judge."""
+cell is not calibrated (its nominal base is ±5 mm off the truth: the run needs
+``--allow-nominal``), so the correction may grow to 10 mm; the stale stop is 1 s: on a
+loaded two-core machine an agent process can miss its CPU for longer than RSI's 0.1 s,
+which this test does not judge."""
 
 from __future__ import annotations
 
@@ -37,8 +38,9 @@ SHORT_BALLBAR = """<?xml version="1.0" encoding="UTF-8"?>
 def test_a_short_ballbar_runs_under_the_real_time_loop_of_the_robot_agent(tmp_path: Path) -> None:
     tasks = tmp_path / "ballbar.xml"
     tasks.write_text(SHORT_BALLBAR, encoding="utf-8")
+    command = ["execute", str(tasks), "--cell", str(BATH), "--yes", "--allow-nominal"]
     result = subprocess.run(
-        [sys.executable, "-m", "cell", "execute", str(tasks), "--cell", str(BATH), "--yes"],
+        [sys.executable, "-m", "cell", *command],
         cwd=tmp_path,
         env=dict(os.environ, PYTHONPATH=str(ROOT)),
         capture_output=True,

@@ -21,10 +21,10 @@ from collections.abc import Iterator
 import numpy as np
 
 from cell.clients import DeviceError
-from cell.controller.chain import PointChain
-from cell.controller.context import truth_body
+from cell.controller.chain import Need, PointChain
+from cell.controller.context import PlantState, truth_body
 from cell.controller.errors import ControllerError
-from cell.controller.handlers.base import ControllerHandler
+from cell.controller.handlers.base import ControllerHandler, robot_needs
 from cell.geometry import Pose
 from cell.path import ToolPath
 from cell.pose_model import PoseModel
@@ -126,6 +126,13 @@ class PathHandler(_RealtimeHandler):
         self.ctx.relations.world_base()
         self._model()
 
+    def needs(self, plant: PlantState) -> list[Need]:
+        """Under the loop, what a compensated motion of the point rests on; without it, the
+        base's relation (an uncompensated motion)."""
+        if self.task.realtime == "off":
+            return [Need("T_world_base")]
+        return robot_needs(plant, self.task.point)
+
     def steps(self) -> Iterator[None]:
         task, ctx = self.task, self.ctx
         chain = ctx.chain(task.point, task.label)
@@ -154,6 +161,13 @@ class BallbarHandler(_RealtimeHandler):
     def prepare(self) -> None:
         self.ctx.relations.world_base()
         self._model()
+
+    def needs(self, plant: PlantState) -> list[Need]:
+        """The tool ball is on the capto in the chuck: what a motion of the capto rests on
+        (without the loop, the base's relation)."""
+        if self.task.realtime == "off":
+            return [Need("T_world_base")]
+        return robot_needs(plant, "capto")
 
     def _pivot(self) -> np.ndarray:
         task = self.task
