@@ -77,6 +77,35 @@ def _examples() -> list[p.Message]:
         p.MountReflector(target="refl-1", body="c2"),
         p.Ack(detail="done"),
         p.Empty(),
+        p.MovePath(
+            path=p.PathModel(
+                segments=[
+                    p.LineModel(start_m=(1.0, 0.0, 1.0), end_m=(1.1, 0.0, 1.0)),
+                    p.ArcModel(
+                        centre_m=(1.1, 0.1, 1.0),
+                        start_m=(1.1, 0.0, 1.0),
+                        normal=(0.0, 0.0, 1.0),
+                        sweep_rad=-6.5,
+                    ),
+                ],
+                quat_wxyz=[pose.quat_wxyz] * 3,
+            ),
+            T_flange_tcp=pose,
+            speed_mps=0.0167,
+            lease="lease-1",
+        ),
+        p.RealtimeStart(T_world_base=pose, T_flange_target=pose, lease="lease-1"),
+        p.RealtimeState(seq=4, t_s=2.0, state="hold", error_m=(1e-5, 0.0, -2e-5), age_s=0.03),
+        p.RealtimeSummary(
+            cycles=250,
+            late_cycles=0,
+            stale_cycles=3,
+            dropped_samples=1,
+            error_rms_m=1e-5,
+            error_p95_m=2e-5,
+            error_max_m=4e-5,
+            period_s={"p50": 0.004, "max": 0.0061},
+        ),
     ]
 
 
@@ -213,6 +242,51 @@ def test_foreign_and_invalid_payloads_are_refused_with_the_key() -> None:
         p.decode(p.encode(p.Ack()), p.RobotState, key="cell/lab/robot/r1/state")
     with pytest.raises(p.DecodeError, match="position_m"):
         p.decode(b"cj\x01\x00" + b'{"position_m": [1, 2], "quat_wxyz": [1, 0, 0, 0]}', PoseModel)
+
+
+def test_the_real_time_messages_refuse_what_no_cell_can_mean() -> None:
+    """Protocol 1.5: every value of the path and the loop is bounded, as 1.4's are."""
+    import json
+
+    move = _examples()[-4]
+    assert isinstance(move, p.MovePath)
+    header = p.encode(move)[: p.HEADER_SIZE]
+
+    def with_value(path: tuple[object, ...], value: object) -> bytes:
+        data = json.loads(p.encode(move)[p.HEADER_SIZE :])
+        target = data
+        for step in path[:-1]:
+            target = target[step]
+        target[path[-1]] = value
+        return header + json.dumps(data).encode()
+
+    assert p.decode(with_value(("speed_mps",), 0.5), p.MovePath).speed_mps == 0.5
+    for path, value in (
+        (("speed_mps",), 1e308),
+        (("path", "segments", 1, "sweep_rad"), 1e308),
+        (("path", "segments", 0, "start_m", 0), 1e308),
+        (("path", "segments", 1, "normal", 2), -1e308),
+        (("lease",), "x" * 100),
+    ):
+        with pytest.raises(p.DecodeError):
+            p.decode(with_value(path, value), p.MovePath)
+    with pytest.raises(ValueError, match="less than or equal"):
+        p.RealtimeState(seq=0, t_s=0.0, state="active", correction_m=(2.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="finite"):
+        p.RealtimeStart.model_validate(
+            {
+                "config": {"dead_band_m": float("inf")},
+                "T_world_base": {"position_m": (0.0, 0.0, 0.0)},
+                "T_flange_target": {"position_m": (0.0, 0.0, 0.0)},
+            }
+        )
+    with pytest.raises(ValueError, match="at most 8"):
+        p.RealtimeSummary.model_validate(
+            {
+                **_examples()[-1].model_dump(),
+                "period_s": {f"p{i}": 0.004 for i in range(9)},
+            }
+        )
 
 
 def test_non_finite_values_are_refused() -> None:
