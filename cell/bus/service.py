@@ -27,6 +27,7 @@ from pydantic import BaseModel
 from cell.bus.drops import MAX_PAYLOAD_BYTES, OVERFLOW, OVERSIZED, UNDECODABLE, Drops
 from cell.bus.errors import CommandError
 from cell.protocol import (
+    MAX_TEXT,
     ErrorCode,
     ErrorReply,
     ProtocolVersionError,
@@ -196,6 +197,8 @@ class Served(Generic[Req]):
             log.debug("%s %s: could not refuse: %s", self._device, self._verb, exc)
 
     def _reply_err(self, query: zenoh.Query, code: str, reason: str) -> None:
+        if len(reason) > MAX_TEXT:  # a refusal that quotes its garbage at length is cut
+            reason = reason[: MAX_TEXT - 1] + "…"
         error = ErrorReply(device=self._device, code=code, reason=reason)
         query.reply_err(encode(error))
 

@@ -550,14 +550,16 @@ def test_every_command_answers_garbage_and_its_agent_lives_on(
                     except ValueError:
                         code = raw.decode("utf-8", "replace")  # zenoh's own, e.g. Timeout
                 answers.append((key, name, code))
-    asked = {
+    asked = {  # every garbage payload, each example's mutations too, gets an answer
         (key, name)
         for key, request in targets
-        for name, _ in bad_payloads(None if examples.get(request) is None else HEADER + b"{}")
+        for name, _ in bad_payloads(
+            None if examples.get(request) is None else p.encode(examples[request])
+        )
     }
     unanswered = {(k, n) for k, n in asked if not any(a[:2] == (k, n) for a in answers)}
     assert not unanswered, sorted(unanswered)[:10]
-    wrong = [a for a in answers if a[2] in ("internal", "Timeout")]
+    wrong = [a for a in answers if a[2] == "internal" or "Timeout" in a[2]]  # zenoh's own
     assert not wrong, wrong
     _cell_works(cell, fresh)
 
