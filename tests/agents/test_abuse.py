@@ -20,6 +20,7 @@ from cell.bus import ESTOP, Bus, CommandError
 from cell.clients import CellClients, DeviceError, DeviceLost, DeviceRefused
 from cell.geometry import Pose, pose_error
 from cell.pose_model import PoseModel
+from cell.realtime import RealtimeConfig
 
 pytestmark = pytest.mark.slow
 
@@ -601,4 +602,76 @@ def test_a_flood_of_liveliness_tokens_is_bounded(
         token.undeclare()
     robot = cell.agents["robot/r1"]
     assert len(robot._controllers.alive()) <= MAX_TRACKED
+    _cell_works(cell, fresh)
+
+
+def test_the_armed_real_time_loop_counts_garbage_on_its_tracker_stream_and_ends_with_the_estop(
+    cell: InProcessCell, fresh: CellClients, intruder: Bus
+) -> None:
+    """The loop's reader in the robot agent drops and counts what is not a measurement and
+    lives on; an e-stop disarms the loop (it moves the robot at rest too), and the next
+    ``realtime_stop`` says why. A correction of at most 10 µm: the frames are nominal."""
+    tracker = p.DeviceId("tracker", fresh.tracker.device.id)
+    state_key = intruder.keys.state(tracker)
+    sample = _samples(cell, intruder, [state_key], 0.5).get(state_key)
+    assert sample is not None, "the tracker publishes"
+    robot = cell.agents[f"robot/{fresh.robot.device.id}"]
+    request = p.RealtimeStart(
+        # a stream held up by this busy process must not stop the loop before the e-stop does
+        config=RealtimeConfig(
+            max_correction_m=1e-5, max_step_m=1e-6, hold_after_s=10.0, stop_after_s=30.0
+        ),
+        T_world_base=PoseModel(position_m=(0.0, 0.0, 0.0)),
+        T_flange_target=PoseModel(position_m=(0.0, 0.0, 0.1)),
+        tracker=tracker.id,
+    )
+    without_lease = request.model_copy(update={"lease": "forged"})
+    with pytest.raises(DeviceRefused, match="realtime_start refused") as refused:
+        fresh.robot._call("realtime_start", without_lease, 5.0)
+    assert refused.value.code == "lease"
+    fresh.robot.realtime_start(request)
+    runner = robot._realtime._runner
+    assert runner is not None
+    for _, payload in bad_payloads(sample):
+        intruder.session.put(state_key, payload)
+        time.sleep(0.005)
+    wait_until(lambda: runner.dropped > 10, 10.0, f"the loop's reader counted {runner.dropped}")
+    assert not robot.failed.is_set(), robot.failure
+    assert robot._realtime.armed_by is not None  # garbage does not disarm it
+    fresh.plc.raise_estop("test", source="test")
+    try:
+        wait_until(lambda: robot._realtime.armed_by is None, 5.0, "the e-stop disarms the loop")
+        summary = fresh.robot.realtime_stop()
+        assert summary.stopped is not None
+        assert "e-stop" in summary.stopped
+        assert summary.dropped_samples >= 10
+        assert summary.cycles > 0
+        with pytest.raises(DeviceRefused, match="no real-time loop is armed"):
+            fresh.robot.realtime_stop()
+    finally:
+        cell.reset_estop()
+    _cell_works(cell, fresh)
+
+
+def test_the_real_time_loop_ends_with_the_lease_that_armed_it(
+    cell: InProcessCell, fresh: CellClients
+) -> None:
+    """The loop corrects the robot at rest too: it ends when its owner gives the cell up."""
+    robot = cell.agents[f"robot/{fresh.robot.device.id}"]
+    fresh.robot.realtime_start(
+        p.RealtimeStart(
+            config=RealtimeConfig(max_correction_m=1e-5, hold_after_s=10.0, stop_after_s=30.0),
+            T_world_base=PoseModel(position_m=(0.0, 0.0, 0.0)),
+            T_flange_target=PoseModel(position_m=(0.0, 0.0, 0.1)),
+            tracker=fresh.tracker.device.id,
+        )
+    )
+    assert robot._realtime.armed_by is not None
+    fresh.robot.release_lease()
+    wait_until(lambda: robot._realtime.armed_by is None, 5.0, "the released lease disarms it")
+    summary = fresh.robot.realtime_stop()  # no lease needed, like stop
+    assert summary.stopped is not None
+    assert "lease" in summary.stopped
+    assert fresh.holder is not None
+    fresh.robot.take_lease(fresh.holder)
     _cell_works(cell, fresh)
