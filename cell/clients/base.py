@@ -35,14 +35,21 @@ from cell.clients.errors import (
 from cell.clients.freeze import awake
 from cell.protocol import STATE_MODELS, DeviceId, Message, StreamMessage, command
 
-__all__ = ["DEFAULT_STALE_S", "DeviceClient"]
+__all__ = ["DEFAULT_STALE_S", "MOTION_STALE_S", "DeviceClient"]
 
 S = TypeVar("S", bound=StreamMessage)
 
 DEFAULT_STALE_S = 2.0
-"""A state stream older than this is stale. Every agent publishes at 5 Hz or more even at
+"""A state stream older than this is stale. Every agent publishes at 20 Hz or more even at
 rest, and a frozen agent loses its liveliness after its own 1 s lease; 2 s leaves room for
 a loaded machine without mistaking it for a fault."""
+
+MOTION_STALE_S = 0.15
+"""While the robot moves, a state stream older than this is stale: the robot must stand
+still within 250 ms of a frozen device, and a stall found by the monitor (every
+`cell.clients.cell.MONITOR_PERIOD_S`) stops it about 50 ms later. Every agent publishes at
+20 Hz or more while the robot moves; on this 2-core host under load 4-6 the longest gap
+measured was 77 ms (the robot's), 67 ms (the PLC's), 33 ms (the tracker's)."""
 
 
 def _seconds(value: float) -> str:
@@ -172,15 +179,18 @@ class DeviceClient(Generic[S]):
     def fault(self) -> DeviceError | None:
         return self._fault
 
-    def stale_fault(self) -> DeviceError | None:
+    def stale_fault(self, in_motion: bool = False) -> DeviceError | None:
         """A `DeviceStalled` when the state stream is older than its limit, else None.
+
+        ``in_motion``: the robot is moving, and the limit is the tighter `MOTION_STALE_S`.
 
         When this process was itself frozen a moment ago, the stream looks old for that
         reason: the fault is then this controller's (`ControllerFault`, code ``frozen``).
         """
         assert self._state is not None
         age = self._state.age_s()
-        if age is None or age <= self.stale_after_s:
+        limit = min(self.stale_after_s, MOTION_STALE_S) if in_motion else self.stale_after_s
+        if age is None or age <= limit:
             return None
         frozen = awake.frozen_for(time.monotonic(), self.stale_after_s)
         if frozen is not None:
@@ -195,7 +205,8 @@ class DeviceClient(Generic[S]):
         return DeviceStalled(
             self.name,
             "stalled",
-            f"its state is {_seconds(age)} s old (limit {_seconds(self.stale_after_s)} s): "
+            f"its state is {_seconds(age)} s old (limit {_seconds(limit)} s"
+            f"{' while the robot moves' if in_motion else ''}): "
             f"the agent is frozen, overloaded or cut off from the router{why}",
         )
 

@@ -30,7 +30,7 @@ from collections.abc import Callable
 
 from cell.bus import Bus, BusError, DeadlineError
 from cell.celldesc import CellDescription
-from cell.clients.base import DEFAULT_STALE_S, DeviceClient
+from cell.clients.base import DEFAULT_STALE_S, MOTION_STALE_S, DeviceClient
 from cell.clients.errors import (
     CellHeld,
     ControllerFault,
@@ -51,8 +51,13 @@ __all__ = ["MONITOR_PERIOD_S", "CellClients", "controller_id"]
 
 log = logging.getLogger(__name__)
 
-MONITOR_PERIOD_S = 0.05
-"""How often the monitor looks at the state streams' age and the e-stop."""
+MONITOR_PERIOD_S = 0.02
+"""How often the monitor looks at the state streams' age and the e-stop: a stall while the
+robot moves (`cell.clients.base.MOTION_STALE_S`) is found within this of its limit."""
+STARVED_S = 0.06
+"""A gap this long between the monitor's own ticks means this process was starved (a loaded
+host, a long computation holding the GIL): the streams then get `MOTION_STALE_S` to refill
+before the next stall check, so that the controller's pause is not blamed on a device."""
 FROZEN_FAULT_S = 1.0
 """A freeze of the controller this long is a fault: longer than its own liveliness lease,
 every device looked gone or stale to it."""
@@ -104,6 +109,7 @@ class CellClients:
         self._monitor: threading.Thread | None = None
         self._estop_reported = False
         self._blind_until = 0.0  # after a freeze, streams get time to refill before stalls
+        self._ticked: float | None = None
         self._resynced_at = 0.0
 
     @property
@@ -257,6 +263,10 @@ class CellClients:
         what it cost, a motion stopped on its watchdog, is blamed on it where it shows)."""
         now = time.monotonic()
         awake.tick(now)
+        late = self._ticked is not None and now - self._ticked > STARVED_S
+        self._ticked = now
+        if late:  # this process was starved: the ages it sees now are partly its own
+            self._blind_until = max(self._blind_until, now + MOTION_STALE_S)
         frozen = awake.take_freeze()
         if frozen is not None:
             self._blind_until = now + self.tracker.stale_after_s
@@ -291,8 +301,9 @@ class CellClients:
             for device in missing:
                 device.resync()
         if now >= self._blind_until:
+            in_motion = self.robot.in_motion
             for device in self.devices:
-                stale = device.stale_fault()
+                stale = device.stale_fault(in_motion)
                 if stale is not None and device.fault is None and device.present:
                     device.report(stale)
                 elif stale is None and isinstance(device.fault, DeviceStalled):

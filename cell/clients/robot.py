@@ -110,6 +110,16 @@ class Robot(DeviceClient[RobotState]):
     kind = "robot"
     _lease: LeaseGrant | None = None
     _heartbeat: HeartbeatSender | HeartbeatSidecar | None = None
+    _moves_in_flight = 0
+
+    @property
+    def in_motion(self) -> bool:
+        """A motion of this client's is under way, or the robot's last state says it moves:
+        the other devices' streams are then held to `cell.clients.base.MOTION_STALE_S`."""
+        if self._moves_in_flight > 0:
+            return True
+        state = None if self._state is None else self._state.latest()
+        return state is not None and state.moving
 
     # -- the cell's lease ---------------------------------------------------------------------
     def take_lease(self, holder: DeviceId, run: str = "", timeout_s: float = 5.0) -> LeaseGrant:
@@ -224,7 +234,13 @@ class Robot(DeviceClient[RobotState]):
             configuration=configuration,
             lease=self._lease_id(),
         )
-        result = self._call(verb, request, timeout_s)
+        with self._lock:
+            self._moves_in_flight += 1
+        try:
+            result = self._call(verb, request, timeout_s)
+        finally:
+            with self._lock:
+                self._moves_in_flight -= 1
         assert isinstance(result, MotionResult)
         return result
 

@@ -1,4 +1,4 @@
-"""The module agent: a passive module's `ModuleState` (locked, docked) on change and at 5 Hz.
+"""The module agent: a passive module's `ModuleState` (locked, docked) on change and at 20 Hz.
 
 A module takes no commands: its brake is the PLC's ``unlock.<id>`` output and the robot
 docks on it (thesis 2.3). The agent tells the controller and the dashboard its state.
@@ -16,8 +16,9 @@ from devices.module.driver import ModuleDriver
 
 __all__ = ["STATE_PERIOD_S", "ModuleAgent"]
 
-STATE_PERIOD_S = 0.2
-"""The module's state is published at least this often (5 Hz)."""
+STATE_PERIOD_S = 0.05
+"""The module's state is published at least this often (20 Hz): often enough that the
+controller finds a frozen module agent within `cell.clients.base.MOTION_STALE_S`."""
 
 
 class ModuleAgent(Agent):

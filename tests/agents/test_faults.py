@@ -110,6 +110,50 @@ def test_a_killed_tracker_is_lost_at_once_and_the_move_stops_short(
     assert clients.tracker.fault is None
 
 
+def test_a_tracker_frozen_mid_move_is_stalled_before_its_lease_lapses_and_the_move_stops(
+    simcell: SimCell, clients: CellClients, faults: Faults
+) -> None:
+    """While the robot moves, a frozen agent's stream is stale after 150 ms, before the
+    router drops its 500 ms lease: the fault is a stall said as such, not a loss."""
+    robot = clients.robot
+    start = robot.state().T_base_flange.to_pose()
+    target = Pose.from_translation([0.0, -0.3, 0.0]) @ start
+    outcome: list[BaseException | object] = []
+
+    def move() -> None:
+        try:
+            outcome.append(robot.move_l(target, speed_mps=0.05, timeout_s=30.0))
+        except DeviceError as exc:
+            outcome.append(exc)
+
+    mover = threading.Thread(target=move)
+    mover.start()
+    deadline = time.monotonic() + 10.0
+    while not robot.state().moving:
+        assert time.monotonic() < deadline, f"the robot never started moving: {outcome}"
+        time.sleep(0.02)
+    time.sleep(0.3)
+    before = len(faults.seen)
+    simcell.kill("tracker/t1", signal.SIGSTOP)
+    try:
+        mover.join(30.0)
+    finally:
+        simcell.kill("tracker/t1", signal.SIGCONT)
+    first = next(f for _, f in faults.seen[before:] if f.device == "tracker/t1")
+    assert isinstance(first, DeviceStalled), first
+    assert "while the robot moves" in first.reason
+    [result] = outcome
+    assert isinstance(result, DeviceRefused), result
+    assert result.code == "stopped"
+    end = robot.state().T_base_flange.to_pose()
+    assert pose_error(target, end).position_m > 0.05
+    deadline = time.monotonic() + 20.0
+    while clients.tracker.fault is not None:  # the stream, fresh again, clears the stall
+        assert time.monotonic() < deadline, clients.tracker.fault
+        time.sleep(0.05)
+    assert clients.tracker.wait_ok(20.0).status == "ok"
+
+
 def test_a_frozen_robot_is_noticed_within_its_lease_and_silence_is_a_deadline(
     simcell: SimCell, clients: CellClients, faults: Faults
 ) -> None:
