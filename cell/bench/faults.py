@@ -516,7 +516,8 @@ def _tables(console: Console, fault_rows: list[FaultRow], flood_rows: list[Flood
         table.add_row(
             fault.fault, _ms(fault.reported_s), _ms(fault.still_s), _mm(fault.travel_m), fault.note
         )
-    console.print(table)
+    if fault_rows:
+        console.print(table)
     table = Table(title="Floods: one kind of message as fast as one process sends it")
     for column in ("kind", "key", "s", "sent", "peak growth MB", "agent", "reaction", "works"):
         table.add_column(
@@ -527,27 +528,42 @@ def _tables(console: Console, fault_rows: list[FaultRow], flood_rows: list[Flood
         sent = "-" if flood.sent is None else f"{flood.sent:,}"
         table.add_row(flood.kind, flood.key, f"{flood.seconds:g}", sent, growth, flood.grown,
                       flood.reaction, flood.works)  # fmt: skip
-    console.print(table)
+    if flood_rows:
+        console.print(table)
 
 
-def main(full: bool = False, console: Console | None = None) -> None:
-    """Every fault, then every flood (2 s each, or 60 s with ``full``); print the tables."""
+def main(full: bool = False, console: Console | None = None, only: str | None = None) -> None:
+    """Every fault, then every flood (2 s each, or 60 s with ``full``); print the tables.
+    ``only``: ``faults`` or ``floods``, to run one half."""
+    if only not in (None, "faults", "floods"):
+        raise ValueError(f"only takes 'faults' or 'floods', not {only!r}")
     console = console or Console()
     flood_s = 60.0 if full else 2.0
     started = time.monotonic()
+    length = "about 35 min" if full else "about 5 min"
+    if only == "floods":
+        length = "about 30 min" if full else "about 2 min"
+    elif only == "faults":
+        length = "about 3 min"
     console.print(
-        f"cell bench faults: {'--full' if full else 'default'} run, floods of {flood_s:g} s "
-        f"each ({'about 35 min' if full else 'about 5 min'} in all on 2 cores)",
+        f"cell bench faults: {'--full' if full else 'default'} run"
+        f"{f', {only} only' if only else ''}, floods of {flood_s:g} s each ({length} in all "
+        "on 2 cores)",
         markup=False,
     )
+    fault_rows: list[FaultRow] = []
+    flood_rows: list[FloodRow] = []
     with SimCell(seed=29) as cell, open_session(
         deploy_config("controller"), cell_id=cell.cell.id, name="bench", connect=[cell.endpoint]
     ) as bus:  # fmt: skip
         bench = Bench(cell, bus, console)
-        fault_rows = faults(bench)
-        flood_rows = floods(bench, flood_s)
+        if only != "floods":
+            fault_rows = faults(bench)
+        if only != "faults":
+            flood_rows = floods(bench, flood_s)
         bench.clients.close()
-    fault_rows.append(_guarded("network partition (controller cut off)", Bench.partition_alone))
-    _show(console, fault_rows[-1])
+    if only != "floods":
+        fault_rows.append(_guarded("network partition (controller cut off)", Bench.partition_alone))
+        _show(console, fault_rows[-1])
     _tables(console, fault_rows, flood_rows)
     console.print(f"cell bench faults: took {time.monotonic() - started:.0f} s", markup=False)
