@@ -448,6 +448,7 @@ EXAMPLES: dict[type[BaseModel], BaseModel] = {
     p.LeaseRelease: p.LeaseRelease(lease="x"),
     p.MountReflector: p.MountReflector(target="reflector", body="c2"),
     p.MountTool: p.MountTool(tool=None),
+    p.PlaceSmr: p.PlaceSmr(body=None),
     p.SimBeamBreak: p.SimBeamBreak(duration_s=0.0),
     p.SimReset: p.SimReset(seed=7),
     p.DeviceEvent: p.DeviceEvent(t_s=0.0, text="flood"),

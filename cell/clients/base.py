@@ -74,6 +74,7 @@ class DeviceClient(Generic[S]):
         self._listeners: list[Callable[[DeviceError | None], None]] = []
         self._watch: AliveWatch | None = None
         self._state: Latest[S] | None = None
+        self._appeared_at: float | None = None
 
     # -- lifecycle ----------------------------------------------------------------------------
     def subscribe(self) -> None:
@@ -137,6 +138,7 @@ class DeviceClient(Generic[S]):
         self._listeners.append(listener)
 
     def _appeared(self, device: DeviceId) -> None:
+        self._appeared_at = time.monotonic()  # its stream's age counts from here
         with self._lock:
             recovered = self._fault is not None
             self._fault = None
@@ -189,6 +191,8 @@ class DeviceClient(Generic[S]):
         """
         assert self._state is not None
         age = self._state.age_s()
+        if age is not None and self._appeared_at is not None:
+            age = min(age, time.monotonic() - self._appeared_at)  # back: a limit to refill
         limit = min(self.stale_after_s, MOTION_STALE_S) if in_motion else self.stale_after_s
         if age is None or age <= limit:
             return None
