@@ -181,18 +181,25 @@ class DeviceClient(Generic[S]):
     def fault(self) -> DeviceError | None:
         return self._fault
 
+    def state_age_s(self) -> float | None:
+        """How old the latest state is (None before the first); a device that came back
+        is given its limit to publish again before its old state counts."""
+        assert self._state is not None
+        age = self._state.age_s()
+        if age is not None and self._appeared_at is not None:
+            age = min(age, time.monotonic() - self._appeared_at)
+        return age
+
     def stale_fault(self, in_motion: bool = False) -> DeviceError | None:
         """A `DeviceStalled` when the state stream is older than its limit, else None.
 
-        ``in_motion``: the robot is moving, and the limit is the tighter `MOTION_STALE_S`.
+        ``in_motion``: the robot is moving and the other devices' streams are fresh, so
+        the limit is the tighter `MOTION_STALE_S`.
 
         When this process was itself frozen a moment ago, the stream looks old for that
         reason: the fault is then this controller's (`ControllerFault`, code ``frozen``).
         """
-        assert self._state is not None
-        age = self._state.age_s()
-        if age is not None and self._appeared_at is not None:
-            age = min(age, time.monotonic() - self._appeared_at)  # back: a limit to refill
+        age = self.state_age_s()
         limit = min(self.stale_after_s, MOTION_STALE_S) if in_motion else self.stale_after_s
         if age is None or age <= limit:
             return None
@@ -204,6 +211,7 @@ class DeviceClient(Generic[S]):
                 f"this controller was frozen for {_seconds(frozen)} s, so {self.name}'s state "
                 f"looks {_seconds(age)} s old: the pause was the controller's, not the device's",
             )
+        assert self._state is not None
         dropped = self._state.drops.last
         why = f"; its stream's last dropped sample: {dropped}" if dropped else ""
         return DeviceStalled(

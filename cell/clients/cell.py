@@ -58,6 +58,9 @@ STARVED_S = 0.06
 """A gap this long between the monitor's own ticks means this process was starved (a loaded
 host, a long computation holding the GIL): the streams then get `MOTION_STALE_S` to refill
 before the next stall check, so that the controller's pause is not blamed on a device."""
+FRESH_S = MOTION_STALE_S / 2
+"""A stream younger than this is fresh: while one is, the others are held to the motion's
+limit (the tracker's, at 100 Hz, is the usual witness)."""
 FROZEN_FAULT_S = 1.0
 """A freeze of the controller this long is a fault: longer than its own liveliness lease,
 every device looked gone or stale to it."""
@@ -301,9 +304,9 @@ class CellClients:
             for device in missing:
                 device.resync()
         if now >= self._blind_until:
-            in_motion = self.robot.in_motion
+            tight = self._tight_limits()
             for device in self.devices:
-                stale = device.stale_fault(in_motion)
+                stale = device.stale_fault(device in tight)
                 if stale is not None and device.fault is None and device.present:
                     device.report(stale)
                 elif stale is None and isinstance(device.fault, DeviceStalled):
@@ -317,6 +320,22 @@ class CellClients:
             self._dispatch(EStopActive(self.plc.name, "estop", f"e-stop {status.describe()}"))
         elif not status.active:
             self._estop_reported = False
+
+    def _tight_limits(self) -> list[DeviceClient]:
+        """The devices held to `MOTION_STALE_S` now: all of them while the robot moves, but
+        only while another device's stream is fresh. When every stream is late at once, the
+        cause is this controller's side (its input flooded, its host starved) or the router,
+        which the liveliness tokens and the loose limit tell; a device frozen alone is late
+        alone."""
+        if not self.robot.in_motion:
+            return []
+        ages = [(device, device.state_age_s()) for device in self.devices]
+        tight = []
+        for device, _ in ages:
+            others = [a for d, a in ages if d is not device and a is not None]
+            if others and min(others) < FRESH_S:
+                tight.append(device)
+        return tight
 
     def _dispatch(self, fault: DeviceError) -> None:
         self._pending.append(fault)
