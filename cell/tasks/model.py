@@ -7,8 +7,6 @@ from typing import TYPE_CHECKING, ClassVar, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from cell.compensation import (
-    DEFAULT_MAX_STEP_POSITION_M,
-    DEFAULT_MAX_STEP_ROTATION_RAD,
     DecisionRule,
     LoopConfig,
 )
@@ -81,6 +79,10 @@ class TaskModel(BaseModel):
         return ""
 
 
+_LOOP = LoopConfig.model_fields
+"""The loop's defaults have one source, `cell.compensation.LoopConfig`."""
+
+
 class CompensatedTask(TaskModel):
     """A task that closes a motion through the tracker with S = B·L⁻¹·R (thesis ch. 4).
 
@@ -89,11 +91,21 @@ class CompensatedTask(TaskModel):
     ±0.0005 rad within 10 s.
     """
 
-    position_tolerance_m: Length = Field(5e-5, gt=0.0, description="a_p, thesis 4.6")
-    rotation_tolerance_rad: Angle = Field(5e-4, gt=0.0, description="a_r, thesis 4.6")
-    gain: float = Field(1.0, gt=0.0, lt=2.0, description="K, stable for 0 < K < 2 (eq. 4.14)")
-    max_iterations: int = Field(20, ge=1, description="steer commands before giving up")
-    timeout_s: Duration = Field(10.0, gt=0.0, description="thesis 8.2: within 10 s")
+    position_tolerance_m: Length = Field(
+        _LOOP["position_tolerance_m"].default, gt=0.0, description="a_p, thesis 4.6"
+    )
+    rotation_tolerance_rad: Angle = Field(
+        _LOOP["rotation_tolerance_rad"].default, gt=0.0, description="a_r, thesis 4.6"
+    )
+    gain: float = Field(
+        _LOOP["gain"].default, gt=0.0, lt=2.0, description="K, stable for 0 < K < 2 (eq. 4.14)"
+    )
+    max_iterations: int = Field(
+        _LOOP["max_iterations"].default, ge=1, description="steer commands before giving up"
+    )
+    timeout_s: Duration = Field(
+        _LOOP["timeout_s"].default, gt=0.0, description="thesis 8.2: within 10 s"
+    )
     settle_s: Duration = Field(0.3, ge=0.0, description="wait after a motion before measuring")
     window_s: Duration | None = Field(
         None,
@@ -102,13 +114,13 @@ class CompensatedTask(TaskModel):
         "vibration spectrum (`cell.uncertainty.choose_window`)",
     )
     max_step_position_m: Length = Field(
-        DEFAULT_MAX_STEP_POSITION_M, gt=0.0, description="saturation of one correction"
+        _LOOP["max_step_position_m"].default, gt=0.0, description="saturation of one correction"
     )
     max_step_rotation_rad: Angle = Field(
-        DEFAULT_MAX_STEP_ROTATION_RAD, gt=0.0, description="saturation of one correction"
+        _LOOP["max_step_rotation_rad"].default, gt=0.0, description="saturation of one correction"
     )
     decision_rule: DecisionRule = Field(
-        "simple", description="simple: ε ≤ a (thesis 4.6); guarded: ε + U(P) ≤ a (ISO 14253-1)"
+        _LOOP["decision_rule"].default, description=_LOOP["decision_rule"].description
     )
 
     def loop_config(self) -> LoopConfig:
