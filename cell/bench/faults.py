@@ -57,6 +57,7 @@ from cell.bus import Bus, Queue, QueueOverflowError, deploy_config, open_session
 from cell.clients import CellClients, DeviceError
 from cell.geometry import Pose
 from cell.launcher import SimCell, router_command, spawn
+from cell.protocol.examples import example_request
 
 __all__ = ["FaultRow", "FloodRow", "main"]
 
@@ -434,31 +435,20 @@ def floods(bench: Bench, seconds: float) -> list[FloodRow]:
     return rows
 
 
-EXAMPLES: dict[type[BaseModel], BaseModel] = {
-    p.MoveRequest: p.MoveRequest.model_validate(
-        {"T_base_flange": {"position_m": (1.0, 0.0, 1.0)}, "speed_mps": 0.1}
-    ),
-    p.SetTool: p.SetTool(name="tool0"),
-    p.SoftServo: p.SoftServo(active=False),
-    p.TrackerMeasure: p.TrackerMeasure(samples=3),
-    p.SelectTarget: p.SelectTarget(target="reflector"),
-    p.SetOutputs: p.SetOutputs(outputs={"spindle_on": False}),
-    p.EStopRequest: p.EStopRequest(active=True, source="flood"),
-    p.LeaseRequest: p.LeaseRequest(holder="controller/flood"),
-    p.LeaseRelease: p.LeaseRelease(lease="x"),
-    p.MountReflector: p.MountReflector(target="reflector", body="c2"),
-    p.MountTool: p.MountTool(tool=None),
-    p.PlaceSmr: p.PlaceSmr(body=None),
-    p.SimBeamBreak: p.SimBeamBreak(duration_s=0.0),
-    p.SimReset: p.SimReset(seed=7),
+STREAM_EXAMPLES: dict[type[BaseModel], BaseModel] = {
     p.DeviceEvent: p.DeviceEvent(t_s=0.0, text="flood"),
     p.Heartbeat: p.Heartbeat(seq=0, t_s=0.0, lease="x", holder="controller/flood"),
     p.ControllerEvent: p.ControllerEvent(p.RunFinished(t_s=0.0, run_id="r", status="completed")),
 }
+"""Streams the cell may not have published while the bench listened; the others are
+flooded with a sample taken from the running cell."""
 
 
 def _example(model: type[BaseModel]) -> BaseModel:
-    return EXAMPLES.get(model) or model()
+    if model in STREAM_EXAMPLES:
+        return STREAM_EXAMPLES[model]
+    assert issubclass(model, p.Message)
+    return example_request(model)
 
 
 def _samples(bus: Bus, keys: list[str], seconds: float) -> dict[str, bytes]:

@@ -19,6 +19,7 @@ from cell import protocol as p
 from cell.bus import ESTOP, Bus, CommandError
 from cell.clients import CellClients, DeviceError, DeviceLost, DeviceRefused
 from cell.geometry import Pose, pose_error
+from cell.protocol.examples import example_request
 
 pytestmark = pytest.mark.slow
 
@@ -504,28 +505,9 @@ def test_every_command_answers_garbage_and_its_agent_lives_on(
         for device in devices.get(kind, [])
     ]
     targets += [(keys.sim_cmd(verb), request) for verb, (request, _) in p.SIM_COMMANDS.items()]
-    examples: dict[type[p.Message], p.Message] = {
-        p.MoveRequest: p.MoveRequest.model_validate(
-            {"T_base_flange": {"position_m": (1.0, 0.0, 1.0)}, "speed_mps": 0.1}
-        ),
-        p.SetTool: p.SetTool(name="tool0"),
-        p.SoftServo: p.SoftServo(active=True),
-        p.TrackerMeasure: p.TrackerMeasure(samples=3),
-        p.SelectTarget: p.SelectTarget(target="reflector"),
-        p.SetOutputs: p.SetOutputs(outputs={"spindle_on": False}),
-        p.EStopRequest: p.EStopRequest(active=True, source="fuzz"),
-        p.LeaseRequest: p.LeaseRequest(holder="controller/fuzz"),
-        p.LeaseRelease: p.LeaseRelease(lease="x"),
-        p.MountReflector: p.MountReflector(target="reflector", body="c2"),
-        p.MountTool: p.MountTool(tool=None),
-        p.SimBeamBreak: p.SimBeamBreak(duration_s=0.0),
-        p.SimReset: p.SimReset(seed=1),
-        p.Empty: p.Empty(),
-    }
     answers: list[tuple[str, str, str]] = []
     for key, request in targets:
-        example = examples.get(request)
-        for name, payload in bad_payloads(None if example is None else p.encode(example)):
+        for name, payload in bad_payloads(p.encode(example_request(request))):
             replies = intruder.session.get(key, payload=payload, timeout=10.0)
             for reply in replies:
                 code = "ok"
@@ -536,11 +518,7 @@ def test_every_command_answers_garbage_and_its_agent_lives_on(
                     except ValueError:
                         code = raw.decode("utf-8", "replace")  # zenoh's own, e.g. Timeout
                 answers.append((key, name, code))
-    asked = {
-        (key, name)
-        for key, request in targets
-        for name, _ in bad_payloads(None if examples.get(request) is None else HEADER + b"{}")
-    }
+    asked = {(key, name) for key, request in targets for name, _ in bad_payloads(HEADER + b"{}")}
     unanswered = {(k, n) for k, n in asked if not any(a[:2] == (k, n) for a in answers)}
     assert not unanswered, sorted(unanswered)[:10]
     wrong = [a for a in answers if a[2] in ("internal", "Timeout")]
