@@ -20,6 +20,7 @@ from cell.bus import ESTOP, Bus, CommandError
 from cell.clients import CellClients, DeviceError, DeviceLost, DeviceRefused
 from cell.geometry import Pose, pose_error
 from cell.pose_model import PoseModel
+from cell.protocol.examples import example_request
 from cell.realtime import RealtimeConfig
 
 pytestmark = pytest.mark.slow
@@ -507,40 +508,9 @@ def test_every_command_answers_garbage_and_its_agent_lives_on(
         for device in devices.get(kind, [])
     ]
     targets += [(keys.sim_cmd(verb), request) for verb, (request, _) in p.SIM_COMMANDS.items()]
-    examples: dict[type[p.Message], p.Message] = {
-        p.MoveRequest: p.MoveRequest.model_validate(
-            {"T_base_flange": {"position_m": (1.0, 0.0, 1.0)}, "speed_mps": 0.1}
-        ),
-        p.SetTool: p.SetTool(name="tool0"),
-        p.SoftServo: p.SoftServo(active=True),
-        p.TrackerMeasure: p.TrackerMeasure(samples=3),
-        p.SelectTarget: p.SelectTarget(target="reflector"),
-        p.SetOutputs: p.SetOutputs(outputs={"spindle_on": False}),
-        p.EStopRequest: p.EStopRequest(active=True, source="fuzz"),
-        p.LeaseRequest: p.LeaseRequest(holder="controller/fuzz"),
-        p.LeaseRelease: p.LeaseRelease(lease="x"),
-        p.MountReflector: p.MountReflector(target="reflector", body="c2"),
-        p.MountTool: p.MountTool(tool=None),
-        p.SimBeamBreak: p.SimBeamBreak(duration_s=0.0),
-        p.SimReset: p.SimReset(seed=1),
-        p.Empty: p.Empty(),
-        p.MovePath: p.MovePath(
-            path=p.PathModel(
-                segments=[p.LineModel(start_m=(1.0, 0.0, 1.0), end_m=(1.01, 0.0, 1.0))],
-                quat_wxyz=[(1.0, 0.0, 0.0, 0.0)] * 2,
-            ),
-            T_flange_tcp=PoseModel(position_m=(0.0, 0.0, 0.1)),
-            speed_mps=0.01,
-        ),
-        p.RealtimeStart: p.RealtimeStart(
-            T_world_base=PoseModel(position_m=(0.0, 0.0, 0.0)),
-            T_flange_target=PoseModel(position_m=(0.0, 0.0, 0.1)),
-        ),
-    }
     answers: list[tuple[str, str, str]] = []
     for key, request in targets:
-        example = examples.get(request)
-        for name, payload in bad_payloads(None if example is None else p.encode(example)):
+        for name, payload in bad_payloads(p.encode(example_request(request))):
             replies = intruder.session.get(key, payload=payload, timeout=10.0)
             for reply in replies:
                 code = "ok"
@@ -554,9 +524,7 @@ def test_every_command_answers_garbage_and_its_agent_lives_on(
     asked = {  # every garbage payload, each example's mutations too, gets an answer
         (key, name)
         for key, request in targets
-        for name, _ in bad_payloads(
-            None if examples.get(request) is None else p.encode(examples[request])
-        )
+        for name, _ in bad_payloads(p.encode(example_request(request)))
     }
     unanswered = {(k, n) for k, n in asked if not any(a[:2] == (k, n) for a in answers)}
     assert not unanswered, sorted(unanswered)[:10]
