@@ -43,9 +43,11 @@ Offset3 = tuple[Offset, Offset, Offset]
 Unit = Annotated[float, Field(ge=-1e3, le=1e3)]
 Count = Annotated[int, Field(ge=0, le=2**53)]
 Seconds = Annotated[float, Field(ge=0.0, le=1e6)]
-Meters = Annotated[float, Field(ge=0.0, le=1e4)]
-Percentiles = Annotated[dict[Name, Seconds], Field(max_length=8)]
-"""A distribution by its percentiles (p50, p99, p99.9, max), s."""
+Meters = Annotated[float, Field(ge=0.0, le=1e5)]  # two points of the cell are this close
+Interval = Annotated[float, Field(ge=-1e6, le=1e6)]
+Percentiles = Annotated[dict[Name, Interval], Field(max_length=8)]
+"""A distribution by its percentiles (p50, p99, p99.9, max), s: signed, as a latency
+between two clocks may be."""
 
 
 class LineModel(Message):
@@ -176,7 +178,7 @@ class RealtimeState(StreamMessage):
     stale_cycles: Count = 0
     dropped_samples: Count = 0
     compute_p99_s: Seconds | None = None
-    latency_p50_s: Seconds | None = Field(None, description="tracker sample to correction")
+    latency_p50_s: Interval | None = Field(None, description="tracker sample to correction")
 
 
 class RealtimeSummary(Message):
