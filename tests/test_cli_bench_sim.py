@@ -18,4 +18,5 @@ def test_bench_fidelity_refuses_an_unknown_device():
     result = CliRunner().invoke(app, ["bench", "fidelity", "--device", "laser"], prog_name="cell")
     assert result.exit_code == 2
     text = " ".join(result.output.replace("│", " ").split())  # unwrap the error box
-    assert "no fidelity rows for laser (known: clamping, drill, module, robot, tracker)" in text
+    known = "ballbar, clamping, drill, module, robot, tracker"
+    assert f"no fidelity rows for laser (known: {known})" in text
