@@ -211,13 +211,28 @@ class RealtimeRig:
         self, seconds: float
     ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
         """The mean position over ``seconds`` (world) and, from a 6DOF tracker, the mean
-        rotation (chordal L2 mean, thesis 3.2.5)."""
+        rotation (chordal L2 mean, thesis 3.2.5). A tracker that measured nothing in that
+        time (re-acquiring after the target was out of view) gets its re-acquisition time,
+        then the window again."""
         points, rotations = [], []
-        for _ in range(round(seconds / TICK_S)):
-            for m in self.step():
-                points.append(m.position_m)
-                if m.rotation is not None:
-                    rotations.append(m.rotation)
+
+        def collect(ticks: int, until_first: bool = False) -> None:
+            for _ in range(ticks):
+                for m in self.step():
+                    points.append(m.position_m)
+                    if m.rotation is not None:
+                        rotations.append(m.rotation)
+                if until_first and points:
+                    return
+
+        window = round(seconds / TICK_S)
+        collect(window)
+        if not points:
+            collect(round((self.spec.reacquire_s + 0.5) / TICK_S), until_first=True)
+            if points:
+                points.clear()
+                rotations.clear()
+                collect(window)
         if not points:
             raise RuntimeError(f"the tracker measured nothing of {self.target} for {seconds} s")
         rotation = None
