@@ -25,11 +25,11 @@ from pathlib import Path
 
 from cell.bus import deploy_config, open_session
 from cell.celldesc import load_cell
-from cell.clients.robot import Robot
+from cell.clients import CellClients, DeviceRefused
 from cell.geometry import Pose
 from cell.path import ToolPath, circle_in_plane
 from cell.pose_model import PoseModel
-from cell.protocol import DeviceId, RealtimeStart, RealtimeSummary
+from cell.protocol import RealtimeStart, RealtimeSummary
 from cell.realtime import RealtimeConfig
 
 __all__ = ["main", "run_timing"]
@@ -50,7 +50,8 @@ def run_timing(
     """Run the loop over a path lasting at least ``duration_s``; its summary, the path's time.
 
     The loop works on the cell's nominal relations (no calibration): accuracy is not what
-    this measures.
+    this measures. The bench is the cell's controller: it takes the lease (its heartbeat
+    from a sidecar process) and waits for the PLC's e-stop reset to reach it.
     """
     from cell.bench.ballbar import BallbarSetup
     from cell.launcher import SimCell
@@ -81,16 +82,27 @@ def run_timing(
     with SimCell(cell) as simcell, open_session(
         deploy_config("controller"), cell_id=cell.id, name="bench", connect=[simcell.endpoint]
     ) as bus:  # fmt: skip
-        robot = Robot(bus, DeviceId("robot", cell.robot.id))
-        robot.setup(timeout_s=30.0)
-        start = Pose.from_matrix(path.start_pose) @ T_flange_ball.inv()
-        robot.move_j(start, speed_mps=0.2, timeout_s=120.0)
-        robot.realtime_start(request)
-        time.sleep(1.0)
-        started = time.monotonic()
-        robot.move_path(path, T_flange_ball, speed_mps=speed)
-        path_s = time.monotonic() - started
-        summary = robot.realtime_stop()
+        clients = CellClients.connect(bus, cell, timeout_s=60.0)
+        try:
+            deadline = time.monotonic() + 30.0
+            while clients.plc.estop_status().active:  # SimCell resets it at the PLC's panel
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"the e-stop stays active: {clients.plc.estop_status()}")
+                time.sleep(0.05)
+            robot = clients.robot
+            start = Pose.from_matrix(path.start_pose) @ T_flange_ball.inv()
+            robot.move_j(start, speed_mps=0.2, timeout_s=120.0)
+            robot.realtime_start(request)
+            time.sleep(1.0)
+            started = time.monotonic()
+            try:
+                robot.move_path(path, T_flange_ball, speed_mps=speed)
+            except DeviceRefused as exc:  # the loop's stale stop: its summary says so
+                print(f"the path ended early: {exc}", flush=True)
+            path_s = time.monotonic() - started
+            summary = robot.realtime_stop()
+        finally:
+            clients.close()
     return summary, path_s
 
 
