@@ -499,7 +499,10 @@ class SerialArm:
         if cos_t > 1.0 + slack or cos_t < -1.0 - slack:
             return None
         t = max(math.acos(max(-1.0, min(1.0, cos_t))), elbow_margin)  # θ3 + φ'
-        if config.elbow == "down":
+        # Elbow up is sin(θ3 + φ') > 0 unless the zero position lies on the other side of
+        # the stretched arm (a KR6's forearm is 35 mm above axis 3, not below): then the sign
+        # of `configuration` is turned, and so is this one.
+        if (config.elbow == "down") == (self._elbow_sign > 0.0):
             t = -t
         theta3 = t - phi
         theta2 = math.atan2(Y, X) - math.atan2(L3 * math.sin(t), a2 + L3 * math.cos(t))

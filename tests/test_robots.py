@@ -12,7 +12,7 @@ from cell.celldesc import CellDescriptionError, load_cell
 from cell.geometry import Pose
 from cell.kinematics import irb4400
 from cell.robots import robot_model
-from cell.robots.catalog import kr120r2500pro
+from cell.robots.catalog import kr6r900sixx, kr120r2500pro
 from cell.robots.chain import ChainError, ChainJoint, arm_from_chain, chain_forward, urdf_from_arm
 from cell.robots.urdf import arm_from_urdf
 
@@ -90,6 +90,38 @@ def test_the_shipped_kr120_is_the_ros_industrial_chain() -> None:
     home = arm.forward_matrix(np.radians([0, -90, 90, 0, 90, 0]))
     assert home[:3, 3] == pytest.approx([0.35 + 1.0, 0.0, 0.675 + 1.15 - 0.041 - 0.215], abs=1e-9)
     assert home[:3, 2] == pytest.approx([0.0, 0.0, -1.0], abs=1e-9)  # tool0's z out of the flange
+
+
+def test_the_shipped_kr6_is_the_ros_industrial_chain() -> None:
+    """KR6 R900 sixx as kuka_kr6_support gives it (urdf/kr6r900sixx_macro.xacro)."""
+
+    def T(x=0.0, y=0.0, z=0.0):
+        M = np.eye(4)
+        M[:3, 3] = [x, y, z]
+        return M
+
+    joints = [
+        ChainJoint("a1", T(0, 0, 0.400), np.array([0, 0, -1.0]), -170 * DEG, 170 * DEG),
+        ChainJoint("a2", T(0.025, 0, 0), np.array([0, 1.0, 0]), -190 * DEG, 45 * DEG),
+        ChainJoint("a3", T(0.455, 0, 0), np.array([0, 1.0, 0]), -120 * DEG, 156 * DEG),
+        ChainJoint("a4", T(0, 0, 0.035), np.array([-1.0, 0, 0]), -185 * DEG, 185 * DEG),
+        ChainJoint("a5", T(0.420, 0, 0), np.array([0, 1.0, 0]), -120 * DEG, 120 * DEG),
+        ChainJoint("a6", T(0.080, 0, 0), np.array([-1.0, 0, 0]), -350 * DEG, 350 * DEG),
+    ]
+    tip = T()
+    tip[:3, :3] = [[0, 0, 1], [0, 1, 0], [-1, 0, 0]]
+    arm = kr6r900sixx()
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        q = rng.uniform(-math.pi, math.pi, 6)
+        np.testing.assert_allclose(arm.forward_matrix(q), chain_forward(joints, tip, q), atol=1e-12)
+    for _ in range(100):
+        q = rng.uniform(arm.q_min * 0.9, arm.q_max * 0.9)
+        q[4] = rng.uniform(0.2, 2.0) * rng.choice([-1, 1])
+        pose = Pose.from_matrix(arm.forward_matrix(q))
+        np.testing.assert_allclose(
+            arm.inverse(pose, config=arm.configuration(q), near=q), q, atol=1e-8
+        )
 
 
 def test_the_kr120_has_the_analytic_inverse() -> None:
