@@ -195,7 +195,14 @@ KR6_ERROR_PARAMS = RobotErrorParams(
     mounting_stiffness_Nm_per_rad=5.0e6,
     # Repeatability ±0.03 mm (KR6 R900 sixx data sheet; the seed says 0.05 mm): dead bands
     # of about 20 µm at the flange on the main axes, steps of about 5 µm.
-    backlash_rad=(0.0015 * _DEG, 0.0015 * _DEG, 0.002 * _DEG, 0.004 * _DEG, 0.004 * _DEG, 0.006 * _DEG),
+    backlash_rad=(
+        0.0015 * _DEG,
+        0.0015 * _DEG,
+        0.002 * _DEG,
+        0.004 * _DEG,
+        0.004 * _DEG,
+        0.006 * _DEG,
+    ),
     resolution_rad=(6e-6, 6e-6, 8e-6, 3e-5, 3e-5, 4.5e-5),
     # Axis speeds from the data sheet (the ROS-Industrial limits), accelerations assumed.
     max_speed_rad_s=(360 * _DEG, 300 * _DEG, 360 * _DEG, 381 * _DEG, 388 * _DEG, 615 * _DEG),
@@ -232,5 +239,3 @@ def payload_deflection(
     q = np.asarray(joints_rad, dtype=float)
     R = arm.forward_matrix(q)[:3, :3]
     return (cartesian_compliance(arm, q, stiffness_Nm_per_rad) @ payload.wrench(R))[:3]
-
-
