@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from devices.module.driver import ModuleDriver
     from devices.module.sim_driver import SimModuleDriver
+    from devices.plc.ads import AdsPlcDriver
     from devices.plc.driver import PlcDriver
     from devices.plc.sim_driver import SimPlcDriver
     from devices.robot.driver import RealtimeRobotDriver, RobotDriver
@@ -31,8 +32,8 @@ if TYPE_CHECKING:
     def tracker_drivers(sim: SimTrackerDriver) -> list[TrackerDriver]:
         return [sim]
 
-    def plc_drivers(sim: SimPlcDriver) -> list[PlcDriver]:
-        return [sim]
+    def plc_drivers(sim: SimPlcDriver, ads: AdsPlcDriver) -> list[PlcDriver]:
+        return [sim, ads]
 
     def module_drivers(sim: SimModuleDriver) -> list[ModuleDriver]:
         return [sim]

@@ -134,6 +134,11 @@ CORE_DRIVERS = (
         "the simulated PLC of the simulated cell (EtherCAT cycle, interlocks)",
     ),
     DriverType(
+        "plc", "ads", "devices.plc.ads:AdsPlcDriver.from_context",
+        "a Beckhoff TwinCAT PLC over ADS (pyads): process image, notifications, e-stop",
+        config="a TOML file with the PLC's [ads] ams_net_id and ip_address (docs/payload.md)",
+    ),
+    DriverType(
         "module", "sim", "devices.drivers:sim_module",
         "a simulated fixture module (hexapod or pogo) of the simulated cell",
     ),

@@ -313,7 +313,7 @@ def main(
     save: Path | None = None,
     console: Console | None = None,
 ) -> dict[tuple[str, str], Row]:
-    console = console or Console()
+    console = console or Console(width=200)
     rows: dict[tuple[str, str], Row] = {}
     started = time.perf_counter()
     curves = []

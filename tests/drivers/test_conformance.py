@@ -39,7 +39,8 @@ DRIVERS = sorted(REGISTRY, key=lambda d: d.key)
 
 def test_the_registry_has_every_shipped_driver() -> None:
     keys = {d.key for d in DRIVERS}
-    assert {"robot.sim", "robot.rsi", "robot.egm", "tracker.sim", "plc.sim", "module.sim"} <= keys
+    assert {"robot.sim", "robot.rsi", "robot.egm", "tracker.sim", "plc.sim", "plc.ads",
+            "module.sim"} <= keys  # fmt: skip
     assert not REGISTRY.broken
 
 
@@ -103,6 +104,11 @@ class _Rig:
         elif driver_type.name == "egm":
             self.files = abb_files(tmp, patient=True)
             config = self.files / "egm.toml"
+        elif driver_type.key == "plc.ads":
+            from tests.drivers.ads_setup import PlcProgram
+
+            self.robot_side = PlcProgram([m.id for m in cell.modules]).start()
+            config = self.robot_side.write_config(tmp)
         self.driver = driver_type.build(DriverContext(bus, device, cell, config))
         self.name = driver_type.name
 
@@ -112,7 +118,7 @@ class _Rig:
             self.robot_side = rsi_controller(self.files, self.driver.address)
         elif self.name == "egm":
             self.robot_side = egm_controller(self.files, self.driver.address)
-        if self.robot_side is not None:
+        if self.robot_side is not None and self.name != "ads":
             self.robot_side.start()
 
     def close(self) -> None:
