@@ -5,9 +5,14 @@
 - Action a = (ΔX, ΔY, ΔZ): the correction added to the vertex to make the motion command,
   bounded by ``max_action_m`` (tanh output).
 - Reward r = σ·D_M(P_S, P_L), D_M = √((P_S − P_L)ᵀ·Σ⁻¹·(P_S − P_L)) (eqs. 8-9): P_S the
-  measured position, P_L the ideal one, Σ the covariance of P_S − P_L over the first
-  (warm-up) episode plus the tracker's own, σ < 0 set to −1 / mean D_M of that episode.
-- Episodes: one pass along the path (the seed's circumscribed polygon), n steps each.
+  measured position, P_L the ideal one, Σ the covariance of the measurement P_S (the
+  tracker's, σ_t²·I unless given), σ < 0 set to −1 / mean D_M of the first episode. (The
+  covariance of P_S − P_L over a pass was tried first: along a path the robot's error is
+  nearly constant in some direction, Σ is then nearly singular there and the critic cannot
+  fit a reward that steep.)
+- Episodes: one pass along the path (the seed's circumscribed polygon), n steps each: the
+  first without actions (the reward's scale), then ``random_episodes`` of random actions
+  for the critic alone, then the actor's, with exploration noise.
   The next state is the next vertex, whatever the action did: the action cannot steer
   where the path goes next, so the discount γ defaults to 0 (the critic then learns the
   reward itself); it is a parameter, and the target networks are kept for γ > 0.
@@ -55,13 +60,19 @@ class DDPGConfig:
     actor_lr: float = 1e-3
     critic_lr: float = 2e-3
     batch: int = 128
-    updates_per_step: int = 4
+    updates_per_step: int = 8
     buffer: int = 20_000
     max_action_m: float = 4e-3
+    random_episodes: int = 2
+    """After the first (no action), episodes of uniform random actions that train the
+    critic alone (as TD3's start steps, Fujimoto et al. 2018): an actor that follows an
+    untrained critic runs to its bounds first."""
     noise_m: float = 0.3e-3
     noise_decay: float = 0.93
     noise_floor_m: float = 0.01e-3
     tracker_sigma_m: float = 5e-6
+    covariance_m2: tuple[tuple[float, ...], ...] | None = None
+    """Σ of eq. 8 (m²); None: the tracker's, σ²·I."""
 
 
 # -- a small network and its optimiser ------------------------------------------------------
@@ -233,7 +244,13 @@ def _train(
     stored = 0
     low, high = payload_range_kg
     policy: DDPGPolicy | None = None
-    sigma_inv = np.eye(3)
+    covariance = (
+        np.asarray(cfg.covariance_m2, dtype=float)
+        if cfg.covariance_m2 is not None
+        else cfg.tracker_sigma_m**2 * np.eye(3)
+    )
+    sigma_inv = np.linalg.inv(covariance)
+    history.sigma = covariance
     reward_scale = 1.0
     noise = cfg.noise_m
     env_s = 0.0
@@ -260,10 +277,15 @@ def _train(
         s_all = policy.state(states[:, :3], states[:, 3])
         errors = []
         for t in range(len(states)):
-            a_n = actor(s_all[t : t + 1])[0]
-            if noise > 0.0:
-                a_n = a_n + (noise / cfg.max_action_m) * rng.standard_normal(3)
-            a_n = np.clip(a_n, -1.0, 1.0)
+            if episode == 0:
+                a_n = np.zeros(3)  # the robot's own error: Σ and σ of eq. 8-9
+            elif episode <= cfg.random_episodes:
+                a_n = rng.uniform(-1.0, 1.0, 3)  # the critic sees the whole action range
+            else:
+                a_n = actor(s_all[t : t + 1])[0]
+                if noise > 0.0:
+                    a_n = a_n + (noise / cfg.max_action_m) * rng.standard_normal(3)
+                a_n = np.clip(a_n, -1.0, 1.0)
             t0 = time.perf_counter()
             measured = np.asarray(env.act(t, a_n * cfg.max_action_m), dtype=float)
             env_s += time.perf_counter() - t0
@@ -276,8 +298,10 @@ def _train(
             stored += 1
             if episode == 0:
                 continue  # warm-up: Σ and σ come from this episode
+            critic_only = episode <= cfg.random_episodes
             for _ in range(cfg.updates_per_step):
                 _update(
+                    critic_only,
                     rng,
                     min(stored, size),
                     cfg,
@@ -296,14 +320,12 @@ def _train(
                 )
         e = np.array(errors)
         if episode == 0:
-            covariance = np.cov(e.T) + cfg.tracker_sigma_m**2 * np.eye(3)
-            sigma_inv = np.linalg.inv(covariance)
-            history.sigma = covariance
             reward_scale = 1.0
             reward_scale = 1.0 / float(np.mean(-rewards(e)))
         history.mean_error_m.append(float(np.linalg.norm(e, axis=1).mean()))
         history.total_reward.append(float(rewards(e).sum()))
-        noise = max(noise * cfg.noise_decay, cfg.noise_floor_m)
+        if episode > cfg.random_episodes:
+            noise = max(noise * cfg.noise_decay, cfg.noise_floor_m)
         if on_episode is not None:
             on_episode(episode, history.mean_error_m[-1])
     assert policy is not None
@@ -321,6 +343,7 @@ def _train(
 
 
 def _update(
+    critic_only: bool,
     rng: np.random.Generator,
     n: int,
     cfg: DDPGConfig,
@@ -348,10 +371,12 @@ def _update(
     q, cache = critic.forward(np.concatenate([s, a], axis=1))
     grads, _ = critic.backward(cache, (2.0 / len(idx)) * (q[:, 0] - y)[:, None])
     critic_opt.step(grads)
+    critic_target.soft_update(critic, cfg.tau)
+    if critic_only:
+        return
     a_pred, actor_cache = actor.forward(s)
     _, critic_cache = critic.forward(np.concatenate([s, a_pred], axis=1))
     _, grad_in = critic.backward(critic_cache, np.full((len(idx), 1), -1.0 / len(idx)))
     actor_grads, _ = actor.backward(actor_cache, grad_in[:, 4:])
     actor_opt.step(actor_grads)
     actor_target.soft_update(actor, cfg.tau)
-    critic_target.soft_update(critic, cfg.tau)
