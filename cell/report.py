@@ -62,6 +62,12 @@ class TaskReport(_Report):
     )
     saved: list[str] = Field(default_factory=list, description="calibrations/locations saved")
     error: str | None = Field(None, description="why the task failed or was aborted")
+    declared_payload_kg: float | None = Field(
+        None, ge=0.0, description="the tool load declared to the robot during the task"
+    )
+    feedforward_m: float | None = Field(
+        None, ge=0.0, description="the learnt model's correction added to the approach"
+    )
 
 
 class CalibrationUsed(_Report):

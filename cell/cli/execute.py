@@ -66,6 +66,14 @@ def execute_command(
     no_recording: Annotated[
         bool, typer.Option("--no-recording", help="do not record runs/<run>/recording.rrd")
     ] = False,
+    payload_model: Annotated[
+        Path | None,
+        typer.Option(
+            metavar="PATH",
+            help="a trained payload-aware model (docs/payload.md): feed-forward of every "
+            "compensated approach, refused outside the payloads and region it was trained for",
+        ),
+    ] = None,
 ) -> None:
     """``cell execute``: see `HELP` and docs/controller.md."""
     from cell.controller.session import ExecuteOptions, execute
@@ -83,6 +91,7 @@ def execute_command(
             seed=seed,
             rerun=rerun,
             no_recording=no_recording,
+            payload_model=payload_model,
         )
     )
     raise typer.Exit(status)

@@ -22,6 +22,7 @@ from cell.tasks.sequence import TaskSequence
 if TYPE_CHECKING:
     from cell.clients import CellClients, DeviceError
     from cell.controller.watchdog import Watchdog
+    from cell.learning.feedforward import Feedforward
     from cell.operator import Operator
     from cell.simtruth import TruthMonitor
     from cell.store import SavedPose, Store
@@ -74,6 +75,8 @@ class PlantState:
     """"unknown" until a message mounts or removes the tool (the operator may have left one)."""
     docked: str | None = None
     unlocked: set[str] = field(default_factory=set)
+    payload_kg: float | None = None
+    """The tool load declared to the robot (set_tool); None until a message sets the tool."""
 
 
 @dataclass
@@ -119,6 +122,7 @@ class ControllerContext:
         settings: ControllerSettings | None = None,
         truth: TruthMonitor | None = None,
         plant: PlantState | None = None,
+        feedforward: Feedforward | None = None,
     ) -> None:
         self.run_id = run_id
         self.sequence = sequence
@@ -132,6 +136,8 @@ class ControllerContext:
         self.settings = settings or ControllerSettings()
         self.truth = truth
         self.plant = plant or PlantState()
+        self.feedforward = feedforward
+        """A learnt payload-aware model (`cell execute --payload-model`), or None."""
         self.timings = LoopTimings()
 
     # -- cell.tasks.TaskContext ------------------------------------------------------------

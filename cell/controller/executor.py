@@ -46,6 +46,7 @@ if TYPE_CHECKING:
     from cell.celldesc import CellDescription
     from cell.clients import CellClients
     from cell.controller.clock import Clock
+    from cell.learning.feedforward import Feedforward
     from cell.operator import Operator
     from cell.simtruth import TruthMonitor
     from cell.store import Store, TaskRecord
@@ -81,6 +82,7 @@ class Executor:
         watchdog: Watchdog,
         truth: TruthMonitor | None = None,
         settings: ControllerSettings | None = None,
+        feedforward: Feedforward | None = None,
     ) -> None:
         self.sequence = sequence
         self.cell = cell
@@ -101,6 +103,7 @@ class Executor:
             watchdog=watchdog,
             settings=settings,
             truth=truth,
+            feedforward=feedforward,
         )
         self.handlers: list[TaskHandler[Any]] = []
         self.current: int | None = None

@@ -27,6 +27,8 @@ from __future__ import annotations
 import time
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from cell.clients import BeamBroken, DeviceDeadline
 from cell.compensation import (
     CompensationLoop,
@@ -106,6 +108,8 @@ class CompensatedMotion:
         self.loop = CompensationLoop(reference, config)
         self.settle_s, self.window_s, self.speed_mps = settle_s, window_s, speed_mps
         self.last_measurement: Measurement | None = None
+        self.feedforward_m: float | None = None
+        """The payload model's correction added to the approach (m), None without one."""
         self._B = PoseModel.from_pose(reference)
         self._t0: float | None = None
         self._paused_s = 0.0
@@ -135,6 +139,7 @@ class CompensatedMotion:
         context.sleep(self.settle_s)
         here = self._measure_here()
         target = self.reference
+        reported_here: Pose | None = None
         if here is not None:
             measured, reported = here
             offset = pose_error(measured, reported)
@@ -150,10 +155,41 @@ class CompensatedMotion:
                     code="model_error",
                 )
             target = steer_pose(self.reference, measured, reported)
+            reported_here = reported
+        target = self._feedforward(target, reported_here)
         if via is not None:
             move_point(context, chain, target @ via, speed_mps=self.speed_mps)
         move_point(context, chain, target, speed_mps=self.speed_mps)
         self._t0 = context.clock.now()
+
+    def _feedforward(self, target: Pose, reported_here: Pose | None) -> Pose:
+        """The approach shifted by the payload model's correction at B, less its correction
+        where the robot stood when the law's measurement there already removed that error
+        (`cell.learning.feedforward`); unchanged without a model, a declared payload, or
+        where the model refuses (noted: the loop then does it all)."""
+        feedforward, payload = self.context.feedforward, self.context.plant.payload_kg
+        if feedforward is None:
+            return target
+        if payload is None:
+            self.context.note(
+                "no feed-forward: no tool load declared yet (a message task mounts the tool)",
+                self.task_index,
+            )
+            return target
+        at_reference = feedforward.correction(self.reference.position, payload)
+        at_here = (
+            np.zeros(3)
+            if reported_here is None
+            else feedforward.correction(reported_here.position, payload)
+        )
+        if at_reference is None or at_here is None:
+            self.context.note(f"no feed-forward: {feedforward.refusals[-1]}", self.task_index)
+            return target
+        delta = at_reference - at_here
+        self.feedforward_m = float(np.linalg.norm(delta))
+        shifted = target.matrix.copy()
+        shifted[:3, 3] += delta
+        return Pose.from_matrix(shifted)
 
     def _measure_here(self) -> tuple[Pose, Pose] | None:
         """L and R where the robot stands, or None (with a note) if the tracker cannot see.

@@ -41,6 +41,7 @@ from cell.controller.watchdog import Watchdog
 
 if TYPE_CHECKING:
     from cell.celldesc import CellDescription
+    from cell.learning.feedforward import Feedforward
     from cell.operator import Operator
     from cell.store import Store
     from cell.tasks import TaskRegistry
@@ -65,6 +66,8 @@ class ExecuteOptions:
     rerun: str | None = None
     no_recording: bool = False
     settings: ControllerSettings = field(default_factory=ControllerSettings)
+    payload_model: Path | None = None
+    """A trained payload-aware model (`cell.learning`): feed-forward before the tracker loop."""
 
 
 class InvalidInput(Exception):  # noqa: N818 - a reason to exit 2, not an error of the code
@@ -89,6 +92,7 @@ def execute(
 
     try:
         cell, recording = _inputs(options)
+        feedforward = _feedforward(options.payload_model)
         existing = (options.runs_dir / DATABASE_NAME).exists()
         store = Store.open(options.runs_dir, create=False) if existing else None
     except (InvalidInput, StoreError) as exc:
@@ -130,6 +134,7 @@ def execute(
                     connected,
                     recording,
                     console,
+                    feedforward,
                 )
         except ConnectError as exc:
             _error(f"cell execute: {exc}")
@@ -160,6 +165,19 @@ def _inputs(options: ExecuteOptions) -> tuple[CellDescription, RecordingOptions]
     if options.report is not None:
         _check_writable(options.report)
     return cell, recording
+
+
+def _feedforward(path: Path | None) -> Feedforward | None:
+    """``--payload-model PATH``, read before anything moves."""
+    if path is None:
+        return None
+    from cell.learning.feedforward import Feedforward
+    from cell.learning.model import ModelFileError
+
+    try:
+        return Feedforward.load(path)
+    except ModelFileError as exc:
+        raise InvalidInput([f"--payload-model {exc}"]) from exc
 
 
 def _check_writable(report: Path) -> None:
@@ -256,6 +274,7 @@ def _run(
     connected: ConnectedCell,
     recording: RecordingOptions,
     console: Console,
+    feedforward: Feedforward | None = None,
 ) -> int:
     progress = Progress(console)
     executor = make_executor(
@@ -267,6 +286,7 @@ def _run(
         connected=connected,
         sinks=[progress],
         settings=options.settings,
+        feedforward=feedforward,
     )
     watchdog = executor.watchdog
     from cell.operator import TerminalOperator
@@ -322,6 +342,7 @@ def make_executor(
     connected: ConnectedCell,
     sinks: list[EventSink],
     settings: ControllerSettings | None = None,
+    feedforward: Feedforward | None = None,
 ) -> Executor:
     """An executor on a connected cell: its watchdog hears the clients' faults, its events
     go to ``sinks`` and to the bus."""
@@ -343,6 +364,7 @@ def make_executor(
         watchdog=watchdog,
         truth=connected.truth,
         settings=settings,
+        feedforward=feedforward,
     )
 
 

@@ -86,6 +86,8 @@ class TaskHandler(ABC, Generic[T]):
         self.truth_residual: Residual | None = None
         self.truth_loop_residual: Residual | None = None
         self.truth_hole_position_error_m: float | None = None
+        self.declared_payload_kg: float | None = None
+        self.feedforward_m: float | None = None
         self.saved: list[str] = []
         self._context: TaskContext | None = None
         self._started_at: datetime | None = None
@@ -187,4 +189,6 @@ class TaskHandler(ABC, Generic[T]):
             truth_hole_position_error_m=self.truth_hole_position_error_m,
             saved=list(self.saved),
             error=self.error,
+            declared_payload_kg=self.declared_payload_kg,
+            feedforward_m=self.feedforward_m,
         )

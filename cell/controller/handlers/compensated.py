@@ -40,7 +40,9 @@ def compensated(
         window_s=task.window_s,
         speed_mps=speed_mps,
     )
+    handler.declared_payload_kg = ctx.plant.payload_kg
     motion.approach(via=via)
+    handler.feedforward_m = motion.feedforward_m
     yield
     try:
         while not motion.done:

@@ -58,6 +58,8 @@ def apply_action(context: ControllerContext, action: SimAction) -> None:
             T_flange_bushing = T_flange_bushing @ part.pose
         mass_kg = drill.mass_kg if drill is not None else 0.0
         context.clients.robot.set_tool("drill", T_flange_bushing, mass_kg=mass_kg)
+        plant.payload_kg = mass_kg
     else:
         plant.tool = "none"
         context.clients.robot.set_tool("tool0", Pose.identity(), mass_kg=0.0)
+        plant.payload_kg = 0.0
