@@ -26,8 +26,14 @@ from devices.drivers import DriverContext, DriverRegistry, DriverType
 __all__ = ["build_agent", "check_agent", "default_id", "run_agent"]
 
 
+def _check_kind(kind: str) -> None:
+    if kind not in DEVICE_KINDS:
+        raise ValueError(f"unknown agent kind {kind!r}: expected one of {', '.join(DEVICE_KINDS)}")
+
+
 def default_id(kind: str, cell: CellDescription) -> str:
     """The device id of ``kind`` in the cell description (modules have no default)."""
+    _check_kind(kind)
     if kind == "tracker":
         return cell.tracker.id
     if kind == "robot":
@@ -40,8 +46,7 @@ def default_id(kind: str, cell: CellDescription) -> str:
 
 def check_agent(kind: str, device_id: str, cell: CellDescription, driver: str) -> DeviceId:
     """The device an agent would serve; raises `ValueError` / `KeyError` saying what is wrong."""
-    if kind not in DEVICE_KINDS:
-        raise ValueError(f"unknown agent kind {kind!r}: expected one of {', '.join(DEVICE_KINDS)}")
+    _check_kind(kind)
     driver_type(kind, driver)  # raises naming the installed drivers
     if kind == "module":
         cell.module(device_id)  # raises KeyError naming the cell's modules
@@ -65,8 +70,11 @@ def build_agent(
     cell: CellDescription,
     driver: str,
     driver_config: str | Path | None = None,
+    panel: Path | None = None,
 ) -> Agent:
-    """The agent of ``kind`` with its ``driver``, built from ``driver_config`` if it needs one."""
+    """The agent of ``kind`` with its ``driver``, built from ``driver_config`` if it needs one;
+    a PLC agent serves its local reset panel at ``panel`` (none: only `PlcAgent.panel_reset`,
+    in-process)."""
     device = check_agent(kind, device_id, cell, driver)
     config = Path(driver_config) if driver_config is not None else None
     instance = driver_type(kind, driver).build(DriverContext(bus, device, cell, config))
@@ -81,7 +89,7 @@ def build_agent(
     if kind == "plc":
         from devices.plc.agent import PlcAgent
 
-        return PlcAgent(bus, device, instance)
+        return PlcAgent(bus, device, instance, panel=panel)
     from devices.module.agent import ModuleAgent
 
     return ModuleAgent(bus, device, instance)
@@ -96,17 +104,21 @@ def run_agent(
     seed: int | None = None,
     driver: str = "sim",
     driver_config: str | Path | None = None,
+    panel: Path | None = None,
     stop: threading.Event | None = None,
     say: Callable[[str], None] = print,
 ) -> int:
     """Run one agent until ``stop`` is set or SIGINT/SIGTERM arrives; the exit status.
 
-    The status is 1 when the agent's driver failed (the agent then exits, so that its
-    liveliness token vanishes and the controller sees the device lost), else 0.
+    The status is 1 when the agent failed (a driver or one of its threads: the agent then
+    exits, so that its liveliness token vanishes and the controller sees the device lost),
+    else 0. A PLC agent serves its local reset panel at ``panel``, by default
+    `cell.safety.panel.default_panel_path`.
 
     Raises `cell.bus.BusConfigError` when the session cannot open (no router reachable,
     a bad config), `ValueError` or `KeyError` for a kind, id or driver that does not exist
-    (or a driver config it cannot use).
+    (or a driver config it cannot use), `AgentError` when the device is on the bus already,
+    `PanelError` when the PLC's panel cannot be opened.
     """
     from devices.sim.truth import with_seed
 
@@ -122,8 +134,12 @@ def run_agent(
     session = open_session(
         file, cell_id=cell.id, name=str(device), **options.session_args(identity(device))
     )
+    if kind == "plc" and panel is None:
+        from cell.safety.panel import default_panel_path
+
+        panel = default_panel_path(cell.id, device_id)
     with session:
-        agent = build_agent(session, kind, device_id, cell, driver, driver_config)
+        agent = build_agent(session, kind, device_id, cell, driver, driver_config, panel)
         try:
             agent.start()
             where = ", ".join(
@@ -133,6 +149,8 @@ def run_agent(
                 f"cell agent {device} ({driver}) of cell {cell.id!r} on {where} "
                 f"({session.transport})"
             )
+            if panel is not None and kind == "plc":
+                say(f"cell agent {device}: e-stop latched at start; reset it at the panel {panel}")
             sys.stdout.flush()
             while not stop.wait(0.2) and not agent.failed.is_set():
                 pass

@@ -34,12 +34,12 @@ def test_validate_a_good_file_prints_a_summary(tmp_path: Path) -> None:
     assert code == 0, err
     lines = out.splitlines()
     assert lines[0].startswith(
-        'tasks/hexapod.xml: valid "hexapod-1 reconfiguration", 8 tasks, '
+        'tasks/hexapod.xml: valid "hexapod-1 reconfiguration", 10 tasks, '
         "lengths in mm, angles in rad, cell 'lab'"
     )
     assert "adjust" in lines[6]
     assert "hexapod-1.ref" in lines[6]
-    assert "±50 µm" in lines[6]
+    assert "±30 µm" in lines[6]
     assert not (tmp_path / "cell.sqlite").exists()  # validating creates no store
 
 
@@ -240,7 +240,7 @@ def test_validate_in_a_subprocess_gives_exact_lines(
 def test_validate_in_a_subprocess_exit_codes() -> None:
     good = subprocess_cell("validate", "tasks/full-cell.xml")
     assert good.returncode == 0, good.stderr
-    assert "24 tasks" in good.stdout.splitlines()[0]
+    assert "34 tasks" in good.stdout.splitlines()[0]
     usage = subprocess_cell("validate")
     assert usage.returncode == 2
     assert "Missing argument" in usage.stderr

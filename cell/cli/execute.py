@@ -9,6 +9,8 @@ import typer
 
 from cell.cli import app
 from cell.cli.bus_options import bus_options
+from cell.cli.options import CellFile, rerun_options
+from cell.dashboard.sinks import Sinks
 from cell.store import DEFAULT_RUNS_DIR
 
 if TYPE_CHECKING:
@@ -22,19 +24,23 @@ HELP = (
     "answer (and neither --no-sim nor --keys is given) starts the simulated cell itself, on "
     "loopback without TLS. Exit 0 when "
     "the run completed, 1 when it failed or was aborted, 2 when an input is invalid "
-    "(nothing moved; every problem as file:line: ...)."
+    "(nothing moved; every problem as file:line: ...), which includes a task that would "
+    "use a relation no calibration measured (unless --allow-nominal)."
 )
 
 
 @app.command("execute", help=HELP)
+@rerun_options(
+    save_help="save the recording here instead of runs/<run>/recording.rrd",
+    serve_help="serve the web viewer live; its URL is printed, and it keeps serving the "
+    "run's recording after the run until Ctrl-C",
+)
 @bus_options("execute")
 def execute_command(
     bus: BusOptions,
+    rerun: Sinks,
     file: Annotated[Path, typer.Argument(help="task file exported from CAD (XML)")],
-    cell_file: Annotated[
-        Path | None,
-        typer.Option("--cell", help="cell description (TOML); default: the built-in cell"),
-    ] = None,
+    cell_file: CellFile = None,
     no_sim: Annotated[
         bool,
         typer.Option("--no-sim", help="never start the simulated cell; fail if no agents answer"),
@@ -55,14 +61,6 @@ def execute_command(
     seed: Annotated[
         int | None, typer.Option(min=0, help="seed of a simulated cell started here")
     ] = None,
-    rerun: Annotated[
-        str | None,
-        typer.Option(
-            metavar="MODE",
-            help="live view: serve (web viewer on localhost), spawn (native viewer), or "
-            "save=PATH (record there instead of runs/<run>/recording.rrd)",
-        ),
-    ] = None,
     no_recording: Annotated[
         bool, typer.Option("--no-recording", help="do not record runs/<run>/recording.rrd")
     ] = False,
@@ -74,6 +72,14 @@ def execute_command(
             "compensated approach, refused outside the payloads and region it was trained for",
         ),
     ] = None,
+    allow_nominal: Annotated[
+        bool,
+        typer.Option(
+            "--allow-nominal",
+            help="run even where a relation a calibration measures is only nominal (the "
+            "report and the summary list each); without it such a run is refused",
+        ),
+    ] = False,
 ) -> None:
     """``cell execute``: see `HELP` and docs/controller.md."""
     from cell.controller.session import ExecuteOptions, execute
@@ -89,9 +95,10 @@ def execute_command(
             report=report,
             runs_dir=runs_dir,
             seed=seed,
-            rerun=rerun,
+            sinks=rerun,
             no_recording=no_recording,
             payload_model=payload_model,
+            allow_nominal=allow_nominal,
         )
     )
     raise typer.Exit(status)

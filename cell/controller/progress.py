@@ -61,7 +61,10 @@ class _Run:
     run_id: str = ""
     tasks: list[_Task] = field(default_factory=list)
     current: int | None = None
-    log: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    """The controller's notes (a beam wait) since the run last moved on: shown until it does."""
+    faults: list[str] = field(default_factory=list)
+    """Faults since the current task started: shown until the next one starts."""
 
 
 def terminal_console() -> Console:
@@ -102,10 +105,17 @@ class Progress:
 
     @contextmanager
     def paused(self) -> Iterator[None]:
-        """Stop redrawing while the operator is asked something on this terminal."""
+        """Stop redrawing while the operator is asked something on this terminal.
+
+        The task list stays on the screen above the question: the live panel clears itself
+        when it stops, so it is printed once, as it stands, before the question is asked.
+        """
         display = self._display
         if display is not None:
             display.stop()
+            with self._lock:
+                snapshot = self._render()
+            self.console.print(snapshot)
         try:
             yield
         finally:
@@ -130,11 +140,15 @@ class Progress:
 
     def _apply(self, event: Message) -> str | None:
         run = self._run
+        if not isinstance(event, ControllerNote | DeviceFault):
+            run.notes.clear()  # the run moved on: what a note said waiting for is over
+        if isinstance(event, TaskStarted):
+            run.faults.clear()
         if isinstance(event, RunStarted):
             run.run_id = event.run_id
             run.tasks = [_Task(info) for info in event.tasks]
-            for task in run.tasks[: event.first_task]:
-                task.state = "completed"
+            for done in run.tasks[: event.first_task]:
+                done.state = "completed"
             mode = "simulated cell" if event.simulated else "cell"
             resumed = f", resuming at task {event.first_task + 1}" if event.first_task else ""
             return (
@@ -161,10 +175,10 @@ class Progress:
             return f"{self._label(index)} {event.status}: {event.reason}"
         if isinstance(event, DeviceFault):
             text = f"{event.device} {event.code}: {event.reason}"
-            run.log.append(text)
+            run.faults.append(text)
             return f"      fault: {text}"
         if isinstance(event, ControllerNote):
-            run.log.append(event.text)
+            run.notes.append(event.text)
             return f"      {event.text}"
         if isinstance(event, RunFinished):
             run.current = None
@@ -190,7 +204,7 @@ class Progress:
                 Text(detail, style="dim" if task.state == "pending" else ""),
             )
         header = Text(f"run {run.run_id}", style="bold")
-        lines = [Text(line, style="yellow") for line in run.log[-3:]]
+        lines = [Text(line, style="yellow") for line in (run.faults + run.notes)[-3:]]
         return Group(header, table, *lines)
 
     # -- the end -------------------------------------------------------------------------
@@ -203,7 +217,7 @@ class Progress:
             pad_edge=False,
             collapse_padding=True,
         )
-        numbers = ["s", "it", "εp", "εr"]
+        numbers = ["s", "it", "εp", "εr", "U"]
         if report.simulation:
             numbers += ["true εp", "true εr"]
         table.add_column("#", justify="right", no_wrap=True, min_width=2)
@@ -212,11 +226,14 @@ class Progress:
         table.add_column("", no_wrap=True, min_width=1)
         for column in numbers:
             table.add_column(column, justify="right", no_wrap=True, min_width=len(column))
-        table.caption = "s: seconds; it: corrections; εp in µm, εr in µrad (the last measured)"
+        table.caption = (
+            "s: seconds; it: corrections; εp in µm, εr in µrad (the last measured; of a "
+            "verify: the final state); U: U(P) of that measurement, µm (k = 2)"
+        )
         table.caption_justify = "left"
         for task in report.tasks:
             mark, style = _MARK.get(task.status, ("?", ""))
-            row = [
+            row: list[str | Text] = [
                 str(task.index + 1),
                 task.type,
                 task.id or "",
@@ -224,11 +241,14 @@ class Progress:
                 f"{task.duration_s:.1f}" if task.duration_s is not None else "",
                 str(task.iterations) if task.iterations is not None else "",
                 *_residual(task.residual),
+                f"{task.uncertainty.position_m * 1e6:.0f}" if task.uncertainty else "",
             ]
             if report.simulation:
-                truth = _residual(task.truth_residual)
+                truth: tuple[Text | str, Text | str] = _residual(task.truth_residual)
                 if task.truth_hole_position_error_m is not None:
                     truth = (f"hole {task.truth_hole_position_error_m * 1e6:.0f}", "")
+                if task.truth_verified is not None:
+                    truth = _verified(task.truth_verified, task.tolerance)
                 row += truth
             table.add_row(*row)
         self.console.print(table)
@@ -238,10 +258,40 @@ class Progress:
             self.console.print(
                 Text(f"{mark} {task.index + 1} line {task.sourceline}: {task.error}", style=style)
             )
+        for relation in report.nominal_relations:
+            self.console.print(
+                Text(
+                    f"nominal {relation.name} (calibrate it with {relation.calibrated_by}): "
+                    f"{relation.source}",
+                    style="yellow",
+                )
+            )
+        for left in report.modules_left:
+            style = "yellow" if left.locked else "bold red"
+            self.console.print(Text(f"! {left.action}", style=style))
         if report.simulation:
             self.console.print(
-                Text("true: simulation ground truth, never seen by the controller", style="dim")
+                Text(
+                    "true: simulation ground truth, never seen by the controller; "
+                    "✗ a true figure out of the task's tolerance",
+                    style="dim",
+                )
             )
+
+
+def _verified(truth: Residual, tolerance: Residual | None) -> tuple[Text | str, Text | str]:
+    """The true figures of a verified final state, each marked ✗ beyond its tolerance."""
+    p, r = _residual(truth)
+    if tolerance is None:
+        return p, r
+    out_p = truth.position_m > tolerance.position_m
+    out_r = tolerance.rotation_rad > 0.0 and truth.rotation_rad > tolerance.rotation_rad
+    if tolerance.rotation_rad == 0.0:
+        r = ""  # holes: a position only
+    return (
+        Text(f"{p} ✗", style="bold red") if out_p else p,
+        Text(f"{r} ✗", style="bold red") if out_r else r,
+    )
 
 
 def _residual(residual: Residual | None) -> tuple[str, str]:

@@ -10,6 +10,7 @@ Key tree (``<cell>`` is the cell description's id, e.g. ``lab``)::
     cell/<cell>/
     ├── <kind>/<id>/state        the device's state stream (latest value wins)
     ├── <kind>/<id>/event        the device's events, DeviceEvent (lossless queue)
+    ├── robot/<id>/heartbeat     Heartbeat: the lease holder's cyclic heartbeat to the robot
     ├── <kind>/<id>/cmd/<verb>   a queryable: request → reply, or reply_err(ErrorReply)
     ├── alive/<kind>/<id>        liveliness token of each agent and of the controller
     ├── estop                    EStop, the one key everyone subscribes to
@@ -55,6 +56,7 @@ from cell.protocol.commands import (
     STATE_MODELS,
     Command,
     command,
+    streams,
 )
 from cell.protocol.events import (
     CompensationIteration,
@@ -85,6 +87,7 @@ from cell.protocol.keys import (
     parse_key,
 )
 from cell.protocol.messages import (
+    MAX_TEXT,
     Ack,
     DeviceEvent,
     Empty,
@@ -103,7 +106,11 @@ from cell.protocol.plc import (
     SetOutputs,
 )
 from cell.protocol.robot import (
+    Heartbeat,
     Joints6,
+    LeaseGrant,
+    LeaseRelease,
+    LeaseRequest,
     MotionResult,
     MoveRequest,
     RobotState,
@@ -113,8 +120,10 @@ from cell.protocol.robot import (
 from cell.protocol.sim import (
     BodyPose,
     DrilledHole,
+    ModuleContact,
     MountReflector,
     MountTool,
+    PlaceSmr,
     SimBeamBreak,
     SimModuleTruth,
     SimPlcTruth,
@@ -130,6 +139,7 @@ from cell.protocol.tracker import (
     TrackerMode,
     TrackerSample,
     TrackerStatus,
+    TrackerUncertainty,
 )
 
 __all__ = [
@@ -137,6 +147,7 @@ __all__ = [
     "COMMANDS",
     "DEVICE_KINDS",
     "HEADER_SIZE",
+    "MAX_TEXT",
     "PROTOCOL_VERSION",
     "ROOT",
     "SIM_COMMANDS",
@@ -161,10 +172,15 @@ __all__ = [
     "ErrorCode",
     "ErrorReply",
     "EtherCatState",
+    "Heartbeat",
     "HoleDrilled",
     "Joints6",
     "Keys",
+    "LeaseGrant",
+    "LeaseRelease",
+    "LeaseRequest",
     "Message",
+    "ModuleContact",
     "ModuleState",
     "MotionResult",
     "MountReflector",
@@ -172,6 +188,7 @@ __all__ = [
     "MoveRequest",
     "OutputsApplied",
     "ParsedKey",
+    "PlaceSmr",
     "PoseSaved",
     "ProcessImage",
     "ProtocolVersionError",
@@ -199,6 +216,7 @@ __all__ = [
     "TrackerMode",
     "TrackerSample",
     "TrackerStatus",
+    "TrackerUncertainty",
     "UnknownEvent",
     "command",
     "decode",
@@ -208,4 +226,5 @@ __all__ = [
     "encode",
     "encode_deadline",
     "parse_key",
+    "streams",
 ]

@@ -199,7 +199,9 @@ def load_rsi_config(
     file = Path(ethernet)
     root = _parse(file)
     if root.tag != "ROOT":
-        raise RsiConfigError(f"{file}: an RSI Ethernet configuration has <ROOT>, not <{root.tag}>")
+        raise RsiConfigError(
+            f"{file}: an RSI Ethernet configuration has <ROOT>, not <{_local(root.tag)}>"
+        )
     ip = _text(file, root, "CONFIG/IP_NUMBER")
     try:
         port = int(_text(file, root, "CONFIG/PORT"))

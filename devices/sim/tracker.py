@@ -37,8 +37,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cell.geometry import Pose
+from cell.se3 import matrix_from_rotvec
+from cell.uncertainty import TrackerModel
 from devices.sim.noise import ColouredNoise
-from devices.sim.rotations import exp_rotation
 from devices.sim.seeding import rng_for
 
 __all__ = [
@@ -50,6 +51,7 @@ __all__ = [
     "TrackerSpec",
     "TrackerStatus",
     "tracker_spec",
+    "uncertainty_model",
 ]
 
 
@@ -232,7 +234,22 @@ class SimTracker:
     break it re-acquires ``spec.reacquire_s`` after the target is back in view and steady.
     """
 
-    def __init__(self, spec: TrackerSpec = LTD800, seed: int = 0) -> None:
+    def __init__(
+        self,
+        spec: TrackerSpec = LTD800,
+        seed: int = 0,
+        *,
+        bias_scale: float = 1.0,
+        noise_scale: float = 1.0,
+    ) -> None:
+        """``bias_scale`` scales the session bias (the direction field, the distance meter's
+        offset, the orientation bias) and ``noise_scale`` the rest (vibration, white,
+        dynamic): 1 is the specification, 0 removes them (`[sim.errors]`, for experiments)."""
+        if min(bias_scale, noise_scale) < 0.0:
+            raise ValueError(
+                f"bias_scale and noise_scale must be ≥ 0, got {bias_scale}, {noise_scale}"
+            )
+        self._noise_scale = noise_scale
         self.spec = spec
         self._rng_white = rng_for(seed, "tracker", "white")
         self._rng_adm = rng_for(seed, "tracker", "adm")
@@ -247,8 +264,9 @@ class SimTracker:
             6,
             rng_for(seed, "tracker", "vibration"),
         )
-        self._position_weights = np.sqrt(spec.position_split)  # σ multipliers: bias, vib, white
-        self._orientation_weights = np.sqrt(spec.orientation_split)
+        scales = np.array([bias_scale, noise_scale, noise_scale])
+        self._position_weights = np.sqrt(spec.position_split) * scales  # bias, vibration, white
+        self._orientation_weights = np.sqrt(spec.orientation_split) * scales
         self._factors = {
             SpeedClass.STATIC: 1.0,
             SpeedClass.SLOW: spec.slow_sigma_factor,
@@ -289,12 +307,16 @@ class SimTracker:
         *,
         target: str = "",
         line_of_sight: bool = True,
+        smr: bool = False,
     ) -> TrackerReading:
         """Measure the reflector at simulated time ``t_s``.
 
         ``T_world_reflector`` is the true pose (None when no reflector is mounted);
         ``velocity_mps`` its true velocity in world, or None to take it from the previous
-        sample; ``line_of_sight`` False when an occluder cuts the beam.
+        sample; ``line_of_sight`` False when an occluder cuts the beam. ``smr`` measures a
+        ball prism instead: its centre is the pose's position, the reading is a position
+        only (3DOF) with the same position errors, and neither its orientation nor the 6DOF
+        range limits apply (the operator turns the ball towards the tracker).
         """
         spec = self.spec
         if not math.isfinite(t_s):
@@ -313,10 +335,10 @@ class SimTracker:
         velocity = self._velocity(t_s, dt, p_true, velocity_mps)
         self._t_last, self._p_last = t_s, None if p_true is None else p_true.copy()
 
-        if T_world_reflector is None:
+        if T_world_reflector is None or p_true is None:
             return self._lost(TrackerStatus.NO_TARGET, t_s, target, "no reflector is mounted")
         distance = float(np.linalg.norm(p_true))
-        problem = self._geometry_problem(T_world_reflector, distance)
+        problem = self._geometry_problem(T_world_reflector, distance, smr)
         if problem is not None:
             return self._lost(problem[0], t_s, target, problem[1])
         problem_text = self._beam_problem(t_s, line_of_sight, p_true, distance, velocity)
@@ -337,7 +359,9 @@ class SimTracker:
                 return TrackerReading(TrackerStatus.ACQUIRING, t_s, target, reason=why)
             self._locked, self._acquiring_since = True, None
             self._adm_bias = float(self._rng_adm.standard_normal())  # the ADM re-initialises
-        return self._measure(t_s, target, T_world_reflector, p_true, distance, speed, vibration)
+        return self._measure(
+            t_s, target, T_world_reflector, p_true, distance, speed, vibration, smr
+        )
 
     def _velocity(
         self,
@@ -356,7 +380,7 @@ class SimTracker:
         return (p_true - self._p_last) / dt
 
     def _geometry_problem(
-        self, T_world_reflector: Pose, distance: float
+        self, T_world_reflector: Pose, distance: float, smr: bool = False
     ) -> tuple[TrackerStatus, str] | None:
         spec = self.spec
         p = T_world_reflector.position
@@ -378,6 +402,8 @@ class SimTracker:
                 f"reflector at {math.degrees(elevation):.1f}° vertical; {spec.model} covers "
                 f"{math.degrees(e_min):.1f}° to {math.degrees(e_max):.1f}°"
             )
+        if smr:
+            return None
         if spec.dof == 6:
             o_min, o_max = spec.orientation_range_m
             if not o_min <= distance <= o_max:
@@ -433,12 +459,14 @@ class SimTracker:
         distance: float,
         speed: float,
         vibration: NDArray[np.float64],
+        smr: bool = False,
     ) -> TrackerReading:
         spec = self.spec
         speed_class = spec.speed_class(speed)
         factor = self._factors[speed_class]
         w_bias, w_vibration, w_white = self._position_weights
-        w_random = math.sqrt(w_white * w_white + factor * factor - 1.0)  # white + dynamic
+        dynamic = self._noise_scale**2 * (factor * factor - 1.0)
+        w_random = math.sqrt(w_white * w_white + dynamic)  # white + dynamic
         white = self._rng_white.standard_normal(6)
 
         sigma_radial, sigma_lateral = spec.sigma_m(distance)
@@ -467,7 +495,7 @@ class SimTracker:
                 z + se * error_radial + ce * error_vertical,
             ]
         )
-        if spec.dof == 3:
+        if spec.dof == 3 or smr:
             return TrackerReading(
                 TrackerStatus.OK, t_s, target, position_m=position, speed_class=speed_class
             )
@@ -475,10 +503,10 @@ class SimTracker:
         rotation_error = spec.orientation_sigma_rad * (
             o_bias * self._orientation_bias
             + o_vibration * vibration[3:]
-            + math.sqrt(o_white * o_white + factor * factor - 1.0) * white[3:]
+            + math.sqrt(o_white * o_white + dynamic) * white[3:]
         )
         m = np.eye(4)
-        m[:3, :3] = T_world_reflector.rotation_matrix @ exp_rotation(rotation_error)
+        m[:3, :3] = T_world_reflector.rotation_matrix @ matrix_from_rotvec(rotation_error)
         m[:3, 3] = position
         pose = Pose.from_matrix_unchecked(
             m
@@ -491,3 +519,25 @@ class SimTracker:
             position_m=pose.position,
             speed_class=speed_class,
         )
+
+
+def uncertainty_model(spec: TrackerSpec) -> TrackerModel:
+    """The uncertainty model a simulated tracker states: the one it is built from."""
+    o_split = spec.orientation_split if spec.dof == 6 else None
+    cap = spec.adm_bias_cap_m if math.isfinite(spec.adm_bias_cap_m) else None
+    return TrackerModel(
+        model=spec.model,
+        dof=6 if spec.dof == 6 else 3,
+        source=f"simulated {spec.model} (devices.sim.tracker: the model it samples)",
+        sample_rate_hz=spec.sample_rate_hz,
+        radial_sigma_m=spec.radial_sigma[0],
+        radial_sigma_ppm=spec.radial_sigma[1] * 1e6,
+        lateral_sigma_m=spec.lateral_sigma[0],
+        lateral_sigma_ppm=spec.lateral_sigma[1] * 1e6,
+        radial_bias_sigma_max_m=cap,
+        orientation_sigma_rad=spec.orientation_sigma_rad if spec.dof == 6 else None,
+        position_split=spec.position_split,
+        orientation_split=o_split,
+        vibration_corner_hz=spec.vibration_corner_hz,
+        vibration_damping=spec.vibration_damping,
+    )

@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cell.protocol import TrackerMode, TrackerStatus
+from cell.uncertainty import TrackerModel
 from devices.agent import EventSink
 
 __all__ = ["Reading", "TrackerDriver"]
@@ -36,6 +37,9 @@ class Reading:
     sigma_position_m: float | None = None
     sigma_rotation_rad: float | None = None
     reason: str = ""
+    mode: TrackerMode | None = None
+    """The reading's own mode when it differs from the tracker's: a ball prism (SMR) on a
+    6DOF tracker is measured in 3DOF."""
 
 
 class TrackerDriver(Protocol):
@@ -68,6 +72,11 @@ class TrackerDriver(Protocol):
 
     def stop(self) -> None:
         """Continuous measurement off: samples say ``stopped`` until `start`."""
+        ...
+
+    def uncertainty(self) -> TrackerModel:
+        """The tracker's stated measurement model: a real one's datasheet (`cell.uncertainty`
+        has the LTD800's and the ION's), the simulated one's the model it samples."""
         ...
 
     def close(self) -> None: ...

@@ -13,7 +13,6 @@ from collections.abc import Iterator
 
 import pytest
 
-from cell.bus import Bus, deploy_config, open_session
 from cell.clients import (
     CellClients,
     DeviceDeadline,
@@ -35,22 +34,6 @@ MARGIN_S = 10.0
 def simcell() -> Iterator[SimCell]:
     with SimCell(seed=21) as cell:
         yield cell
-
-
-@pytest.fixture(scope="module")
-def bus(simcell: SimCell) -> Iterator[Bus]:
-    with open_session(
-        deploy_config("controller"), cell_id=simcell.cell.id, name="controller",
-        connect=[simcell.endpoint],
-    ) as bus:  # fmt: skip
-        yield bus
-
-
-@pytest.fixture(scope="module")
-def clients(simcell: SimCell, bus: Bus) -> Iterator[CellClients]:
-    clients = CellClients.connect(bus, simcell.cell, timeout_s=30.0)
-    yield clients
-    clients.close()
 
 
 class Faults:
@@ -134,8 +117,8 @@ def test_a_frozen_robot_is_noticed_within_its_lease_and_silence_is_a_deadline(
     robot.state()
     frozen = time.monotonic()
     simcell.kill("robot/r1", signal.SIGSTOP)
-    try:
-        with pytest.raises(DeviceDeadline, match="robot/r1"):
+    try:  # silent, or already gone: its lease (150 ms) may run out before the deadline
+        with pytest.raises((DeviceDeadline, DeviceLost), match="robot/r1"):
             robot.set_tool("tool0", Pose.identity(), timeout_s=0.3)
         seen = faults.wait("robot/r1", (DeviceLost, DeviceStalled), LEASE_S + MARGIN_S)
         assert seen - frozen < LEASE_S + MARGIN_S

@@ -1,13 +1,15 @@
-"""``cell execute`` driven as a user does, in subprocesses.
+"""``cell execute`` driven as a user does.
 
-Inputs are checked before anything connects, so those tests run the plain ``python -m
-cell``. Runs that need a cell go through
-``tests/controller/sim_cli.py``: the real command line and controller with the simulated
-cell in-process as the device layer.
+Inputs are checked before anything connects, so those tests run the plain command line in
+this process. Runs that need a cell go through ``tests/controller/sim_cli.py`` in a
+subprocess: the real command line and controller with the simulated cell in-process as the
+device layer. (The hexapod file's run, as a fresh clone's README command, is in
+tests/controller/test_e2e_agents.py.)
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -18,34 +20,18 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from typer.testing import CliRunner
 
+from cell.cli import app
 from cell.report import read_report
 from cell.store import Store
 from cell.tasks import ENTRY_POINT_GROUP
-from tests.controller.harness import start_until
+from tests.controller.harness import MOVES, start_until
 
 ROOT = Path(__file__).resolve().parents[2]
 SIM_CLI = ROOT / "tests" / "controller" / "sim_cli.py"
 HEXAPOD = ROOT / "tasks" / "hexapod.xml"
 A_P, A_R = 5e-5, 5e-4
-
-MOVES = """<?xml version="1.0" encoding="UTF-8"?>
-<tasks xmlns="urn:cell:tasks:1" version="1" length-unit="mm">
-  <references>
-    <location id="a"><position x="4000" y="-100" z="-250"/>
-      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
-    <location id="b"><position x="4040" y="-60" z="-210"/>
-      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
-  </references>
-  <sequence>
-    <message id="reflector"><text>Mount the reflector on c2.</text>
-      <simulate action="mount-reflector" body="c2"/></message>
-    <move id="to-a" to="a" point="c2" speed="200"/>
-    <move id="to-b" to="b" point="c2" compensated="true"/>
-    <move id="back" to="a" point="c2" compensated="true"/>
-  </sequence>
-</tasks>
-"""
 
 
 def env(**extra: str) -> dict[str, str]:
@@ -72,16 +58,24 @@ def cell(
     )
 
 
-def only_report(runs: Path) -> Path:
-    (report,) = runs.glob("*/report.json")
+def only_report(runs: Path, task_file: str = "") -> Path:
+    (report,) = runs.glob(f"*{task_file}*/report.json")
     return report
 
 
 @pytest.fixture(scope="module")
-def hexapod_run(
-    tmp_path_factory: pytest.TempPathFactory,
-) -> tuple[Path, subprocess.CompletedProcess[str]]:
+def calibrated_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A user's folder where ``cell execute tasks/calibrate.xml --yes`` ran (the README's
+    first command)."""
     where = tmp_path_factory.mktemp("user")
+    result = cell("execute", str(ROOT / "tasks" / "calibrate.xml"), "--yes", cwd=where)
+    assert result.returncode == 0, result.stderr + result.stdout
+    return where
+
+
+@pytest.fixture(scope="module")
+def hexapod_run(calibrated_folder: Path) -> tuple[Path, subprocess.CompletedProcess[str]]:
+    where = calibrated_folder
     result = cell("execute", str(HEXAPOD), "--yes", "--report", "copy/report.json", cwd=where)
     return where, result
 
@@ -91,7 +85,7 @@ def test_the_hexapod_file_runs_to_completed_from_any_folder(
 ) -> None:
     where, result = hexapod_run
     assert result.returncode == 0, result.stderr + result.stdout
-    path = only_report(where / "runs")  # the runs folder is where the user is
+    path = only_report(where / "runs", "hexapod")  # the runs folder is where the user is
     report = read_report(path)
     assert report.status == "completed"
     assert report.simulation
@@ -106,6 +100,43 @@ def test_the_hexapod_file_runs_to_completed_from_any_folder(
     assert "adjust" in result.stdout
     assert "iteration" in result.stdout
     assert f"run {report.run_id}: completed" in result.stdout
+    verify = report.tasks[-1]
+    assert verify.type == "verify"
+    assert verify.residual is not None
+    assert verify.truth_verified is not None
+    assert "verify" in result.stdout
+    assert {c.name for c in report.calibrations} == {
+        "T_world_base", "T_flange_reflector", "T_capto_reflector", "T_c2_capto"
+    }  # fmt: skip
+    assert report.nominal_relations == []
+
+
+def test_a_run_on_nominal_relations_is_refused_unless_allowed(tmp_path: Path) -> None:
+    refused = cell("execute", str(HEXAPOD), "--yes", cwd=tmp_path)
+    assert refused.returncode == 2, refused.stderr + refused.stdout
+    assert (
+        f"{HEXAPOD}:23: probe 'probe-hexapod' would use T_capto_reflector nominal" in refused.stderr
+    )
+    assert "calibrate it first with <calibrate-adapter>" in refused.stderr
+    assert "would use T_c2_capto nominal" in refused.stderr
+    assert "<calibrate-chuck>" in refused.stderr
+    assert "--allow-nominal" in refused.stderr
+    assert not list((tmp_path / "runs").glob("*/report.json"))
+    allowed = cell("execute", str(HEXAPOD), "--yes", "--allow-nominal", cwd=tmp_path)
+    report = read_report(only_report(tmp_path / "runs"))
+    assert report.allow_nominal
+    names = {r.name for r in report.nominal_relations}
+    assert names >= {"T_world_base", "T_flange_reflector", "T_capto_reflector", "T_c2_capto"}
+    assert all(r.calibrated_by for r in report.nominal_relations)
+    assert "nominal T_c2_capto (calibrate it with calibrate-chuck)" in allowed.stdout
+    # The docking's push is in the uncalibrated T_c2_capto: the released module is off.
+    assert allowed.returncode == 1, allowed.stderr + allowed.stdout
+    assert report.status == "failed"
+    verify = report.tasks[-1]
+    assert verify.status == "failed"
+    assert "measured out of tolerance" in verify.error
+    assert "(tolerance 50 µm / 500 µrad)" in verify.error
+    assert "✗" in allowed.stdout
 
 
 def test_runs_show_reads_the_run_back(
@@ -116,6 +147,13 @@ def test_runs_show_reads_the_run_back(
     assert shown.returncode == 0, shown.stderr
     assert "completed" in shown.stdout
     assert "adjust" in shown.stdout
+
+
+def cell_here(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    """The plain command line in this process, for what is refused before anything connects."""
+    with contextlib.chdir(cwd):
+        result = CliRunner().invoke(app, list(args), prog_name="cell")
+    return subprocess.CompletedProcess(list(args), result.exit_code, result.stdout, result.stderr)
 
 
 @pytest.mark.parametrize(
@@ -132,7 +170,7 @@ def test_an_invalid_file_exits_2_at_its_line_before_anything_connects(
 ) -> None:
     path = tmp_path / "moves.xml"
     path.write_text(text)
-    result = cell("execute", str(path), "--yes", cwd=tmp_path, sim=False)
+    result = cell_here("execute", str(path), "--yes", cwd=tmp_path)
     assert result.returncode == 2, result.stdout + result.stderr
     assert f"{path}:{line}:" in result.stderr
     assert message in result.stderr
@@ -143,7 +181,7 @@ def test_an_invalid_file_exits_2_at_its_line_before_anything_connects(
 def test_messages_need_a_terminal_or_yes(tmp_path: Path) -> None:
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
-    result = cell("execute", str(path), cwd=tmp_path, sim=False)
+    result = cell_here("execute", str(path), cwd=tmp_path)
     assert result.returncode == 2
     assert f"{path}:10: message 'reflector' needs an operator's acknowledgement" in result.stderr
     assert "pass --yes" in result.stderr
@@ -152,19 +190,21 @@ def test_messages_need_a_terminal_or_yes(tmp_path: Path) -> None:
 def test_bad_options_and_missing_files_exit_2(tmp_path: Path) -> None:
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
-    bad = cell("execute", str(path), "--yes", "--rerun", "film", cwd=tmp_path, sim=False)
+    bad = cell_here(
+        "execute", str(path), "--yes", "--save", "x.rrd", "--no-recording", cwd=tmp_path
+    )
     assert bad.returncode == 2
-    assert "--rerun 'film': use serve" in bad.stderr
-    missing = cell("execute", "nowhere.xml", cwd=tmp_path, sim=False)
+    assert "give --save PATH or --no-recording, not both" in bad.stderr
+    missing = cell_here("execute", "nowhere.xml", cwd=tmp_path)
     assert missing.returncode == 2
     assert "nowhere.xml: no such task file" in missing.stderr
     cell_file = tmp_path / "cell.toml"
     cell_file.write_text('id = "lab"\n[robot]\nmodel = "KR120"\n')
-    wrong = cell("execute", str(path), "--cell", str(cell_file), cwd=tmp_path, sim=False)
+    wrong = cell_here("execute", str(path), "--cell", str(cell_file), cwd=tmp_path)
     assert wrong.returncode == 2
     assert "cell.toml" in wrong.stderr
     (tmp_path / "out").mkdir()
-    folder = cell("execute", str(path), "--yes", "--report", "out", cwd=tmp_path, sim=False)
+    folder = cell_here("execute", str(path), "--yes", "--report", "out", cwd=tmp_path)
     assert folder.returncode == 2
     assert "--report out: is a folder; give a file path" in folder.stderr
     assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").glob("*/report.json"))
@@ -175,7 +215,14 @@ def test_a_device_lost_mid_run_fails_it_stops_the_robot_and_resume_finishes(
 ) -> None:
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
-    failed = cell("execute", str(path), "--yes", cwd=tmp_path, CELL_TEST_FAULT="lose:tracker/t1:2")
+    failed = cell(
+        "execute",
+        str(path),
+        "--yes",
+        "--allow-nominal",
+        cwd=tmp_path,
+        CELL_TEST_FAULT="lose:tracker/t1:2",
+    )
     assert failed.returncode == 1, failed.stderr
     assert "robot/r1: stopped" in failed.stderr
     report = read_report(only_report(tmp_path / "runs"))
@@ -190,10 +237,14 @@ def test_a_device_lost_mid_run_fails_it_stops_the_robot_and_resume_finishes(
     # a changed file is refused, the same file resumes at the task that failed
     changed = tmp_path / "changed.xml"
     changed.write_text(MOVES.replace('x="4040"', 'x="4041"'))
-    refused = cell("execute", str(changed), "--yes", "--resume", report.run_id, cwd=tmp_path)
+    refused = cell(
+        "execute", str(changed), "--yes", "--allow-nominal", "--resume", report.run_id, cwd=tmp_path
+    )
     assert refused.returncode == 2
     assert "it changed; start a new run instead" in refused.stderr
-    resumed = cell("execute", str(path), "--yes", "--resume", report.run_id, cwd=tmp_path)
+    resumed = cell(
+        "execute", str(path), "--yes", "--allow-nominal", "--resume", report.run_id, cwd=tmp_path
+    )
     assert resumed.returncode == 0, resumed.stderr + resumed.stdout
     again = read_report(only_report(tmp_path / "runs"))
     assert again.run_id == report.run_id
@@ -207,7 +258,7 @@ def test_a_kill_9_leaves_a_consistent_journal_that_resumes(tmp_path: Path) -> No
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
     process = start_until(
-        [sys.executable, str(SIM_CLI), "execute", str(path), "--yes"],
+        [sys.executable, str(SIM_CLI), "execute", str(path), "--yes", "--allow-nominal"],
         cwd=tmp_path,
         env=env(),
         marker="iteration 0",
@@ -222,9 +273,11 @@ def test_a_kill_9_leaves_a_consistent_journal_that_resumes(tmp_path: Path) -> No
         rows = db.execute("SELECT task_index, status FROM tasks ORDER BY task_index").fetchall()
         assert rows[:2] == [(0, "completed"), (1, "completed")]
         assert all(s in ("completed", "running") for _, s in rows)
-    shown = cell("runs", cwd=tmp_path, sim=False)
+    shown = cell_here("runs", cwd=tmp_path)
     assert "interrupted" in shown.stdout
-    resumed = cell("execute", str(path), "--yes", "--resume", run_id, cwd=tmp_path)
+    resumed = cell(
+        "execute", str(path), "--yes", "--allow-nominal", "--resume", run_id, cwd=tmp_path
+    )
     assert resumed.returncode == 0, resumed.stderr + resumed.stdout
     report = read_report(tmp_path / "runs" / run_id / "report.json")
     assert report.status == "completed"
@@ -234,7 +287,7 @@ def test_ctrl_c_stops_the_robot_and_aborts_the_run_cleanly(tmp_path: Path) -> No
     path = tmp_path / "moves.xml"
     path.write_text(MOVES)
     process = start_until(
-        [sys.executable, str(SIM_CLI), "execute", str(path), "--yes"],
+        [sys.executable, str(SIM_CLI), "execute", str(path), "--yes", "--allow-nominal"],
         cwd=tmp_path,
         env=env(),
         marker="to-b",
@@ -302,39 +355,54 @@ def test_a_plug_in_task_type_runs_through_its_entry_point(tmp_path: Path) -> Non
     assert data["tasks"][0]["status"] == "completed"
 
 
-def test_calibrate_then_drill_run_through_the_command_line(tmp_path: Path) -> None:
-    """The task types the hexapod file lacks, as a user runs them: the calibration is saved
-    and used by the drilling, which reports the true error of its hole; the robot goes
-    home before the drill is mounted, as a tool change needs."""
+def test_calibrate_then_drill_run_through_the_command_line(calibrated_folder: Path) -> None:
+    """After tasks/calibrate.xml, a hole of tasks/drill.xml, as a user runs it: the bushing's
+    and the frame's calibrations are used, the hole is drilled and verified with the ball."""
     drill = (ROOT / "tasks" / "drill.xml").read_text(encoding="utf-8")
     start, end = (
         drill.index('    <drill id="drill-h2"'),
         drill.index('    <message id="remove-drill">'),
     )
-    drill = drill[:start] + drill[end:]
-    drill = drill.replace(
-        "  <sequence>\n",
-        '  <sequence>\n    <message id="prepare"><text>Mount the reflector on c2.</text>\n'
-        '      <simulate action="mount-reflector" body="c2"/></message>\n'
-        '    <calibrate id="calibrate" around="calibration-centre" mount="c2" poses="6"/>\n'
-        '    <move id="home" to="home" speed="250"/>\n',
-    )
-    drill = drill.replace(
-        "  <references>\n",
-        '  <references>\n    <location id="calibration-centre">'
-        '<position x="4000" y="-100" z="-250"/>\n'
-        '      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>\n'
-        '    <location id="home"><position x="4100" y="0" z="100"/>'
-        '<quaternion q0="0" q1="0" q2="1" q3="0"/></location>\n',
-    )
-    path = tmp_path / "calibrate-and-drill.xml"
+    drill = (drill[:start] + drill[end:]).replace('holes="h1 h2 h3 h4"', 'holes="h1"')
+    path = calibrated_folder / "one-hole.xml"
     path.write_text(drill)
-    result = cell("execute", str(path), "--yes", cwd=tmp_path)
+    result = cell("execute", str(path), "--yes", cwd=calibrated_folder)
     assert result.returncode == 0, result.stderr + result.stdout
-    report = read_report(only_report(tmp_path / "runs"))
+    report = read_report(only_report(calibrated_folder / "runs", "one-hole"))
     kinds = {t.type: t for t in report.tasks}
-    assert kinds["calibrate"].saved == ["T_world_base", "T_flange_reflector"]
     assert kinds["drill"].status == "completed"
     assert kinds["drill"].truth_hole_position_error_m is not None
     assert kinds["drill"].residual.position_m <= A_P
+    assert kinds["verify"].verified[0].name == "h1"
+    names = {c.name for c in report.calibrations}
+    assert names >= {"T_reflector_bushing", "T_capto_frame", "T_capto_reflector"}
+    bushing = next(c for c in report.calibrations if c.name == "T_reflector_bushing")
+    assert bushing.valid_for == {"mount": "c2", "depth_m": 0.003}
+    assert bushing.uncertainty_k2 is not None
     assert {c.name for c in report.calibrations} >= {"T_world_base", "T_flange_reflector"}
+
+
+def test_a_cell_with_its_estop_raised_runs_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from contextlib import contextmanager
+
+    from cell.controller.session import ExecuteOptions, execute
+    from devices.inproc import connect_inproc
+
+    @contextmanager
+    def estopped(cell, **options):  # type: ignore[no-untyped-def]
+        with connect_inproc(cell, **options) as connected:
+            connected.clients.press_estop("the guard door is open")
+            yield connected
+
+    path = tmp_path / "moves.xml"
+    path.write_text(MOVES)
+    options = ExecuteOptions(file=path, yes=True, runs_dir=tmp_path / "runs")
+    assert execute(options, connector=estopped) == 1
+    err = capsys.readouterr().err
+    assert "cell execute: the cell is not ready: the cell's e-stop is active" in err
+    assert "cell estop --reset" in err
+    assert f"{path}: nothing was run" in err
+    with Store.open(tmp_path / "runs") as store:
+        assert store.runs() == []

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import math
 import sqlite3
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
+from cell.clients import DeviceRefused
 from cell.compensation import LoopStatus
 from cell.controller.executor import RunResult, SetupError
-from cell.geometry import pose_error
+from cell.geometry import Pose, pose_error
+from cell.pose_model import PoseModel
 from cell.protocol import (
     CompensationIteration,
     ControllerEvent,
@@ -31,16 +34,25 @@ from cell.protocol import (
 from cell.report import read_report
 from cell.tasks import TaskRegistry, TaskType, UnlockTask
 from cell.tasks.sequence import TaskSequence
-from tests.controller.harness import TASKS, Cell
+from tests.controller.harness import TASKS, Cell, calibrated_copy, without_verify
 
 HEXAPOD = TASKS / "hexapod.xml"
 A_P, A_R = 5e-5, 5e-4
 
 
+def hexapod_core(tmp_path: Path) -> Path:
+    """tasks/hexapod.xml up to the undock, without its verification."""
+    path = tmp_path / "hexapod-core.xml"
+    path.write_text(without_verify(HEXAPOD), encoding="utf-8")
+    return path
+
+
 @pytest.fixture(scope="module")
-def hexapod(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Cell, RunResult]]:
-    cell = Cell(tmp_path_factory.mktemp("hexapod") / "runs")
-    result = cell.run(cell.load(HEXAPOD))
+def hexapod(
+    tmp_path_factory: pytest.TempPathFactory, calibrated_store: Path
+) -> Iterator[tuple[Cell, RunResult]]:
+    cell = Cell(calibrated_copy(calibrated_store, tmp_path_factory.mktemp("hexapod") / "runs"))
+    result = cell.run(cell.load(HEXAPOD), allow_nominal=False)
     yield cell, result
     cell.close()
 
@@ -50,7 +62,8 @@ def test_the_hexapod_sequence_completes_within_tolerance(hexapod: tuple[Cell, Ru
     report = result.report
     assert report.status == "completed", report.error
     assert [t.type for t in report.tasks] == [
-        "message", "probe", "message", "dock", "unlock", "adjust", "lock", "undock"
+        "message", "probe", "message", "dock", "unlock", "adjust", "lock", "undock",
+        "message", "verify",
     ]  # fmt: skip
     assert all(t.status == "completed" for t in report.tasks)
     for task in report.tasks:
@@ -60,8 +73,24 @@ def test_the_hexapod_sequence_completes_within_tolerance(hexapod: tuple[Cell, Ru
             assert task.residual.position_m <= A_P
             assert task.residual.rotation_rad <= A_R
             assert task.truth_residual is not None
+            # U(P) at the capto, 152 mm from the reflector at 4 m, the 1.5 s window
+            assert task.decision_rule == "simple"
+            assert task.uncertainty is not None
+            assert 50e-6 < task.uncertainty.position_m < 65e-6
+            assert task.uncertainty.window_s == 1.5
+    assert report.modules_left == []  # locked and released
     assert report.tasks[1].saved == ["hexapod-1.as-found"]
-    assert report.tasks[3].saved == ["T_c2_capto"]
+    assert report.tasks[3].saved == ["T_c2_capto.docking"]  # a check: the calibration stays
+    verify = report.tasks[9]
+    assert verify.residual is not None
+    assert verify.residual.position_m <= A_P
+    assert verify.tolerance is not None
+    assert verify.truth_verified is not None
+    assert [c.name for c in report.calibrations] == [
+        "T_world_base", "T_flange_reflector", "T_capto_reflector", "T_c2_capto"
+    ]  # fmt: skip
+    assert report.nominal_relations == []
+    assert all(c.uncertainty_k2 is not None for c in report.calibrations[2:])
     assert read_report(result.report_path) == report
 
 
@@ -77,6 +106,9 @@ def test_the_journal_holds_every_iteration_as_the_events_show_it(
         assert (row.task_index, row.iteration) == (event.task_index, event.iteration)
         assert row.eps_p_m == event.eps_p_m
         assert row.eps_r_rad == event.eps_r_rad
+        assert row.u_p_m is not None
+        assert row.u_p_m == event.uncertainty_position_m
+        assert row.u_r_rad == event.uncertainty_rotation_rad
         assert pose_error(row.V, event.V.to_pose()).position_m < 1e-9
         if row.S is None:  # the step that ended the loop commanded nothing: S is R
             assert event.S == event.R
@@ -93,7 +125,7 @@ def test_the_journal_holds_every_iteration_as_the_events_show_it(
         report = result.report.tasks[task_index]
         assert report.iterations == len(rows) - 1
     tasks = cell.store.tasks(run_id)
-    assert [t.status for t in tasks] == ["completed"] * 8
+    assert [t.status for t in tasks] == ["completed"] * 10
     assert cell.store.run(run_id).status == "completed"
 
 
@@ -106,19 +138,21 @@ def test_the_events_tell_the_whole_run_in_order(hexapod: tuple[Cell, RunResult])
     assert events[-1].status == "completed"
     started = [e.task_index for e in events if isinstance(e, TaskStarted)]
     finished = [e.task_index for e in events if isinstance(e, TaskFinished)]
-    assert started == finished == list(range(8))
+    assert started == finished == list(range(10))
     start = events[0]
     assert [t.kind for t in start.tasks][5] == "adjust"
     assert start.tasks[5].subject == "hexapod-1"
-    assert start.tasks[5].sourceline == 29
-    assert start.calibration == "nominal"
+    assert start.tasks[5].sourceline == 34
+    assert start.calibration.startswith("T_world_base #")
     assert start.simulated
     saved = [e for e in events if isinstance(e, PoseSaved)]
     assert [(e.kind, e.name, e.subject) for e in saved] == [
         ("location", "hexapod-1.as-found", "hexapod-1"),
-        ("calibration", "T_c2_capto", "hexapod-1"),
+        ("calibration", "T_c2_capto.docking", "hexapod-1"),
     ]
-    assert events[-1].report == str(result.report_path)
+    # the bus carries no host paths: the report relative to the runs folder, the file's name
+    assert result.report_path == result.report_path.parents[1] / events[-1].report
+    assert start.task_file == "hexapod.xml"
     for event in events:  # every event survives the wire
         assert decode(encode(event), ControllerEvent).root == event
 
@@ -143,6 +177,7 @@ def test_a_plant_refusal_fails_the_task_with_the_interlock_reason(tmp_path: Path
 
 
 def test_the_loop_gives_up_at_its_iteration_limit(tmp_path: Path) -> None:
+    """Guarded acceptance 2 µm inside U(P) = 56 µm: decidable, but not within two steps."""
     cell = Cell(tmp_path / "runs")
     text = """<?xml version="1.0"?>
 <tasks xmlns="urn:cell:tasks:1" version="1">
@@ -152,7 +187,7 @@ def test_the_loop_gives_up_at_its_iteration_limit(tmp_path: Path) -> None:
   </references>
   <sequence>
     <move id="tight" to="here" point="flange" compensated="true" speed="100"
-          position-tolerance="0.0001" max-iterations="2"/>
+          position-tolerance="0.058" decision-rule="guarded" max-iterations="2"/>
   </sequence>
 </tasks>"""
     result = cell.run(cell.load(text, tmp_path / "tight.xml"))
@@ -160,6 +195,8 @@ def test_the_loop_gives_up_at_its_iteration_limit(tmp_path: Path) -> None:
     assert task.status == "failed"
     assert "no convergence after 2 steps" in task.error
     assert task.iterations == 2
+    assert task.decision_rule == "guarded"
+    assert task.uncertainty.position_m < 58e-6  # decidable: validation let it through
     steps = cell.store.iterations(result.report.run_id, 0)
     assert task.residual.position_m == steps[-1].eps_p_m  # the last measured, not the one before
     failed = cell.recorder.of(TaskFailed)[0]
@@ -184,7 +221,8 @@ def test_a_device_lost_mid_adjust_fails_the_run_and_stops_the_robot(tmp_path: Pa
     cell = Cell(tmp_path / "runs")
     _lose_on(cell, "tracker/t1", task_index=5)
     stops_before = cell.clients.robot.stops
-    result = cell.run(cell.load(HEXAPOD))
+    core = hexapod_core(tmp_path)
+    result = cell.run(cell.load(core))
     report = result.report
     assert report.status == "failed"
     adjust = report.tasks[5]
@@ -199,22 +237,119 @@ def test_a_device_lost_mid_adjust_fails_the_run_and_stops_the_robot(tmp_path: Pa
     assert [t.status for t in cell.store.tasks(run_id)] == ["completed"] * 5 + ["failed"]
     with sqlite3.connect(cell.store.path) as db:
         assert db.execute("PRAGMA integrity_check").fetchone() == ("ok",)
-    # The run resumes at the adjust once the tracker is back.
+    # Stopped between unlock and lock, the controller locked the module where it stands.
+    assert cell.clients.world.modules["hexapod-1"].locked
+    [left] = report.modules_left
+    assert (left.module, left.docked, left.locked, left.locked_by_controller) == (
+        "hexapod-1",
+        True,
+        True,
+        True,
+    )
+    assert "docked and locked where it stood when the run stopped: undock it" in left.action
+    notes = [e.text for e in cell.recorder.of(ControllerNote)]
+    assert "hexapod-1 locked where it stands: the run stopped while it was unlocked" in notes
+    # The run resumes at the adjust once the tracker is back, with the module unlocked again.
     cell.clients.faults.lost.clear()
     cell.recorder.hooks.clear()
-    resumed = cell.run(cell.load(HEXAPOD), resume=run_id)
+    resumed = cell.run(cell.load(core), resume=run_id)
     assert resumed.report.status == "completed", resumed.report.error
     assert resumed.report.run_id == run_id
     assert [t.status for t in resumed.report.tasks] == ["completed"] * 8
     assert resumed.report.tasks[5].residual.position_m <= A_P
+    assert resumed.report.modules_left == []
+    notes = [e.text for e in cell.recorder.of(ControllerNote)]
+    assert "hexapod-1 was locked when the run stopped; unlocking it again" in notes
     assert [t.attempt for t in cell.store.tasks(run_id)][5] == 2
     started = [e for e in cell.recorder.of(RunStarted) if e.run_id == run_id]
     assert started[-1].first_task == 5
 
 
+def test_a_module_that_cannot_be_locked_is_reported_unlocked(tmp_path: Path) -> None:
+    """The PLC vanishes mid-adjust: the module stays docked and unlocked, and the report and
+    the summary say so, with what the operator must do."""
+    cell = Cell(tmp_path / "runs")
+    _lose_on(cell, "plc/p1", task_index=5)
+    result = cell.run(cell.load(HEXAPOD))
+    assert result.report.status == "failed"
+    assert not cell.clients.world.modules["hexapod-1"].locked
+    [left] = result.report.modules_left
+    assert left.locked is None  # the lost PLC cannot say
+    assert not left.locked_by_controller
+    assert "whether it is locked is unknown" in left.action
+    assert "check its locked.hexapod-1 sensor before the chuck is opened" in left.action
+    notes = [e.text for e in cell.recorder.of(ControllerNote) if e.level == "warning"]
+    assert any(n.startswith("could not lock hexapod-1 after the stop") for n in notes)
+
+
+def test_the_approach_beyond_the_travel_is_refused_before_it_moves(tmp_path: Path) -> None:
+    """The reference turned 177° (radians read as degrees), past what validation saw: the
+    controller's own check refuses the approach, and the module is locked where it was."""
+    cell = Cell(tmp_path / "runs")
+    sequence = cell.load(HEXAPOD)
+    [reference] = sequence.references.locations
+    turned = reference.pose.to_pose() @ Pose.from_rotvec([0, 0, 0], [0, 0, math.radians(-177)])
+    wrong = reference.model_copy(update={"pose": PoseModel.from_pose(turned)})
+    references = sequence.references.model_copy(update={"locations": (wrong,)})
+    sequence = sequence.model_copy(update={"references": references})
+    world = cell.clients.world
+    result = cell.run(sequence)
+    adjust = result.report.tasks[5]
+    assert adjust.status == "failed"
+    assert "the approach would take hexapod-1 beyond its travel" in adjust.error
+    assert "rz -3.0" in adjust.error  # where the tracker sees it going, in the file's unit
+    assert "(±0.08727 rad)" in adjust.error
+    assert "nothing moved" in adjust.error
+    failed = cell.recorder.of(TaskFailed)[-1]
+    assert failed.code == "travel"
+    assert adjust.iterations is None  # the loop never started
+    assert world.modules["hexapod-1"].locked
+    assert result.report.modules_left[0].locked_by_controller
+
+
+MOVE_B = """<?xml version="1.0"?>
+<tasks xmlns="urn:cell:tasks:1" version="1">
+  <references>
+    <location id="b"><position x="4040" y="-60" z="-210"/>
+      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
+  </references>
+  <sequence>
+    <move id="to-b" to="b" point="c2" compensated="true"/>
+  </sequence>
+</tasks>"""
+
+
+def test_the_tracker_states_the_model_U_is_computed_from(tmp_path: Path) -> None:
+    cell = Cell(tmp_path / "runs")
+    result = cell.run(cell.load(MOVE_B, tmp_path / "b.xml"))
+    move = result.report.tasks[0]
+    assert move.status == "completed", move.error
+    assert move.uncertainty is not None
+    notes = [e.text for e in cell.recorder.of(ControllerNote)]
+    assert not any("states no uncertainty model" in n for n in notes)
+
+
+def test_a_tracker_that_states_no_model_is_taken_at_its_datasheet(tmp_path: Path) -> None:
+    """A tracker agent of protocol 1.3 has no ``uncertainty`` verb."""
+    cell = Cell(tmp_path / "runs")
+
+    def refused(timeout_s: float = 5.0) -> None:
+        raise DeviceRefused("tracker/t1", "bad_request", "no command 'uncertainty'")
+
+    cell.clients.tracker.uncertainty_model = refused  # type: ignore[method-assign]
+    result = cell.run(cell.load(MOVE_B, tmp_path / "b.xml"))
+    move = result.report.tasks[0]
+    assert move.status == "completed", move.error
+    assert move.uncertainty is not None  # from the LTD800's datasheet
+    notes = [e.text for e in cell.recorder.of(ControllerNote)]
+    assert any(
+        "the tracker states no uncertainty model" in n and "LTD800 datasheet" in n for n in notes
+    )
+
+
 def test_the_operator_abort_stops_the_robot_and_ends_the_run_aborted(tmp_path: Path) -> None:
     cell = Cell(tmp_path / "runs")
-    executor = cell.executor(cell.load(HEXAPOD))
+    executor = cell.executor(cell.load(hexapod_core(tmp_path)))
 
     def hook(event: Message) -> None:
         if isinstance(event, CompensationIteration) and event.task_index == 3:
@@ -240,9 +375,26 @@ def test_the_e_stop_aborts_the_run(tmp_path: Path) -> None:
             cell.clients.press_estop("light curtain")
 
     cell.recorder.hooks.append(hook)
-    result = cell.run(cell.load(HEXAPOD))
+    result = cell.run(cell.load(hexapod_core(tmp_path)))
     assert result.report.status == "aborted"
     assert "light curtain" in result.report.tasks[3].error
+
+
+def test_the_e_stop_mid_adjust_brakes_the_module_and_says_so(tmp_path: Path) -> None:
+    cell = Cell(tmp_path / "runs")
+
+    def hook(event: Message) -> None:
+        if isinstance(event, CompensationIteration) and event.task_index == 5:
+            cell.clients.press_estop("light curtain")
+
+    cell.recorder.hooks.append(hook)
+    result = cell.run(cell.load(HEXAPOD))
+    assert result.report.status == "aborted"
+    cell.clients.world.step(0.5)  # the brake's 0.2 s
+    assert cell.clients.world.modules["hexapod-1"].locked  # the PLC dropped unlock
+    [left] = result.report.modules_left
+    assert "the e-stop dropped the PLC's outputs" in left.action
+    assert "confirm locked.hexapod-1 before the chuck is opened" in left.action
 
 
 def test_a_broken_beam_mid_adjust_pauses_the_loop_and_converges(tmp_path: Path) -> None:
@@ -256,7 +408,7 @@ def test_a_broken_beam_mid_adjust_pauses_the_loop_and_converges(tmp_path: Path) 
                 cell.clients.world.tracker.break_beam(1.0)
 
     cell.recorder.hooks.append(hook)
-    result = cell.run(cell.load(HEXAPOD))
+    result = cell.run(cell.load(hexapod_core(tmp_path)))
     assert result.report.status == "completed", result.report.error
     adjust = result.report.tasks[5]
     assert adjust.residual.position_m <= A_P
@@ -287,14 +439,20 @@ def test_a_task_that_cannot_run_on_this_cell_is_refused_before_anything_moves(
     assert cell.store.runs() == []
 
 
-def test_the_drill_presses_feeds_and_watches_the_bushing(tmp_path: Path) -> None:
-    cell = Cell(tmp_path / "runs")
+def test_the_drill_presses_feeds_and_watches_the_bushing(
+    tmp_path: Path, calibrated_store: Path
+) -> None:
+    cell = Cell(calibrated_copy(calibrated_store, tmp_path / "runs"))
     text = (TASKS / "drill.xml").read_text(encoding="utf-8")
     start = text.index('    <drill id="drill-h2"')
     end = text.index('    <message id="remove-drill">')
-    one_hole = text[:start] + text[end:]
-    result = cell.run(cell.load(one_hole, tmp_path / "one-hole.xml"))
+    one_hole = (text[:start] + text[end:]).replace('holes="h1 h2 h3 h4"', 'holes="h1"')
+    result = cell.run(cell.load(one_hole, tmp_path / "one-hole.xml"), allow_nominal=False)
     assert result.report.status == "completed", result.report.error
+    verify = result.report.tasks[-1]
+    assert [item.name for item in verify.verified] == ["h1"]
+    assert verify.verified[0].measured.position_m <= 1e-4
+    assert verify.verified[0].truth is not None
     drill = result.report.tasks[3]
     assert drill.type == "drill"
     assert drill.residual.position_m <= A_P
@@ -316,8 +474,8 @@ def test_the_drill_presses_feeds_and_watches_the_bushing(tmp_path: Path) -> None
 
 def test_a_calibration_is_saved_and_used_by_the_next_run(tmp_path: Path) -> None:
     cell = Cell(tmp_path / "runs")
-    text = (TASKS / "calibrate.xml").read_text(encoding="utf-8").replace('poses="24"', 'poses="8"')
-    result = cell.run(cell.load(text, tmp_path / "calibrate.xml"))
+    text = (TASKS / "calibrate.xml").read_text(encoding="utf-8").replace('poses="10"', 'poses="8"')
+    result = cell.run(cell.load(text, tmp_path / "calibrate.xml"), allow_nominal=False)
     assert result.report.status == "completed", result.report.error
     calibrate = result.report.tasks[1]
     assert calibrate.saved == ["T_world_base", "T_flange_reflector"]
@@ -331,7 +489,7 @@ def test_a_calibration_is_saved_and_used_by_the_next_run(tmp_path: Path) -> None
     nominal = cell.description.robot.base.to_pose()
     # closer to the truth than the nominal floor layout
     assert pose_error(saved.pose, truth).position_m < pose_error(nominal, truth).position_m
-    again = cell.run(cell.load(HEXAPOD))
+    again = cell.run(cell.load(hexapod_core(tmp_path)), allow_nominal=False)
     assert again.report.status == "completed", again.report.error
     assert "T_world_base" in [c.name for c in again.report.calibrations]
     assert "T_world_base #" in cell.recorder.of(RunStarted)[-1].calibration
@@ -382,7 +540,8 @@ def test_a_beam_break_pauses_the_loops_clock(tmp_path: Path) -> None:
       <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
   </references>
   <sequence>
-    <move id="to-b" to="b" point="c2" compensated="true" timeout="4" position-tolerance="0.02"/>
+    <move id="to-b" to="b" point="c2" compensated="true" timeout="4" position-tolerance="0.02"
+          window="0.5"/>
   </sequence>
 </tasks>"""
     result = cell.run(cell.load(text, tmp_path / "pause.xml"))
