@@ -26,7 +26,8 @@ LAMBDAS = (1e-8, 1e-6, 1e-4, 1e-3, 1e-2, 1e-1, 1.0)
 
 
 def _exponents(degree: int) -> list[tuple[int, int, int]]:
-    return [e for e in itertools.product(range(degree + 1), repeat=3) if sum(e) <= degree]
+    powers = range(degree + 1)
+    return [(a, b, c) for a, b, c in itertools.product(powers, repeat=3) if a + b + c <= degree]
 
 
 @dataclass(frozen=True)
@@ -79,7 +80,7 @@ class RidgeErrorModel:
 def _solve(X: NDArray[np.float64], Y: NDArray[np.float64], lam: float) -> NDArray[np.float64]:
     n = X.shape[1]
     A = X.T @ X + lam * len(X) * np.eye(n)
-    return np.linalg.solve(A, X.T @ Y)
+    return np.asarray(np.linalg.solve(A, X.T @ Y), dtype=np.float64)
 
 
 def fit_ridge(

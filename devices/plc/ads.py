@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from cell.protocol import ErrorCode
-from devices.agent import DriverError, EventSink
+from devices.agent import DriverError, EventSink, driver_thread
 from devices.plc.driver import PlcImage
 
 if TYPE_CHECKING:
@@ -205,8 +205,7 @@ class AdsPlcDriver:
                 f"the PLC at {cfg.ip_address} (AMS {cfg.ams_net_id}:{cfg.port}) does not answer "
                 f"over ADS: {exc}; check the route and that the PLC runs ({cfg.source})",
             ) from exc
-        self._thread = threading.Thread(target=self._poll, name="ads poll", daemon=True)
-        self._thread.start()
+        self._thread = driver_thread(self._poll, "ads poll", self._on_event)
 
     def close(self) -> None:
         self._stopping.set()
@@ -222,13 +221,19 @@ class AdsPlcDriver:
             self._notifications.clear()
             connection.close()
 
+    def _open_connection(self) -> Any:
+        """The ADS connection `open` made; before it, a clear refusal."""
+        if self._connection is None:
+            raise DriverError(ErrorCode.UNREACHABLE, "the ADS driver is not open")
+        return self._connection
+
     def _check_symbols(self) -> None:
         """Every symbol the driver uses, with its index group and offset (for notifications)."""
         pyads = _pyads()
-        self._indices: dict[str, tuple[int, int]] = {}
+        self._indices = {}
         for name in self.symbols.all():
             try:
-                info = self._connection.get_symbol(name)
+                info = self._open_connection().get_symbol(name)
             except pyads.ADSError as exc:
                 raise DriverError(
                     ErrorCode.BAD_REQUEST,
@@ -251,7 +256,9 @@ class AdsPlcDriver:
                 self._sizes.get(name, 1), trans_mode=pyads.ADSTRANS_SERVERONCHA
             )
             self._notifications.append(
-                self._connection.add_device_notification(self._indices[name], attrib, changed)
+                self._open_connection().add_device_notification(
+                    self._indices[name], attrib, changed
+                )
             )
 
     def _poll(self) -> None:
@@ -274,7 +281,7 @@ class AdsPlcDriver:
         pyads = _pyads()
         try:
             with self._lock:
-                values: dict[str, Any] = self._connection.read_list_by_name(names)
+                values: dict[str, Any] = self._open_connection().read_list_by_name(names)
         except (pyads.ADSError, OSError, RuntimeError) as exc:
             raise DriverError(
                 ErrorCode.UNREACHABLE, f"ADS read from the PLC failed: {exc}"
@@ -349,7 +356,7 @@ class AdsPlcDriver:
         pyads = _pyads()
         try:
             with self._lock:
-                errors = self._connection.write_list_by_name(values)
+                errors = self._open_connection().write_list_by_name(values)
         except (pyads.ADSError, OSError, RuntimeError) as exc:
             raise DriverError(ErrorCode.UNREACHABLE, f"ADS write to the PLC failed: {exc}") from exc
         bad = {k: e for k, e in (errors or {}).items() if e not in ("no error", 0, None)}

@@ -228,7 +228,7 @@ def cartesian_compliance(
     J = arm.jacobian(np.asarray(joints_rad, dtype=float))
     k = np.asarray(stiffness_Nm_per_rad, dtype=float)
     if k.shape != (6,) or not np.all(k > 0.0):
-        raise ValueError(f"stiffness needs 6 values > 0 N·m/rad, got {stiffness_Nm_per_rad}")
+        raise ValueError(f"stiffness needs 6 values > 0 N·m/rad, got {k}")
     return (J / k) @ J.T
 
 
