@@ -17,6 +17,7 @@ from cell.controller.events import Events
 from cell.controller.executor import Executor, RunResult
 from cell.controller.handlers import bind_core_handlers
 from cell.controller.watchdog import Watchdog
+from cell.learning.feedforward import Feedforward
 from cell.operator import AutoOperator
 from cell.protocol import Message
 from cell.reachability import default_inverse_kinematics
@@ -159,6 +160,7 @@ class Cell:
         registry: TaskRegistry | None = None,
         settings: ControllerSettings | None = None,
         allow_nominal: bool = True,
+        feedforward: Feedforward | None = None,
     ) -> Executor:
         """An executor on this cell; ``allow_nominal`` as ``cell execute --allow-nominal``
         (most tests run a few tasks on an uncalibrated cell; those of the calibrations and
@@ -180,6 +182,7 @@ class Cell:
             truth=SimTruth(clients.world),  # type: ignore[arg-type]
             settings=settings,
             allow_nominal=allow_nominal,
+            feedforward=feedforward,
         )
 
     def run(self, sequence: TaskSequence, resume: str | None = None, **kw: object) -> RunResult:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -11,22 +13,29 @@ from cell.controller.context import PlantState
 from cell.controller.motion import CompensatedMotion
 from cell.geometry import Pose
 from cell.learning.feedforward import Feedforward
+from cell.learning.journal import samples_from_journal
 from cell.learning.model import CompensationModel
 from cell.learning.ridge import RidgeErrorModel
 from cell.learning.samples import Region
+from tests.controller.harness import MOVES, Cell
 
 B = np.array([1.0, 0.5, 0.8])
 
 
-def _model() -> CompensationModel:
-    """e(x, η) = (0, 0, −0.1 mm/kg·η) + 0.01·(x − B): degree 1, exact."""
+def _model(
+    center: np.ndarray = B,
+    trained: np.ndarray | None = None,
+    payloads: tuple[float, float] = (0.0, 5.0),
+) -> CompensationModel:
+    """e(x, η) = (0, 0, −0.1 mm/kg·η) + 0.01·(x − center): degree 1, exact."""
     coefficients = np.zeros((8, 3))
     # features: monomials of degree ≤ 1 in (x̃, ỹ, z̃) = (1, z, y, x) in itertools order,
     # then the same times η̃; scale 1 m, payload centre 0, scale 1 kg.
     coefficients[3, 0] = coefficients[2, 1] = coefficients[1, 2] = 0.01
     coefficients[4, 2] = -0.1e-3
-    ridge = RidgeErrorModel(B.copy(), 1.0, 0.0, 1.0, 1, coefficients, 0.0)
-    region = Region(np.array([B, B + np.array([0.01, 0, 0])]), 0.0, 5.0, reach_m=0.02)
+    ridge = RidgeErrorModel(center.copy(), 1.0, 0.0, 1.0, 1, coefficients, 0.0)
+    positions = np.array([B, B + np.array([0.01, 0, 0])]) if trained is None else trained
+    region = Region(positions, *payloads, reach_m=0.02)
     return CompensationModel("ridge", ridge, region, {}, {}, name="test-model")
 
 
@@ -76,3 +85,48 @@ def test_a_path_takes_its_corrections_at_once_for_a_real_time_loop() -> None:
     path = feedforward.for_path(points, 1.0)
     np.testing.assert_allclose(path.at(0), feedforward.correction(B, 1.0), atol=1e-12)
     np.testing.assert_allclose(path.at(5), path.corrections_m[-1])
+
+
+# MOVES's locations a and b (m, world); its run to b with the tool declared removed (0 kg).
+A_M, B_M = np.array([4.0, -0.1, -0.25]), np.array([4.04, -0.06, -0.21])
+UNLOADED = MOVES.replace(
+    '<simulate action="mount-reflector" body="c2"/>',
+    '<simulate action="mount-reflector" body="c2"/><simulate action="unmount-tool"/>',
+).replace('<move id="back" to="a" point="c2" compensated="true"/>', "")
+
+
+def _first_measured(tmp_path: Path, feedforward: Feedforward | None) -> tuple[Cell, Any]:
+    cell = Cell(tmp_path / "runs")
+    result = cell.run(cell.load(UNLOADED, tmp_path / "moves.xml"), feedforward=feedforward)
+    return cell, result.report
+
+
+def test_the_executor_shifts_the_approach_and_reports_and_journals_it(tmp_path: Path) -> None:
+    """On the simulated cell of one seed (which has no such error), with and without the
+    model e(x) = 0.01·(x − b): the first compensated approach, from a to b, lands shifted by
+    0.01·(a − b)/1.01 (0.69 mm), the loop takes it out, and the report and the journal keep
+    the declared load and the shift (what `samples_from_journal` learns from)."""
+    model = _model(center=B_M, trained=np.array([A_M, B_M]), payloads=(0.0, 0.0))
+    feedforward = Feedforward(model)
+    plain, plain_report = _first_measured(tmp_path / "plain", None)
+    cell, report = _first_measured(tmp_path / "fed", feedforward)
+    try:
+        assert plain_report.status == report.status == "completed", report.error
+        assert plain_report.tasks[2].feedforward_m is None
+        shift = 0.01 * (A_M - B_M) / 1.01
+        moved = (
+            cell.store.iterations(report.run_id, 2)[0].L.position
+            - plain.store.iterations(plain_report.run_id, 2)[0].L.position
+        )
+        np.testing.assert_allclose(moved, shift, atol=20e-6)  # R at a is ~mm from a: 10 µm
+        task = report.tasks[2]
+        assert task.declared_payload_kg == 0.0
+        assert task.feedforward_m == pytest.approx(np.linalg.norm(shift), rel=0.1)
+        assert task.residual is not None
+        assert task.residual.position_m <= 5e-5
+        assert feedforward.refusals == []
+        samples = samples_from_journal(cell.store, [report.run_id])
+        assert set(samples.payloads_kg) == {0.0}
+    finally:
+        plain.close()
+        cell.close()

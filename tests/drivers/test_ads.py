@@ -122,6 +122,8 @@ def test_an_unknown_output_is_a_bad_request(driver) -> None:
     assert e.value.code == "bad_request"
 
 
+# pyads's test server answers an unknown symbol with a KeyError in its own thread.
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
 def test_a_program_without_a_symbol_is_refused_by_name(plc: PlcProgram) -> None:
     config = AdsConfig.for_modules(
         plc.config.ams_net_id, plc.ip_address, [*MODULES, "pogo-2"], timeout_ms=300
