@@ -12,7 +12,7 @@ that way under gravity, the payload and any external wrench; this module gives i
   LOAD_DATA), and `PayloadSchedule`, the payload changing within a task (tool change,
   pick, place; the seed's "changed every 8 steps");
 - `KR6_ERROR_PARAMS` and `kr6_robot`: a simulated KR6 R900 sixx whose joint stiffness
-  reproduces fig. 4 (docs/payload.md says how each figure was chosen);
+  reproduces fig. 4 (docs/payload.md: how its figures were chosen);
 - `cartesian_compliance` and `payload_deflection`: the closed form of the same model, the
   oracle the fidelity test holds the stepped robot to.
 
@@ -183,7 +183,8 @@ KR6_LINKS = _links_from_home(kr6r900sixx(), KR6_HOME_RAD, _KR6_MASS_AT_HOME)
 
 KR6_ERROR_PARAMS = RobotErrorParams(
     # Absolute accuracy "2 mm" (seed 004 sec. 3): 0.6 mm and 0.6 mrad per DH parameter
-    # leave 1.3-1.6 mm on the working circle (docs/payload.md), within the KR6's 2 mm.
+    # leave 1.7 mm mean, 3.0 mm max on the working circle over seeds 0-2 (`cell bench
+    # payload`, method none; docs/payload.md).
     length_sigma_m=0.6e-3,
     twist_sigma_rad=0.2e-3,
     offset_sigma_rad=0.6e-3,
