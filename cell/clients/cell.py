@@ -30,7 +30,7 @@ from collections.abc import Callable
 
 from cell.bus import Bus, BusError, DeadlineError
 from cell.celldesc import CellDescription
-from cell.clients.base import DEFAULT_STALE_S, DeviceClient
+from cell.clients.base import DEFAULT_STALE_S, MOTION_STALE_S, DeviceClient
 from cell.clients.errors import (
     CellHeld,
     ControllerFault,
@@ -51,8 +51,16 @@ __all__ = ["MONITOR_PERIOD_S", "CellClients", "controller_id"]
 
 log = logging.getLogger(__name__)
 
-MONITOR_PERIOD_S = 0.05
-"""How often the monitor looks at the state streams' age and the e-stop."""
+MONITOR_PERIOD_S = 0.02
+"""How often the monitor looks at the state streams' age and the e-stop: a stall while the
+robot moves (`cell.clients.base.MOTION_STALE_S`) is found within this of its limit."""
+STARVED_S = 0.06
+"""A gap this long between the monitor's own ticks means this process was starved (a loaded
+host, a long computation holding the GIL): the streams then get `MOTION_STALE_S` to refill
+before the next stall check, so that the controller's pause is not blamed on a device."""
+FRESH_S = MOTION_STALE_S / 2
+"""A stream younger than this is fresh: while one is, the others are held to the motion's
+limit (the tracker's, at 100 Hz, is the usual witness)."""
 FROZEN_FAULT_S = 1.0
 """A freeze of the controller this long is a fault: longer than its own liveliness lease,
 every device looked gone or stale to it."""
@@ -104,6 +112,7 @@ class CellClients:
         self._monitor: threading.Thread | None = None
         self._estop_reported = False
         self._blind_until = 0.0  # after a freeze, streams get time to refill before stalls
+        self._ticked: float | None = None
         self._resynced_at = 0.0
 
     @property
@@ -257,6 +266,10 @@ class CellClients:
         what it cost, a motion stopped on its watchdog, is blamed on it where it shows)."""
         now = time.monotonic()
         awake.tick(now)
+        late = self._ticked is not None and now - self._ticked > STARVED_S
+        self._ticked = now
+        if late:  # this process was starved: the ages it sees now are partly its own
+            self._blind_until = max(self._blind_until, now + MOTION_STALE_S)
         frozen = awake.take_freeze()
         if frozen is not None:
             self._blind_until = now + self.tracker.stale_after_s
@@ -291,8 +304,9 @@ class CellClients:
             for device in missing:
                 device.resync()
         if now >= self._blind_until:
+            tight = self._tight_limits()
             for device in self.devices:
-                stale = device.stale_fault()
+                stale = device.stale_fault(device in tight)
                 if stale is not None and device.fault is None and device.present:
                     device.report(stale)
                 elif stale is None and isinstance(device.fault, DeviceStalled):
@@ -306,6 +320,22 @@ class CellClients:
             self._dispatch(EStopActive(self.plc.name, "estop", f"e-stop {status.describe()}"))
         elif not status.active:
             self._estop_reported = False
+
+    def _tight_limits(self) -> list[DeviceClient]:
+        """The devices held to `MOTION_STALE_S` now: all of them while the robot moves, but
+        only while another device's stream is fresh. When every stream is late at once, the
+        cause is this controller's side (its input flooded, its host starved) or the router,
+        which the liveliness tokens and the loose limit tell; a device frozen alone is late
+        alone."""
+        if not self.robot.in_motion:
+            return []
+        ages = [(device, device.state_age_s()) for device in self.devices]
+        tight = []
+        for device, _ in ages:
+            others = [a for d, a in ages if d is not device and a is not None]
+            if others and min(others) < FRESH_S:
+                tight.append(device)
+        return tight
 
     def _dispatch(self, fault: DeviceError) -> None:
         self._pending.append(fault)
