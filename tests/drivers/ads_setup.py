@@ -15,7 +15,6 @@ import itertools
 import os
 import struct
 import threading
-import time
 from pathlib import Path
 
 from pyads import constants
@@ -83,10 +82,11 @@ class PlcProgram:
         self.set(f"bIn_{symbol(name)}", value)
 
     def start(self) -> PlcProgram:
+        # The test server binds at once but listens only when its thread runs: a driver
+        # that connects before that is refused (on a loaded machine, it did). Listening
+        # here queues it in the backlog instead.
+        self.server.server.listen(5)
         self.server.start()
-        deadline = time.monotonic() + 5.0
-        while not self.server.is_alive() and time.monotonic() < deadline:
-            time.sleep(0.01)
         self._thread.start()
         return self
 
