@@ -89,7 +89,9 @@ def test_cell_agent_lists_the_drivers_and_refuses_an_unknown_one() -> None:
     assert any(line.split()[:2] == ["robot", "egm"] for line in lines)
     assert any(line.split()[:2] == ["tracker", "sim"] for line in lines)
     only = runner.invoke(app, ["agent", "plc", "--list-drivers"], prog_name="cell")
-    assert [line.split()[0] for line in only.output.splitlines()] == ["plc"]
+    listed_plc = sorted(line.split()[1] for line in only.output.splitlines())
+    assert {line.split()[0] for line in only.output.splitlines()} == {"plc"}
+    assert listed_plc == ["ads", "sim"]
     refused = runner.invoke(app, ["agent", "robot", "--driver", "kuka"], prog_name="cell")
     assert refused.exit_code == 2
     assert "unknown driver 'kuka'" in refused.output
