@@ -1,7 +1,8 @@
 """The baseline: the error L − R as ridge regression on position and payload.
 
 A joint-stiffness robot's error at a point is its geometric error there plus its payload's
-deflection, δx = J·K⁻¹·Jᵀ·W(η) (devices/sim/payload.py), which is linear in the mass η.
+deflection, δx = J·K⁻¹·Jᵀ·W(η) (the virtual joint method, seed 004 refs. [4], [5]), which
+is linear in the mass η.
 Over a working region of some centimetres both vary smoothly with position, so the error
 is fitted as Σ_k φ_k(x)·(a_k + b_k·η): φ the monomials of the normalised position up to
 ``degree`` (3: 20 terms), times 1 and η, for each coordinate; ridge-regularised least
