@@ -531,9 +531,9 @@ def main(full: bool = False, console: Console | None = None, only: str | None = 
     console = console or Console()
     flood_s = 60.0 if full else 2.0
     started = time.monotonic()
-    length = "about 35 min" if full else "about 5 min"
+    length = "about 55 min" if full else "about 5 min"
     if only == "floods":
-        length = "about 30 min" if full else "about 2 min"
+        length = "about 50 min" if full else "about 2 min"
     elif only == "faults":
         length = "about 3 min"
     console.print(

@@ -12,7 +12,7 @@ from cell.cli import bench_app
 @bench_app.command("faults")
 def bench_faults(
     full: Annotated[
-        bool, typer.Option("--full", help="60 s floods (about 35 min in all) instead of 2 s")
+        bool, typer.Option("--full", help="60 s floods (about 55 min in all) instead of 2 s")
     ] = False,
     only: Annotated[
         str | None,
