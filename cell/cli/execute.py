@@ -64,6 +64,14 @@ def execute_command(
     no_recording: Annotated[
         bool, typer.Option("--no-recording", help="do not record runs/<run>/recording.rrd")
     ] = False,
+    payload_model: Annotated[
+        Path | None,
+        typer.Option(
+            metavar="PATH",
+            help="a trained payload-aware model (docs/payload.md): feed-forward of every "
+            "compensated approach, refused outside the payloads and region it was trained for",
+        ),
+    ] = None,
     allow_nominal: Annotated[
         bool,
         typer.Option(
@@ -89,6 +97,7 @@ def execute_command(
             seed=seed,
             sinks=rerun,
             no_recording=no_recording,
+            payload_model=payload_model,
             allow_nominal=allow_nominal,
         )
     )
