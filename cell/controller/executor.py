@@ -562,6 +562,8 @@ def _task_report(record: TaskRecord) -> TaskReport:
         "truth_verified",
         "verified",
         "uncertainty_k2",
+        "realtime",
+        "truth_ballbar",
     ):
         if name in result:
             fields[name] = result[name]

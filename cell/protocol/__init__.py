@@ -9,6 +9,7 @@ Key tree (``<cell>`` is the cell description's id, e.g. ``lab``)::
 
     cell/<cell>/
     ├── <kind>/<id>/state        the device's state stream (latest value wins)
+    ├── robot/<id>/realtime      RealtimeState: the robot's real-time loop (`realtime`)
     ├── <kind>/<id>/event        the device's events, DeviceEvent (lossless queue)
     ├── robot/<id>/heartbeat     Heartbeat: the lease holder's cyclic heartbeat to the robot
     ├── <kind>/<id>/cmd/<verb>   a queryable: request → reply, or reply_err(ErrorReply)
@@ -32,7 +33,8 @@ nothing). Each kind's state message and command verbs are listed in
 
 One concept per module: `keys` (the tree above), `codec` (the wire format and
 the command deadline), `messages` (the bases, replies and errors), one module per
-device kind (`tracker`, `robot`, `plc`, `module`), `sim` (simulation truth and
+device kind (`tracker`, `robot`, `plc`, `module`), `realtime` (the robot's path motion and
+its real-time loop), `sim` (simulation truth and
 commands), `events` (controller events) and `commands` (each kind's verbs and
 stream). The protocol's versions and why it is JSON: docs/bus.md.
 """
@@ -59,6 +61,7 @@ from cell.protocol.commands import (
     streams,
 )
 from cell.protocol.events import (
+    BallbarPolar,
     CompensationIteration,
     ControllerEvent,
     ControllerEventModel,
@@ -104,6 +107,15 @@ from cell.protocol.plc import (
     OutputsApplied,
     ProcessImage,
     SetOutputs,
+)
+from cell.protocol.realtime import (
+    ArcModel,
+    LineModel,
+    MovePath,
+    PathModel,
+    RealtimeStart,
+    RealtimeState,
+    RealtimeSummary,
 )
 from cell.protocol.robot import (
     Heartbeat,
@@ -154,6 +166,8 @@ __all__ = [
     "SIM_STATE_MODELS",
     "STATE_MODELS",
     "Ack",
+    "ArcModel",
+    "BallbarPolar",
     "BodyPose",
     "Command",
     "CompensationIteration",
@@ -179,19 +193,25 @@ __all__ = [
     "LeaseGrant",
     "LeaseRelease",
     "LeaseRequest",
+    "LineModel",
     "Message",
     "ModuleContact",
     "ModuleState",
     "MotionResult",
     "MountReflector",
     "MountTool",
+    "MovePath",
     "MoveRequest",
     "OutputsApplied",
     "ParsedKey",
+    "PathModel",
     "PlaceSmr",
     "PoseSaved",
     "ProcessImage",
     "ProtocolVersionError",
+    "RealtimeStart",
+    "RealtimeState",
+    "RealtimeSummary",
     "RobotState",
     "RunFinished",
     "RunStarted",

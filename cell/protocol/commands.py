@@ -11,6 +11,7 @@ from cell.protocol.keys import Keys
 from cell.protocol.messages import Ack, DeviceEvent, Empty, Message, StreamMessage
 from cell.protocol.module import ModuleState
 from cell.protocol.plc import EStop, EStopRequest, OutputsApplied, ProcessImage, SetOutputs
+from cell.protocol.realtime import MovePath, RealtimeStart, RealtimeState, RealtimeSummary
 from cell.protocol.robot import (
     Heartbeat,
     LeaseGrant,
@@ -77,6 +78,9 @@ COMMANDS: dict[tuple[str, str], Command] = {
         Command("robot", "soft_servo", SoftServo, Ack),
         Command("robot", "lease", LeaseRequest, LeaseGrant),
         Command("robot", "release", LeaseRelease, Ack),
+        Command("robot", "move_path", MovePath, MotionResult),
+        Command("robot", "realtime_start", RealtimeStart, Ack),
+        Command("robot", "realtime_stop", Empty, RealtimeSummary),
         Command("plc", "set_outputs", SetOutputs, OutputsApplied),
         Command("plc", "estop", EStopRequest, EStop),
     )
@@ -121,14 +125,16 @@ def streams(keys: Keys) -> list[tuple[str, type[BaseModel]]]:
 
     Wildcards cover every device of a kind: each kind's state (`STATE_MODELS`) and sim
     truth (`SIM_STATE_MODELS`), the bodies' true poses, device events, robot heartbeats,
-    the controller's events and the e-stop. A new stream joins this list, and the tests
-    that feed garbage and floods to every reader cover it without being told.
+    the robots' real-time loop states, the controller's events and the e-stop. A new stream
+    joins this list, and the tests that feed garbage and floods to every reader cover it
+    without being told.
     """
     from cell.protocol.sim import BodyPose
 
     listed: list[tuple[str, type[BaseModel]]] = [
         (keys.estop(), EStop),
         (keys.heartbeats(), Heartbeat),
+        (keys.realtimes(), RealtimeState),
         (keys.events(), DeviceEvent),
         (keys.controller_event(), ControllerEvent),
         (keys.sim_bodies(), BodyPose),

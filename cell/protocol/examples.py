@@ -9,8 +9,10 @@ from __future__ import annotations
 
 from typing import TypeVar
 
+from cell.pose_model import PoseModel
 from cell.protocol.messages import Empty, Message
 from cell.protocol.plc import EStopRequest, SetOutputs
+from cell.protocol.realtime import LineModel, MovePath, PathModel, RealtimeStart
 from cell.protocol.robot import LeaseRelease, LeaseRequest, MoveRequest, SetTool, SoftServo
 from cell.protocol.sim import MountReflector, MountTool, PlaceSmr, SimBeamBreak, SimReset
 from cell.protocol.tracker import SelectTarget, TrackerMeasure
@@ -37,6 +39,18 @@ REQUESTS: dict[type[Message], Message] = {
     SimBeamBreak: SimBeamBreak(duration_s=0.0),
     SimReset: SimReset(seed=7),
     Empty: Empty(),
+    MovePath: MovePath(
+        path=PathModel(
+            segments=[LineModel(start_m=(1.0, 0.0, 1.0), end_m=(1.01, 0.0, 1.0))],
+            quat_wxyz=[(1.0, 0.0, 0.0, 0.0)] * 2,
+        ),
+        T_flange_tcp=PoseModel(position_m=(0.0, 0.0, 0.1)),
+        speed_mps=0.01,
+    ),
+    RealtimeStart: RealtimeStart(
+        T_world_base=PoseModel(position_m=(0.0, 0.0, 0.0)),
+        T_flange_target=PoseModel(position_m=(0.0, 0.0, 0.1)),
+    ),
 }
 
 

@@ -25,6 +25,7 @@ from cell.tasks.core import (
 )
 from cell.tasks.handler import TaskContext, TaskHandler, TaskStatus
 from cell.tasks.model import CORE_NAMESPACE, CompensatedTask, ControlPoint, TaskModel
+from cell.tasks.path import BallbarTask, PathSegment, PathTask, RealtimeTask
 from cell.tasks.plant import SimAction
 from cell.tasks.references import DrillFrame, Hole, Location, Offset, References
 from cell.tasks.registry import ENTRY_POINT_GROUP, TaskRegistry, TaskType, TaskTypeError
@@ -37,6 +38,7 @@ __all__ = [
     "CORE_TASKS",
     "ENTRY_POINT_GROUP",
     "AdjustTask",
+    "BallbarTask",
     "CalibrateAdapterTask",
     "CalibrateBushingTask",
     "CalibrateChuckTask",
@@ -55,8 +57,11 @@ __all__ = [
     "ModuleCondition",
     "MoveTask",
     "Offset",
+    "PathSegment",
+    "PathTask",
     "ProbeTask",
     "Problem",
+    "RealtimeTask",
     "References",
     "SequenceState",
     "SimAction",

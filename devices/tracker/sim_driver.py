@@ -14,7 +14,9 @@ on the tracker's own clock at its sample rate.
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from collections import deque
 from collections.abc import Callable
 
 import numpy as np
@@ -115,8 +117,13 @@ class SimTrackerDriver(SimDriver[Callable[[Reading], None]]):
             self._reflectors[REFLECTOR].mount(cell.sim.reflector_on, self._repeatability())
         self._smr: SmrSite | None = None
         self._selected = REFLECTOR
+        self._carrier_motion: (
+            tuple[float | None, NDArray[np.float64], str | None, NDArray[np.float64]] | None
+        ) = None
         self._t0 = time.monotonic()
         self._index = 0
+        self._stamps = rng_for(seed, "tracker", "stamps")
+        self._in_flight: deque[tuple[float, Reading]] = deque()  # (due, reading)
 
     def _repeatability(self) -> NDArray[np.float64]:
         return capto_clamping(self.cell, self._rng)
@@ -139,8 +146,21 @@ class SimTrackerDriver(SimDriver[Callable[[Reading], None]]):
                     t_sample = self._t0 + self._index * period
                 reading = self._sample(t_sample)
                 self._publish_truth()
-            if reading is not None:
-                self._on_update(reading)
+                in_flight = self._in_flight  # a reset starts a new line
+                if reading is not None:
+                    in_flight.append((t_sample + self.spec.latency_s, self._stamped(reading)))
+            while in_flight and in_flight[0][0] <= time.monotonic():
+                self._on_update(in_flight.popleft()[1])
+
+    def _stamped(self, reading: Reading) -> Reading:
+        """The sample as the controller gets it: after the tracker's latency, stamped with
+        its clock's jitter against the controller's (``TrackerSpec.latency_s``)."""
+        jitter = self.spec.stamp_jitter_s
+        if jitter <= 0.0:
+            return reading
+        return dataclasses.replace(
+            reading, t_s=reading.t_s + jitter * float(self._stamps.standard_normal())
+        )
 
     # -- sampling ------------------------------------------------------------------------------
     def _sample(self, t_s: float) -> Reading | None:
@@ -164,12 +184,29 @@ class SimTrackerDriver(SimDriver[Callable[[Reading], None]]):
         reading = self.tracker.sample(
             self._index / self.rate_hz,  # the tracker's own clock since the session began
             None if T is None else Pose.from_matrix_unchecked(T),
+            None if T is None else self._velocity(T, mount.on),
             target=target,
             line_of_sight=line_of_sight,
         )
         if T is not None:
             self._reflector_body.publish(T)
         return self._reading(t_s, target, reading)
+
+    def _velocity(self, T: NDArray[np.float64], on: str | None) -> NDArray[np.float64]:
+        """The reflector's velocity from its carrier's truth on that truth's own clock: a
+        truth that reaches this agent late and in a burst (a loaded host) is not a target
+        moving fast, which would break the beam."""
+        latest = self.link.watch_body(carrier_body(on, self.cell)).latest() if on else None
+        stamp = latest.t_s if latest is not None else None
+        previous = self._carrier_motion
+        if stamp is None or previous is None or on != previous[2]:
+            self._carrier_motion = (stamp, T[:3, 3].copy(), on, np.zeros(3))
+            return np.zeros(3)
+        t0, p0, _, velocity = previous
+        if t0 is not None and stamp > t0:
+            velocity = (T[:3, 3] - p0) / (stamp - t0)
+            self._carrier_motion = (stamp, T[:3, 3].copy(), on, velocity)
+        return velocity
 
     def _sample_smr(self, t_s: float) -> Reading:
         site = self._smr

@@ -18,11 +18,13 @@ from cell.controller.handlers.drill import DrillHandler
 from cell.controller.handlers.lock import LockHandler, UnlockHandler
 from cell.controller.handlers.message import ControllerMessageHandler
 from cell.controller.handlers.move import MoveHandler
+from cell.controller.handlers.path import BallbarHandler, PathHandler
 from cell.controller.handlers.probe import ProbeHandler
 from cell.controller.handlers.undock import UndockHandler
 from cell.controller.handlers.verify import VerifyHandler
 from cell.tasks import (
     AdjustTask,
+    BallbarTask,
     CalibrateAdapterTask,
     CalibrateBushingTask,
     CalibrateChuckTask,
@@ -33,6 +35,7 @@ from cell.tasks import (
     LockTask,
     MessageTask,
     MoveTask,
+    PathTask,
     ProbeTask,
     TaskHandler,
     TaskModel,
@@ -58,6 +61,8 @@ CORE_HANDLERS: dict[type[TaskModel], type[TaskHandler[Any]]] = {
     CalibrateBushingTask: CalibrateBushingHandler,
     CalibrateChuckTask: CalibrateChuckHandler,
     VerifyTask: VerifyHandler,
+    PathTask: PathHandler,
+    BallbarTask: BallbarHandler,
 }
 
 
