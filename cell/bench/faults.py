@@ -142,6 +142,7 @@ class Bench:
         self.clients = CellClients.connect(bus, cell.cell, timeout_s=60.0)
         self.faults: list[tuple[float, DeviceError]] = []
         self.clients.on_fault(lambda fault: self.faults.append((time.monotonic(), fault)))
+        self.clients.on_hold(lambda late: self.faults.append((time.monotonic(), late)))
         self.flange = Track(bus, bus.keys.sim_body("flange"), p.BodyPose)
         self.reports = Track(bus, bus.keys.state(self.clients.robot.device), p.RobotState)
         self.estops = bus.queue(bus.keys.estop(), p.EStop, capacity=100_000)

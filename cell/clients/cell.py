@@ -106,6 +106,7 @@ class CellClients:
         self.sim: SimOperator | None = None
         self._stop_robot_on_fault = stop_robot_on_fault
         self._listeners: list[Callable[[DeviceError], None]] = []
+        self._hold_listeners: list[Callable[[DeviceError], None]] = []
         self._pending: deque[DeviceError] = deque()
         self._faults: queue.SimpleQueue[DeviceError] = queue.SimpleQueue()
         self._closed = threading.Event()
@@ -305,12 +306,17 @@ class CellClients:
                 device.resync()
         if now >= self._blind_until:
             tight = self._tight_limits()
+            late: DeviceError | None = None
             for device in self.devices:
                 stale = device.stale_fault(device in tight)
                 if stale is not None and device.fault is None and device.present:
-                    device.report(stale)
+                    if device in tight and not self._beyond_hold(device):
+                        late = late or stale  # late for the motion: hold it, not yet a fault
+                    else:
+                        device.report(stale)
                 elif stale is None and isinstance(device.fault, DeviceStalled):
                     device.clear_stall()
+            self._hold_motion(late)
         # A missing heartbeat is the PLC's stall or loss, which the stream checks report
         # with their own words; here only what the key says (or garbage and floods on it).
         status = self.plc.estop_status()
@@ -320,6 +326,40 @@ class CellClients:
             self._dispatch(EStopActive(self.plc.name, "estop", f"e-stop {status.describe()}"))
         elif not status.active:
             self._estop_reported = False
+
+    def _beyond_hold(self, device: DeviceClient) -> bool:
+        """Late past what a hold waits for: the stream's own limit, or for the robot, which a
+        hold cannot stop if it is the one frozen, twice the motion's (then the e-stop)."""
+        age = device.state_age_s() or 0.0
+        limit = 2 * MOTION_STALE_S if device is self.robot else device.stale_after_s
+        return age > limit
+
+    def _hold_motion(self, late: DeviceError | None) -> None:
+        """Stop the robot while a stream is late for the motion; let it go on once none is
+        late and no device is at fault (a stream that stayed away is a fault by then)."""
+        robot = self.robot
+        if late is None:
+            if robot.held is not None and all(d.fault is None for d in self.devices):
+                log.warning("motion resumes: the streams are fresh again")
+                robot.release_hold()
+            return
+        try:
+            began = robot.hold(str(late))
+        except (DeviceError, BusError) as exc:
+            log.warning("could not hold the motion for %s: %s", late, exc)
+            return
+        if began:
+            log.warning("motion held: %s", late)
+            for listener in self._hold_listeners:
+                try:
+                    listener(late)
+                except Exception:
+                    log.exception("a hold listener failed on %s", late)
+
+    def on_hold(self, callback: Callable[[DeviceError], None]) -> None:
+        """``callback(why)`` when a stream late during motion holds it (no fault: the motion
+        goes on once the stream is back; a stream that stays away becomes a fault)."""
+        self._hold_listeners.append(callback)
 
     def _tight_limits(self) -> list[DeviceClient]:
         """The devices held to `MOTION_STALE_S` now: all of them while the robot moves, but

@@ -20,8 +20,14 @@ from typing import TYPE_CHECKING
 import zenoh
 
 from cell.bus import Bus, BusClosedError, CommandError, Qos
-from cell.clients.base import DeviceClient
-from cell.clients.errors import CellHeld, ControllerFault, DeviceError, DeviceRefused
+from cell.clients.base import DEFAULT_STALE_S, DeviceClient
+from cell.clients.errors import (
+    CellHeld,
+    ControllerFault,
+    DeviceError,
+    DeviceRefused,
+    DeviceStalled,
+)
 from cell.clients.freeze import awake
 from cell.geometry import Pose
 from cell.path import ToolPath
@@ -54,6 +60,9 @@ __all__ = ["HEARTBEAT", "HeartbeatSender", "Robot"]
 
 log = logging.getLogger(__name__)
 
+MAX_RESUMES = 3
+"""A move held by the fault monitor (a stream late while it ran) is sent again at most this
+often once the stream is back; one held more often fails as `DeviceStalled`."""
 FROZEN_WINDOW_S = 10.0
 """A watchdog stop up to this long after this process was frozen is blamed on the freeze."""
 
@@ -117,6 +126,43 @@ class Robot(DeviceClient[RobotState]):
     _lease: LeaseGrant | None = None
     _heartbeat: HeartbeatSender | HeartbeatSidecar | None = None
     _moves_in_flight = 0
+    _hold: str | None = None  # why the fault monitor holds motion, or None
+    _holds = 0  # holds begun so far
+
+    def __init__(self, bus: Bus, device: DeviceId, *, stale_after_s: float = DEFAULT_STALE_S):
+        super().__init__(bus, device, stale_after_s=stale_after_s)
+        self._hold_changed = threading.Condition(self._lock)
+
+    # -- holds: a stream late during motion stops it, and the motion resumes once it is back --
+    def _hold_condition(self) -> threading.Condition:
+        return self._hold_changed
+
+    def hold(self, reason: str) -> bool:
+        """Stop the motion because a device's stream is late (the fault monitor's call); a
+        move of this client's waits, and goes on when `release_hold` comes within the
+        stream's limit. True if this began a hold."""
+        with self._hold_condition():
+            if self._hold is not None:
+                return False
+            self._hold, self._holds = reason, self._holds + 1
+        self.stop(timeout_s=2.0)
+        return True
+
+    def release_hold(self) -> None:
+        changed = self._hold_condition()
+        with changed:
+            self._hold = None
+            changed.notify_all()
+
+    @property
+    def held(self) -> str | None:
+        """Why motion is held now, or None."""
+        return self._hold
+
+    def _wait_released(self, timeout_s: float) -> bool:
+        changed = self._hold_condition()
+        with changed:
+            return changed.wait_for(lambda: self._hold is None, timeout_s)
 
     @property
     def in_motion(self) -> bool:
@@ -240,15 +286,30 @@ class Robot(DeviceClient[RobotState]):
             configuration=configuration,
             lease=self._lease_id(),
         )
-        with self._lock:
-            self._moves_in_flight += 1
-        try:
-            result = self._call(verb, request, timeout_s)
-        finally:
+        for _ in range(MAX_RESUMES + 1):
+            holds = self._holds
             with self._lock:
-                self._moves_in_flight -= 1
-        assert isinstance(result, MotionResult)
-        return result
+                self._moves_in_flight += 1
+            try:
+                result = self._call(verb, request, timeout_s)
+            except DeviceRefused as exc:
+                if exc.code != ErrorCode.STOPPED or self._holds == holds:
+                    raise
+                why = self._hold or "a stream was late"
+                if not self._wait_released(self.stale_after_s):
+                    raise DeviceStalled(
+                        self.name, "stalled", f"{verb} held and not resumed: {why}"
+                    ) from None
+                continue  # the stream is back: the same target again, from where it stopped
+            finally:
+                with self._lock:
+                    self._moves_in_flight -= 1
+            assert isinstance(result, MotionResult)
+            return result
+        raise DeviceStalled(
+            self.name, "stalled", f"{verb} was held {MAX_RESUMES + 1} times: the cell's streams "
+            "keep falling late (an overloaded host or network?)",
+        )  # fmt: skip
 
     def move_l(
         self,

@@ -21,8 +21,10 @@ from cell.clients import (
     DeviceRefused,
     DeviceStalled,
 )
+from cell.clients.robot import Robot
 from cell.geometry import Pose, pose_error
 from cell.launcher import SimCell
+from cell.protocol import MotionResult
 
 pytestmark = pytest.mark.slow
 
@@ -110,15 +112,10 @@ def test_a_killed_tracker_is_lost_at_once_and_the_move_stops_short(
     assert clients.tracker.fault is None
 
 
-def test_a_tracker_frozen_mid_move_is_stalled_before_its_lease_lapses_and_the_move_stops(
-    simcell: SimCell, clients: CellClients, faults: Faults
-) -> None:
-    """While the robot moves, a frozen agent's stream is stale after 150 ms, before the
-    router drops its 500 ms lease: the fault is a stall said as such, not a loss."""
-    robot = clients.robot
+def _start_move(robot: Robot, offset_m: float) -> tuple[Pose, threading.Thread, list[object]]:
     start = robot.state().T_base_flange.to_pose()
-    target = Pose.from_translation([0.0, -0.3, 0.0]) @ start
-    outcome: list[BaseException | object] = []
+    target = Pose.from_translation([0.0, offset_m, 0.0]) @ start
+    outcome: list[object] = []
 
     def move() -> None:
         try:
@@ -133,25 +130,63 @@ def test_a_tracker_frozen_mid_move_is_stalled_before_its_lease_lapses_and_the_mo
         assert time.monotonic() < deadline, f"the robot never started moving: {outcome}"
         time.sleep(0.02)
     time.sleep(0.3)
-    before = len(faults.seen)
+    return target, mover, outcome
+
+
+def _holds(clients: CellClients) -> list[DeviceError]:
+    holds: list[DeviceError] = []
+    clients.on_hold(holds.append)
+    return holds
+
+
+def test_a_tracker_frozen_mid_move_holds_it_at_once_and_fails_it_when_it_stays_away(
+    simcell: SimCell, clients: CellClients, faults: Faults
+) -> None:
+    """While the robot moves, a frozen agent's stream is late after 150 ms, before the
+    router drops its 500 ms lease: the motion is held (stopped) at once, and the move fails
+    as stalled once the stream has stayed away for its own limit."""
+    robot = clients.robot
+    holds = _holds(clients)
+    target, mover, outcome = _start_move(robot, -0.15)
     simcell.kill("tracker/t1", signal.SIGSTOP)
     try:
         mover.join(30.0)
+        end = robot.state().T_base_flange.to_pose()
     finally:
         simcell.kill("tracker/t1", signal.SIGCONT)
-    first = next(f for _, f in faults.seen[before:] if f.device == "tracker/t1")
-    assert isinstance(first, DeviceStalled), first
-    assert "while the robot moves" in first.reason
+    assert holds, "the motion was not held"
+    assert holds[0].device == "tracker/t1"
+    assert "while the robot moves" in holds[0].reason
     [result] = outcome
-    assert isinstance(result, DeviceRefused), result
-    assert result.code == "stopped"
-    end = robot.state().T_base_flange.to_pose()
-    assert pose_error(target, end).position_m > 0.05
+    assert isinstance(result, DeviceStalled), result
+    assert "held and not resumed" in result.reason
+    assert pose_error(target, end).position_m > 0.05  # stopped where the hold found it
     deadline = time.monotonic() + 20.0
     while clients.tracker.fault is not None:  # the stream, fresh again, clears the stall
         assert time.monotonic() < deadline, clients.tracker.fault
         time.sleep(0.05)
     assert clients.tracker.wait_ok(20.0).status == "ok"
+
+
+def test_a_stream_late_for_a_moment_holds_the_move_which_then_reaches_its_target(
+    simcell: SimCell, clients: CellClients, faults: Faults
+) -> None:
+    """A hiccup (the tracker stopped for 0.4 s: a loaded host) costs the motion a stop and
+    a restart, not the run."""
+    robot = clients.robot
+    holds = _holds(clients)
+    before = len(faults.seen)
+    target, mover, outcome = _start_move(robot, 0.15)
+    simcell.kill("tracker/t1", signal.SIGSTOP)
+    time.sleep(0.4)
+    simcell.kill("tracker/t1", signal.SIGCONT)
+    mover.join(30.0)
+    assert holds, "the motion was not held"
+    [result] = outcome
+    assert isinstance(result, MotionResult), result
+    end = robot.state().T_base_flange.to_pose()
+    assert pose_error(target, end).position_m < 1e-3
+    assert not [f for _, f in faults.seen[before:] if f.device == "tracker/t1"]
 
 
 def test_a_frozen_robot_is_noticed_within_its_lease_and_silence_is_a_deadline(
