@@ -155,6 +155,8 @@ class Bench:
     def fresh(self, seed: int) -> None:
         """Every agent up, the e-stop reset, the robot at its start, this bench's lease."""
         clients = self.clients
+        if self._mover_thread is not None:  # the last case's move, held, may go on: let it end
+            self._mover_thread.join(60.0)
         _wait(lambda: all(d.present for d in clients.devices), 60.0)
         sim = clients.sim
         assert sim is not None

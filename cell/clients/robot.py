@@ -138,15 +138,23 @@ class Robot(DeviceClient[RobotState]):
         return self._hold_changed
 
     def hold(self, reason: str) -> bool:
-        """Stop the motion because a device's stream is late (the fault monitor's call); a
-        move of this client's waits, and goes on when `release_hold` comes within the
-        stream's limit. True if this began a hold."""
+        """Stop the motion because a device's stream is late (the fault monitor's call; the
+        stop is sent from a thread of its own); a move of this client's waits, and goes on
+        when `release_hold` comes within the stream's limit. True if this began a hold."""
         with self._hold_condition():
             if self._hold is not None:
                 return False
             self._hold, self._holds = reason, self._holds + 1
-        self.stop(timeout_s=2.0)
+        threading.Thread(target=self._stop_for_hold, name="hold", daemon=True).start()
         return True
+
+    def _stop_for_hold(self) -> None:
+        """The stop of a hold, off the monitor's thread: a frozen robot does not answer it,
+        and the monitor must go on to raise the e-stop then."""
+        try:
+            self.stop(timeout_s=2.0)
+        except (DeviceError, BusClosedError) as exc:
+            log.warning("the hold's stop failed: %s", exc)
 
     def release_hold(self) -> None:
         changed = self._hold_condition()
