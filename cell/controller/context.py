@@ -28,6 +28,7 @@ from cell.uncertainty import TrackerModel, choose_window, datasheet
 if TYPE_CHECKING:
     from cell.clients import CellClients
     from cell.controller.watchdog import Watchdog
+    from cell.learning.feedforward import Feedforward
     from cell.operator import Operator
     from cell.simtruth import TruthMonitor
     from cell.store import SavedPose, Store
@@ -83,6 +84,8 @@ class PlantState:
     """"unknown" until a message mounts or removes the tool (the operator may have left one)."""
     docked: str | None = None
     unlocked: set[str] = field(default_factory=set)
+    payload_kg: float | None = None
+    """The tool load declared to the robot (set_tool); None until a message sets the tool."""
     tracking: str = "reflector"
     """The tracker's target: the 6DOF ``reflector`` or the ball prism ``smr``."""
     docked_joints: NDArray[np.float64] | None = None
@@ -137,6 +140,7 @@ class ControllerContext:
         settings: ControllerSettings | None = None,
         truth: TruthMonitor | None = None,
         plant: PlantState | None = None,
+        feedforward: Feedforward | None = None,
     ) -> None:
         self.run_id = run_id
         self.sequence = sequence
@@ -150,6 +154,8 @@ class ControllerContext:
         self.settings = settings or ControllerSettings()
         self.truth = truth
         self.plant = plant or PlantState()
+        self.feedforward = feedforward
+        """A learnt payload-aware model (`cell execute --payload-model`), or None."""
         self.timings = LoopTimings()
         self._tracker_model: TrackerModel | None = None
 

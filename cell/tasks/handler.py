@@ -89,6 +89,8 @@ class TaskHandler(ABC, Generic[T]):
         self.truth_residual: Residual | None = None
         self.truth_loop_residual: Residual | None = None
         self.truth_hole_position_error_m: float | None = None
+        self.declared_payload_kg: float | None = None
+        self.feedforward_m: float | None = None
         self.tolerance: Residual | None = None
         self.truth_verified: Residual | None = None
         self.verified: list[VerifiedItem] = []
@@ -204,4 +206,6 @@ class TaskHandler(ABC, Generic[T]):
             truth_ballbar=self.truth_ballbar,
             saved=list(self.saved),
             error=self.error,
+            declared_payload_kg=self.declared_payload_kg,
+            feedforward_m=self.feedforward_m,
         )
