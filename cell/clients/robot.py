@@ -398,7 +398,9 @@ class Robot(DeviceClient[RobotState]):
         """The TCP along ``path`` (base frame) at ``speed_mps``; answers at the path's end.
 
         The robot must stand with the TCP at the path's start. The default timeout is the
-        path's length at the feed, doubled (a speed override may slow it), plus 30 s.
+        path's length at the feed, doubled (a speed override may slow it), plus 30 s. A path
+        held by the fault monitor (a stream late while it ran) does not go on from where it
+        stopped, as a move does: it fails as `DeviceStalled`, saying why.
         """
         request = MovePath(
             path=PathModel.from_path(path),
@@ -409,7 +411,24 @@ class Robot(DeviceClient[RobotState]):
         )
         if timeout_s is None:
             timeout_s = 2.0 * path.length_m / speed_mps + 30.0
-        result = self._call("move_path", request, timeout_s)
+        holds = self._holds
+        with self._lock:
+            self._moves_in_flight += 1
+        try:
+            result = self._call("move_path", request, timeout_s)
+        except DeviceRefused as exc:
+            if exc.code != ErrorCode.STOPPED or self._holds == holds:
+                raise
+            why = self._hold or "a stream was late"
+            raise DeviceStalled(
+                self.name,
+                "stalled",
+                f"move_path held ({why}): a path stopped part of the way does not go on from "
+                "there; run its task again once the cell's streams are fresh",
+            ) from None
+        finally:
+            with self._lock:
+                self._moves_in_flight -= 1
         assert isinstance(result, MotionResult)
         return result
 

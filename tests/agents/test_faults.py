@@ -189,6 +189,45 @@ def test_a_stream_late_for_a_moment_holds_the_move_which_then_reaches_its_target
     assert not [f for _, f in faults.seen[before:] if f.device == "tracker/t1"]
 
 
+def test_a_path_held_by_a_late_stream_fails_rather_than_going_on_from_mid_way(
+    simcell: SimCell, clients: CellClients, faults: Faults
+) -> None:
+    """A move held by the monitor goes on to its target once the stream is back; a path
+    cannot start again from where the hold stopped it (the robot must stand at its start),
+    so its caller is told as much."""
+    from cell.path import Line, ToolPath
+
+    robot = clients.robot
+    holds = _holds(clients)
+    start = robot.state().T_base_flange.to_pose()
+    end_m = (Pose.from_translation([0.0, 0.15, 0.0]) @ start).position
+    path = ToolPath.constant([Line(start.position, end_m)], start.rotation_matrix)
+    outcome: list[object] = []
+
+    def follow() -> None:
+        try:
+            outcome.append(robot.move_path(path, Pose.identity(), speed_mps=0.05))
+        except DeviceError as exc:
+            outcome.append(exc)
+
+    mover = threading.Thread(target=follow)
+    mover.start()
+    deadline = time.monotonic() + 10.0
+    while not robot.state().moving:
+        assert time.monotonic() < deadline, f"the robot never started its path: {outcome}"
+        time.sleep(0.02)
+    time.sleep(0.3)
+    simcell.kill("tracker/t1", signal.SIGSTOP)
+    time.sleep(0.4)
+    simcell.kill("tracker/t1", signal.SIGCONT)
+    mover.join(30.0)
+    assert holds, "the path was not held"
+    [result] = outcome
+    assert isinstance(result, DeviceStalled), result
+    assert "does not go on from there" in result.reason
+    assert clients.tracker.wait_ok(20.0).status == "ok"
+
+
 def test_a_frozen_robot_is_noticed_within_its_lease_and_silence_is_a_deadline(
     simcell: SimCell, clients: CellClients, faults: Faults
 ) -> None:
