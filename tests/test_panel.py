@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import socket
 import stat
 import tempfile
 import threading
@@ -106,3 +107,21 @@ def test_another_user_cannot_press_it_even_through_an_open_directory(
     assert answer.startswith("error"), answer
     assert "only uid 0 or root may reset" in answer, answer
     assert pressed == []
+
+
+def test_a_panel_that_closes_without_an_answer_is_a_panel_error(tmp_path: Path) -> None:
+    """Not a traceback: a broken pipe or an empty answer names the panel."""
+    path = tmp_path / "panel.sock"
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as server:
+        server.bind(str(path))
+        server.listen(1)
+
+        def close_at_once() -> None:
+            connection, _ = server.accept()
+            connection.close()
+
+        closer = threading.Thread(target=close_at_once)
+        closer.start()
+        with pytest.raises(PanelError, match=r"closed without an answer|did not answer"):
+            request_reset(path, "operator", 2.0)
+        closer.join(5.0)

@@ -125,8 +125,16 @@ def request_reset(path: Path, who: str, timeout_s: float = 5.0) -> str:
             raise PanelError(
                 f"{path}: permission denied: only the PLC agent's user or root may reset"
             ) from None
-        _send(client, f"reset {who}")
-        answer = _read_line(client)
+        with contextlib.suppress(OSError):  # a panel that refuses this user closes at once:
+            _send(client, f"reset {who}")  # its answer says why
+        try:
+            answer = _read_line(client)
+        except OSError as exc:
+            raise PanelError(
+                f"the PLC panel at {path} did not answer ({exc}): is the PLC agent running?"
+            ) from None
+    if not answer:
+        raise PanelError(f"the PLC panel at {path} closed without an answer: see its log")
     status, _, text = answer.partition(" ")
     if status != "ok":
         raise PanelError(f"the PLC refused the reset: {text or answer}")

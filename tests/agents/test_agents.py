@@ -113,9 +113,14 @@ def test_the_reflector_moves_with_the_operator_and_the_beam_reacquires(
 ) -> None:
     assert fresh.sim is not None
     fresh.sim.mount_reflector("reflector", "hexapod-1")
-    sample = fresh.tracker.wait_ok(15.0)
-    assert sample.T_world_reflector is not None
-    assert np.linalg.norm(np.subtract(sample.T_world_reflector.position_m, (4.0, 0.35, -0.3))) < 0.1
+
+    def on_the_hexapod() -> bool:  # a sample from before the move may still be the latest
+        sample = fresh.tracker.wait_ok(15.0)
+        assert sample.T_world_reflector is not None
+        where = sample.T_world_reflector.position_m
+        return bool(np.linalg.norm(np.subtract(where, (4.0, 0.35, -0.3))) < 0.1)
+
+    wait_until(on_the_hexapod, 15.0)
     with pytest.raises(DeviceRefused, match="places: c1, c2, chuck") as refused:
         fresh.sim.mount_reflector("reflector", "tripod-9")
     assert refused.value.device == "tracker/t1"
