@@ -149,7 +149,11 @@ def test_a_flood_of_valid_estop_messages_leaves_every_follower_alive(
     assert not any(a.failed.is_set() for a in cell.agents.values())
     # the flood starved this one process (router, agents and controller share it); once
     # it is over every stream is fresh again
-    wait_until(lambda: all(d.fault is None for d in fresh.devices), 10.0, "streams fresh")
+    wait_until(
+        lambda: all(d.fault is None and (d.state_age_s() or 0.0) < 0.5 for d in fresh.devices),
+        20.0,
+        "streams fresh",
+    )
     agents_follow_a_raised_estop(cell, fresh)
 
 
