@@ -339,7 +339,10 @@ class CellClients:
         late and no device is at fault (a stream that stayed away is a fault by then)."""
         robot = self.robot
         if late is None:
-            if robot.held is not None and all(d.fault is None for d in self.devices):
+            fresh = all(
+                d.fault is None and (d.state_age_s() or 0.0) <= MOTION_STALE_S for d in self.devices
+            )  # the robot stands while held, so the late stream is checked here, not by motion
+            if robot.held is not None and fresh:
                 log.warning("motion resumes: the streams are fresh again")
                 robot.release_hold()
             return

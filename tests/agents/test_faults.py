@@ -154,7 +154,7 @@ def test_a_tracker_frozen_mid_move_holds_it_at_once_and_fails_it_when_it_stays_a
         end = robot.state().T_base_flange.to_pose()
     finally:
         simcell.kill("tracker/t1", signal.SIGCONT)
-    assert holds, "the motion was not held"
+    assert len(holds) == 1, holds  # held once, and not let go while the tracker stayed away
     assert holds[0].device == "tracker/t1"
     assert "while the robot moves" in holds[0].reason
     [result] = outcome
