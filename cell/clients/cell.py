@@ -72,6 +72,15 @@ ESTOP_SETTLE_S = 2.0
 _instances = itertools.count(1)
 
 
+def _tell(listeners: list[Callable[[DeviceError], None]], what: DeviceError, kind: str) -> None:
+    """Call each listener; one that fails is logged, and the others are still told."""
+    for listener in listeners:
+        try:
+            listener(what)
+        except Exception:
+            log.exception("a %s listener failed on %s", kind, what)
+
+
 def controller_id() -> DeviceId:
     """A controller id of its own for this process: ``controller/<host>-<pid>[-n]``."""
     host = re.sub(r"[^A-Za-z0-9_.\-]+", "-", socket.gethostname())[:40] or "host"
@@ -353,11 +362,7 @@ class CellClients:
             return
         if began:
             log.warning("motion held: %s", late)
-            for listener in self._hold_listeners:
-                try:
-                    listener(late)
-                except Exception:
-                    log.exception("a hold listener failed on %s", late)
+            _tell(self._hold_listeners, late, "hold")
 
     def on_hold(self, callback: Callable[[DeviceError], None]) -> None:
         """``callback(why)`` when a stream late during motion holds it (no fault: the motion
@@ -394,11 +399,7 @@ class CellClients:
             log.warning("could not stop the robot after %s: %s", fault, exc)
         except Exception:
             log.exception("stopping the robot after %s failed", fault)
-        for listener in self._listeners:
-            try:
-                listener(fault)
-            except Exception:
-                log.exception("a fault listener failed on %s", fault)
+        _tell(self._listeners, fault, "fault")
 
     def _estop_through_plc(self, fault: DeviceError) -> None:
         """The robot agent cannot be told to stop: the second stop path is the PLC's."""
