@@ -95,7 +95,7 @@ def _window(
     context: ControllerContext, task_index: int, settle_s: float, window_s: float
 ) -> tuple[TrackerMeasurement, int, float]:
     tracker, settings = context.clients.tracker, context.settings
-    breaks, paused_s = 0, 0.0
+    breaks, paused_s, locked_once = 0, 0.0, False
     context.sleep(settle_s)
     _wait_while_acquiring(context, task_index)
     while True:
@@ -113,6 +113,13 @@ def _window(
                     "window were not ok"
                 )
         except BeamBroken as exc:
+            if exc.code == "acquiring" and not locked_once:
+                # The lock began after the check above (a stale latest sample): wait once.
+                locked_once, started = True, context.clock.now()
+                _wait_while_acquiring(context, task_index, seen=True)
+                context.sleep(settle_s)
+                paused_s += context.clock.now() - started
+                continue
             context.fault(exc, task_index)
             broken = exc.reason
         if broken is None:
@@ -130,11 +137,16 @@ def _window(
         paused_s += context.clock.now() - started
 
 
-def _wait_while_acquiring(context: ControllerContext, task_index: int) -> None:
-    """A tracker still locking onto a reflector just mounted is waited for, not a fault."""
+def _wait_while_acquiring(
+    context: ControllerContext, task_index: int, *, seen: bool = False
+) -> None:
+    """A tracker still locking onto a reflector just mounted is waited for, not a fault.
+
+    ``seen``: a window already failed as ``acquiring``, whatever the latest sample says.
+    """
     tracker = context.clients.tracker
     sample = tracker.latest()
-    if sample is None or sample.status != "acquiring":
+    if not seen and (sample is None or sample.status != "acquiring"):
         return
     timeout_s = context.settings.reacquire_timeout_s
     context.note(
