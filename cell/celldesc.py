@@ -26,7 +26,9 @@ class _Strict(BaseModel):
 
 class TrackerSpec(_Strict):
     id: str = "t1"
-    model: Literal["LTD800", "ION"] = "LTD800"
+    model: Literal["LTD800", "ION", "C-track"] = Field(
+        "LTD800", description="LTD800 or ION (laser trackers), or C-track (the optical CMM)"
+    )
     reflector_adapter: PoseModel | None = Field(
         None,
         description="nominal T_capto_reflector: the reflector's Capto adapter, the same on "
@@ -103,6 +105,21 @@ class DrillSpec(_Strict):
     )
 
 
+class SpindleSpec(_Strict):
+    """A milling spindle, a Capto tool like the drill (seed 002: the machining robot's tool)."""
+
+    id: str = "spindle-1"
+    tcp: PoseModel | None = Field(
+        None,
+        description="nominal T_capto_tcp: the cutter's tip on the spindle's Capto, z along "
+        "the tool axis out of the spindle",
+    )
+    mass_kg: float = Field(12.0, ge=0.0)
+    com_m: tuple[float, float, float] = Field(
+        (0.0, 0.0, -0.10), description="centre of mass in the spindle's Capto frame"
+    )
+
+
 class Spread(_Strict):
     """1σ per axis of a true relation's difference from its nominal one."""
 
@@ -122,6 +139,7 @@ class SimErrors(_Strict):
     frame_capto: Spread = Spread(position_m=1e-3, rotation_rad=3.5e-3)
     frame: Spread = Spread(position_m=0.2e-3, rotation_rad=0.9e-3)  # plate in its frame
     bushing: Spread = Spread(position_m=0.3e-3, rotation_rad=1.7e-3)  # sleeve screwed by hand
+    tcp: Spread = Spread(position_m=0.05e-3, rotation_rad=0.2e-3)  # cutter set in its holder
     capto_repeatability: Spread = Spread(position_m=2e-6, rotation_rad=10e-6)  # per clamping
 
 
@@ -136,6 +154,7 @@ class SimTruth(_Strict):
     frame_capto: PoseModel | None = None
     frame: PoseModel | None = None
     bushing: PoseModel | None = None
+    tcp: PoseModel | None = None
 
 
 class OccluderSpec(_Strict):
@@ -171,11 +190,18 @@ class SimSection(_Strict):
         description="where the reflector is mounted at the start: c1, c2, chuck, a "
         "module id or the drill frame id; none if absent",
     )
-    tool: Literal["drill"] | None = Field(None, description="the tool in the chuck at the start")
+    tool: Literal["drill", "spindle"] | None = Field(
+        None, description="the tool in the chuck at the start"
+    )
     occluders: list[OccluderSpec] = Field(default_factory=list)
     robot: dict[str, Any] = Field(
         default_factory=dict,
         description="overrides of the simulated robot's error parameters (RobotErrorParams)",
+    )
+    machining: dict[str, Any] = Field(
+        default_factory=dict,
+        description="the part on the fixture and the cutting model: [sim.machining.part] "
+        "and [sim.machining.cutting] (devices.sim.machining)",
     )
 
 
@@ -188,6 +214,7 @@ class CellDescription(_Strict):
     modules: list[ModuleSpec] = Field(default_factory=list)
     drill_frame: DrillFrameSpec | None = None
     drill: DrillSpec | None = None
+    spindle: SpindleSpec | None = None
     sim: SimSection = SimSection()
 
     @model_validator(mode="after")
@@ -210,6 +237,8 @@ class CellDescription(_Strict):
             )
         if self.sim.tool == "drill" and self.drill is None:
             raise ValueError("sim.tool = 'drill' needs a [drill] section")
+        if self.sim.tool == "spindle" and self.spindle is None:
+            raise ValueError("sim.tool = 'spindle' needs a [spindle] section")
         return self
 
     @property

@@ -53,7 +53,8 @@ def deviation(
     target: Program | None = None,
     rotations: NDArray[np.float64] | None = None,
 ) -> Deviation:
-    """E = measured − desired for the samples taken while the program moved.
+    """E = measured − desired for the samples taken while the program moved (within its
+    machining part, `Program.cut`, when it has one).
 
     ``t_s`` and ``positions_m`` (and ``rotations``, (n, 3, 3), of the same point) are the
     measurement in its clock; ``t0_s`` its time of the program's start (`cell.correction.
@@ -66,11 +67,12 @@ def deviation(
             f"{executed.n_points}: a corrected program keeps the number of points"
         )
     t = np.asarray(t_s, dtype=float) - t0_s
-    inside = (t >= 0.0) & (t <= executed.duration_s)
+    start, end = executed.cut_times_s
+    inside = (t >= start) & (t <= end)
     if inside.sum() < 2:
         raise CorrectionError(
             f"only {int(inside.sum())} measured samples fall within the program's "
-            f"{executed.duration_s:.2f} s of motion; check the synchronisation"
+            f"{end - start:.2f} s of motion (machining part); check the synchronisation"
         )
     tau = t[inside]
     k, f = executed.segment_at(tau)

@@ -104,10 +104,11 @@ def smooth(
 
 
 def mirror(executed: Program, error: SmoothedError, gain: float = 1.0) -> Program:
-    """The program that ran, every point moved by −gain·Ê at the time it passed it."""
+    """The program that ran, every point of its machining part moved by −gain·Ê at the time
+    it passed it (the points outside it stay, as the seed leaves them)."""
     if not 0.0 < gain < 2.0:
         raise CorrectionError(f"the gain must be in (0, 2), got {gain}")
-    e = gain * error(executed.point_times_s)
+    e = gain * error(executed.point_times_s) * executed.cut_points[:, None]
     positions = executed.positions_m - e[:, :3]
     rotations = executed.rotations
     if error.has_rotation and rotations is not None:
@@ -173,7 +174,7 @@ def newton(
     """The next program: u ← u − M⁻¹·Ê(t_k) at each point, positions in the path frame."""
     if executed.n_points != target.n_points:
         raise CorrectionError("the program that ran and the target differ in points")
-    e = error(executed.point_times_s)
+    e = error(executed.point_times_s) * executed.cut_points[:, None]
     step_path = np.linalg.solve(response, np.einsum("nji,nj->in", frames, e[:, :3])).T
     step = np.einsum("nij,nj->ni", frames, step_path)
     positions = executed.positions_m - step

@@ -29,12 +29,16 @@ class Program:
 
     ``positions_m`` is (n, 3), ``rotations`` (n, 3, 3) or None for a constant orientation
     taken as identity. At least two points, and no two consecutive points at the same place.
+    ``cut`` is the machining part, the first and last point in the material (0-based,
+    inclusive): seed 4 corrects only that part, "the robot's deviations observed when the
+    tool is out of the material ... not taken into account and uncorrected". None: all.
     """
 
     positions_m: NDArray[np.float64]
     speed_mps: float
     accel_mps2: float | None = None
     rotations: NDArray[np.float64] | None = None
+    cut: tuple[int, int] | None = None
     _arc: NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -56,6 +60,13 @@ class Program:
             R = np.array(self.rotations, dtype=float)
             if R.shape != (p.shape[0], 3, 3):
                 raise ValueError(f"rotations must be ({p.shape[0]}, 3, 3), got {R.shape}")
+        if self.cut is not None:
+            first, last = self.cut
+            if not 0 <= first < last < p.shape[0]:
+                raise ValueError(
+                    f"the machining part runs from point {first} to point {last}: it needs "
+                    f"0 ≤ first < last < {p.shape[0]}"
+                )
         object.__setattr__(self, "positions_m", p)
         object.__setattr__(self, "rotations", R)
         object.__setattr__(self, "_arc", np.concatenate([[0.0], np.cumsum(steps)]))
@@ -67,18 +78,35 @@ class Program:
         speed_mps: float,
         accel_mps2: float | None = None,
         quats_wxyz: ArrayLike | None = None,
+        cut: tuple[int, int] | None = None,
     ) -> Program:
         """A program from positions and optional scalar-first quaternions."""
         rotations = None
         if quats_wxyz is not None:
             rotations = Rotation.from_quat(np.asarray(quats_wxyz), scalar_first=True).as_matrix()
-        return cls(np.asarray(positions_m, dtype=float), speed_mps, accel_mps2, rotations)
+        return cls(np.asarray(positions_m, dtype=float), speed_mps, accel_mps2, rotations, cut)
 
     def with_points(
         self, positions_m: NDArray[np.float64], rotations: NDArray[np.float64] | None
     ) -> Program:
-        """The same feed and time law through other points (a corrected program)."""
-        return Program(positions_m, self.speed_mps, self.accel_mps2, rotations)
+        """The same feed, time law and machining part through other points (corrected)."""
+        return Program(positions_m, self.speed_mps, self.accel_mps2, rotations, self.cut)
+
+    @property
+    def cut_points(self) -> NDArray[np.bool_]:
+        """Which points belong to the machining part."""
+        inside = np.zeros(self.n_points, dtype=bool)
+        first, last = self.cut if self.cut is not None else (0, self.n_points - 1)
+        inside[first : last + 1] = True
+        return inside
+
+    @property
+    def cut_times_s(self) -> tuple[float, float]:
+        """When the machining part begins and ends (0 and the duration without ``cut``)."""
+        if self.cut is None:
+            return 0.0, self.duration_s
+        times = self.point_times_s
+        return float(times[self.cut[0]]), float(times[self.cut[1]])
 
     # -- the time law ---------------------------------------------------------------------
     @property

@@ -96,8 +96,8 @@ class SimRobotDriver:
         self.end_effector = EndEffector(
             cell, truth, self.robot, rng_for(seed, "robot", "repeatability"), self._sim_event
         )
-        if cell.sim.tool == "drill":
-            self.end_effector.mount_tool(0.0, "drill")
+        if cell.sim.tool is not None:
+            self.end_effector.mount_tool(0.0, cell.sim.tool)
         self._static = {"base": truth.T_world_base.matrix}
         frame = self.end_effector.frame
         if frame is not None:

@@ -3,10 +3,13 @@
 `EndEffector` composes the true flange (the robot's truth in world, disturbed about the
 bushing while the drill feeds) with the true mounts, opens and clamps the chuck, runs the
 drill's pressure foot and feed against the drill frame, records the holes, and hands every
-contact's wrench to the robot through `WrenchCoupling`. It is driven from outside with what
-it cannot know itself: the PLC's outputs, where the modules' Captos are and the wrench of
-the module it holds. The single-process `devices.sim.world.SimWorld` drives it directly;
-the robot agent drives it from the bus. All poses are 4×4 matrices inside.
+contact's wrench to the robot through `WrenchCoupling`. With the milling spindle in the
+chuck it runs the cutting process against the part (`devices.sim.machining`), whose force
+loads the robot directly (a cutting force is no stiff contact: it needs no
+under-relaxation). It is driven from outside with what it cannot know itself: the PLC's
+outputs, where the modules' Captos are and the wrench of the module it holds. The
+single-process `devices.sim.world.SimWorld` drives it directly; the robot agent drives it
+from the bus. All poses are 4×4 matrices inside.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
 from devices.sim.drill import DrilledHole, DrillFrame, Hole, SimDrill
+from devices.sim.machining import MachiningProcess, machining_spec
 from devices.sim.rotations import log_rotation, transform
 from devices.sim.truth import CellTruth, SimWorldError, capto_clamping
 
@@ -63,6 +67,8 @@ class RobotModel(Protocol):
     def step(self, dt_s: float) -> None: ...
 
     def true_flange_pose(self) -> Pose: ...
+
+    def reported_flange_pose(self) -> Pose: ...
 
     def set_external_wrench(self, force_N: ArrayLike, torque_Nm: ArrayLike) -> None: ...
 
@@ -183,6 +189,12 @@ class EndEffector:
         self.drill: SimDrill | None = None
         if cell.drill is not None:
             self.drill = SimDrill(seed=cell.sim.seed)
+        self.machining: MachiningProcess | None = None
+        if cell.spindle is not None and cell.sim.machining:
+            self.machining = MachiningProcess(machining_spec(cell.sim.machining, cell.sim.seed))
+        self._T_capto_tcp = truth.T_capto_tcp.matrix if truth.T_capto_tcp else None
+        self._tcp_last: NDArray[np.float64] | None = None
+        self._collision_reported = False
         self._M = {name: pose.matrix for name, pose in truth.T_flange_mount.items()}
         self._T_chuck_capto = truth.T_chuck_capto.matrix
         self._T_world_base = truth.T_world_base.matrix
@@ -234,6 +246,9 @@ class EndEffector:
             self.robot.set_payload(0.0, (0.0, 0.0, 0.0))
             if self.drill is not None:
                 self.drill.travel_m = 0.0
+        elif held == "spindle":
+            self._event(t, "chuck", "opened while holding the spindle: the spindle fell out")
+            self.robot.set_payload(0.0, (0.0, 0.0, 0.0))
         elif held == "reflector":
             self._event(t, "chuck", "opened while holding the reflector: it fell out")
         elif held is not None:
@@ -282,7 +297,7 @@ class EndEffector:
     def holds_module(self) -> str | None:
         """The module the chuck clamps, if it clamps one."""
         holds = self.chuck.holds
-        return None if holds in (None, "drill", "reflector") else holds
+        return None if holds in (None, "drill", "spindle", "reflector") else holds
 
     def held_capto(self) -> NDArray[np.float64]:
         """T_world_capto of the male Capto seated in the chuck (as clamped)."""
@@ -310,35 +325,40 @@ class EndEffector:
 
     # -- the tool -------------------------------------------------------------------------------
     def mount_tool(self, t: float, tool: str | None) -> None:
-        """The operator puts the drill in the (closed, empty) chuck, or takes it out."""
+        """The operator puts the drill or the spindle in the (closed, empty) chuck, or takes
+        the tool out."""
         chuck = self.chuck
         if tool is None:
-            if chuck.holds == "drill":
-                chuck.holds = None
+            if chuck.holds in ("drill", "spindle"):
+                held, chuck.holds = chuck.holds, None
                 self.robot.set_payload(0.0, (0.0, 0.0, 0.0))
-                self._event(t, "operator", "drill taken out of the chuck")
+                self._event(t, "operator", f"{held} taken out of the chuck")
             return
-        if tool != "drill" or self.drill is None:
-            raise SimWorldError(f"no tool {tool!r} in cell {self.cell.id!r}; tools: drill")
+        spec = {"drill": self.cell.drill, "spindle": self.cell.spindle}.get(tool)
+        if spec is None or (tool == "drill" and self.drill is None):
+            tools = [name for name in ("drill", "spindle") if getattr(self.cell, name)]
+            raise SimWorldError(
+                f"no tool {tool!r} in cell {self.cell.id!r}; tools: {', '.join(tools) or 'none'}"
+            )
         if chuck.holds is not None:
-            raise SimWorldError(f"cannot mount the drill: the chuck holds {chuck.holds}")
+            raise SimWorldError(f"cannot mount the {tool}: the chuck holds {chuck.holds}")
         if not chuck.target_closed:
             raise SimWorldError(
-                "cannot mount the drill: the PLC holds the chuck open (chuck_release); "
-                "switch it off so that the chuck clamps the drill"
+                f"cannot mount the {tool}: the PLC holds the chuck open (chuck_release); "
+                f"switch it off so that the chuck clamps the {tool}"
             )
-        chuck.holds, chuck.closed, chuck.target_closed = "drill", True, True
+        chuck.holds, chuck.closed, chuck.target_closed = tool, True, True
         chuck.T_chuck_capto = self._T_chuck_capto @ self.repeatability()
-        assert self.cell.drill is not None
         T_flange_capto = self._M["chuck"] @ chuck.T_chuck_capto
-        com = T_flange_capto[:3, :3] @ np.asarray(self.cell.drill.com_m) + T_flange_capto[:3, 3]
-        self.robot.set_payload(self.cell.drill.mass_kg, com)
+        com = T_flange_capto[:3, :3] @ np.asarray(spec.com_m) + T_flange_capto[:3, 3]
+        self.robot.set_payload(spec.mass_kg, com)
+        self._tcp_last = None
         self.update_flange()
-        self._event(t, "operator", "drill mounted in the chuck")
+        self._event(t, "operator", f"{tool} mounted in the chuck")
 
     @property
     def tool(self) -> str | None:
-        return "drill" if self.chuck.holds == "drill" else None
+        return self.chuck.holds if self.chuck.holds in ("drill", "spindle") else None
 
     # -- the flange -----------------------------------------------------------------------------
     def update_flange(self) -> None:
@@ -385,7 +405,44 @@ class EndEffector:
         R = self._R_base_world
         target = np.concatenate([R @ force, R @ torque])
         applied = self.coupling.update(target, contact)
+        if held == "spindle":
+            f, at = self._cutting_tick(t, spindle_on)
+            cut = np.concatenate([R @ f, R @ np.cross(at - p_flange, f)])
+            applied = applied + cut
         self.robot.set_external_wrench(applied[:3], applied[3:])
+
+    def T_world_tcp(self) -> NDArray[np.float64]:
+        """The cutter's tip with the spindle in the chuck (z along the tool axis)."""
+        assert self._T_capto_tcp is not None
+        return self.T_world_flange @ self._M["chuck"] @ self.chuck.T_chuck_capto @ self._T_capto_tcp
+
+    def _cutting_tick(
+        self, t: float, spindle_on: bool
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Step the cutting process: the force on the cutter (world) and where it acts."""
+        T = self.T_world_tcp()
+        tip = T[:3, 3]
+        # The feed is what the motors drive (the encoders' side of the gearboxes), not the
+        # deflecting tip: a quasi-static arm fed back its own deflection rate would diverge.
+        driven = self._T_world_base @ self.robot.reported_flange_pose().matrix
+        driven_tip = (driven @ self._M["chuck"] @ self.chuck.T_chuck_capto @ self._T_capto_tcp)[
+            :3, 3
+        ]
+        last, self._tcp_last = self._tcp_last, driven_tip
+        velocity = np.zeros(3) if last is None else (driven_tip - last) / ROBOT_TICK_S
+        if self.machining is None:
+            return np.zeros(3), tip
+        force, at = self.machining.step(T, velocity, spindle_on)
+        engaged = self.machining.last.radial_m > 0.0 and self.machining.last.removed_m3 > 0.0
+        if engaged and not spindle_on and not self._collision_reported:
+            self._collision_reported = True
+            self.robot.stop()
+            self._event(
+                t, "spindle", "the cutter met the part with the spindle off: collision stop"
+            )
+        elif not engaged:
+            self._collision_reported = False
+        return force, at
 
     def _check_drag(self, t: float, module: ModuleLoad) -> None:
         if not module.locked:
@@ -477,7 +534,7 @@ class EndEffector:
 
         ``flange``, ``c1``, ``c2``, ``chuck`` (its face), ``chuck.capto`` (the seat of a
         male Capto, as clamped when it holds one) and, with the drill in the chuck,
-        ``bushing``.
+        ``bushing``, with the spindle ``tcp`` (the cutter's tip).
         """
         flange = self.T_world_flange
         poses = {"flange": flange, "chuck.capto": self.seat()}
@@ -485,4 +542,6 @@ class EndEffector:
             poses[mount] = flange @ M
         if self.chuck.holds == "drill" and self._T_capto_bushing is not None:
             poses["bushing"] = flange @ self._T_flange_bushing()
+        if self.chuck.holds == "spindle" and self._T_capto_tcp is not None:
+            poses["tcp"] = self.T_world_tcp()
         return poses

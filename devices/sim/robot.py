@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -266,6 +266,38 @@ class SimRobot:
                 rot_speed_rad_s,
                 accel_mps2,
                 DEFAULT_ROT_ACCEL_RAD_S2,
+                self._max_speed,
+                self._max_accel,
+                zone,
+            )
+
+        self._accept(plan)
+
+    def move_path(
+        self,
+        targets: Sequence[Pose],
+        speed_mps: float,
+        zone_m: float = 0.0,
+        accel_mps2: float = DEFAULT_ACCEL_MPS2,
+    ) -> None:
+        """MoveL through ``targets`` (T_base_flange) at ``speed_mps`` without stopping at them.
+
+        An NC program's successive MoveL with zones, blended (`devices.sim.path_motion`):
+        the speed ramps up once and down once. Zones and errors as `move_l`.
+        """
+        from devices.sim.path_motion import plan_path
+
+        zone = _check_zone(zone_m)
+        points = list(targets)
+
+        def plan(start: NDArray[np.float64]) -> Motion:
+            return plan_path(
+                self.nominal,
+                start,
+                points,
+                speed_mps,
+                DEFAULT_ROT_SPEED_RAD_S,
+                accel_mps2,
                 self._max_speed,
                 self._max_accel,
                 zone,

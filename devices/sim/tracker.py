@@ -170,9 +170,12 @@ _PRESETS = {"LTD800": LTD800, "ION": ION}
 
 
 def tracker_spec(model: str) -> TrackerSpec:
-    """The preset for a tracker model named in the cell description (``LTD800``, ``ION``)."""
+    """The preset for a tracker model named in the cell description (``LTD800``, ``ION``,
+    or the optical CMM ``C-track`` of `devices.sim.cmm`)."""
+    from devices.sim.cmm import CTRACK
+
     try:
-        return _PRESETS[model]
+        return {**_PRESETS, CTRACK.model: CTRACK}[model]
     except KeyError:
         known = ", ".join(sorted(_PRESETS))
         raise ValueError(f"unknown tracker model {model!r}; known models: {known}") from None
@@ -232,9 +235,14 @@ class SimTracker:
     break it re-acquires ``spec.reacquire_s`` after the target is back in view and steady.
     """
 
-    def __init__(self, spec: TrackerSpec = LTD800, seed: int = 0) -> None:
+    def __init__(
+        self, spec: TrackerSpec = LTD800, seed: int = 0, noise_seed: int | None = None
+    ) -> None:
+        """``seed`` draws the session (bias, ADM); ``noise_seed`` (default ``seed``) the
+        random noise, so that repeated runs of one session differ only by their noise."""
         self.spec = spec
-        self._rng_white = rng_for(seed, "tracker", "white")
+        white_seed = seed if noise_seed is None else noise_seed
+        self._rng_white = rng_for(white_seed, "tracker", "white")
         self._rng_adm = rng_for(seed, "tracker", "adm")
         bias = rng_for(seed, "tracker", "bias")
         self._field_horizontal = _direction_field(bias)

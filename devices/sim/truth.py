@@ -48,6 +48,7 @@ class CellTruth:
     T_world_frame_capto: Pose | None
     T_capto_frame: Pose | None
     T_capto_bushing: Pose | None
+    T_capto_tcp: Pose | None = None
 
 
 def _perturbed(nominal: Pose, spread: Spread, rng: np.random.Generator) -> Pose:
@@ -138,7 +139,15 @@ def resolve_truth(cell: CellDescription) -> CellTruth:
             _nominal(cell.drill.bushing, "drill.bushing (T_capto_bushing)", cell),
             errors.bushing,
         )
-    return CellTruth(base, mounts, chuck_capto, adapter, modules, frame_capto, frame, bushing)
+    tcp = None
+    if cell.spindle is not None:
+        tcp = true(
+            "tcp",
+            truth.tcp,
+            _nominal(cell.spindle.tcp, "spindle.tcp (T_capto_tcp)", cell),
+            errors.tcp,
+        )
+    return CellTruth(base, mounts, chuck_capto, adapter, modules, frame_capto, frame, bushing, tcp)
 
 
 def with_seed(cell: CellDescription, seed: int | None) -> CellDescription:

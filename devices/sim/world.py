@@ -163,8 +163,8 @@ class SimWorld:
         ]
         self.latest_reading: TrackerReading | None = None
         self._readings: deque[TrackerReading] = deque(maxlen=4096)
-        if cell.sim.tool == "drill":
-            self.mount_tool("drill")
+        if cell.sim.tool is not None:
+            self.mount_tool(cell.sim.tool)
         if cell.sim.reflector_on is not None:
             self.mount_reflector(cell.sim.reflector_on, break_beam=False)
         self._write_sensors()
@@ -380,7 +380,8 @@ class SimWorld:
         )
 
     def mount_tool(self, tool: str | None) -> None:
-        """The operator puts the drill in the (closed, empty) chuck, or takes it out."""
+        """The operator puts the drill or the spindle in the (closed, empty) chuck, or takes
+        the tool out."""
         self.end_effector.mount_tool(self.t_s, tool)
 
     def add_occluder(self, occluder: OccluderSpec) -> None:
@@ -410,6 +411,9 @@ class SimWorld:
         bushing = self.end_effector.bodies().get("bushing")
         if bushing is not None:
             poses["drill/bushing"] = Pose.from_matrix_unchecked(bushing)
+        tcp = self.end_effector.bodies().get("tcp")
+        if tcp is not None:
+            poses["spindle/tcp"] = Pose.from_matrix_unchecked(tcp)
         reflector = self._reflector_matrix()
         if reflector is not None:
             poses["reflector"] = Pose.from_matrix_unchecked(reflector)
