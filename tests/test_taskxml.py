@@ -32,7 +32,7 @@ from cell.tasks import (
     UndockTask,
     UnlockTask,
 )
-from cell.tasks.fields import xml_name
+from cell.tasks.fields import repeated_of, xml_name
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = sorted((ROOT / "tasks").glob("*.xml"))
@@ -265,7 +265,11 @@ def test_schema_and_task_models_name_the_same_attributes_and_children() -> None:
     }
     assert set(elements) == {m.ELEMENT for m in CORE_TASKS}
     for model in CORE_TASKS:
-        fields = {xml_name(n, f) for n, f in model.model_fields.items() if n != "sourceline"}
+        fields = {
+            repeated_of(f) or xml_name(n, f)
+            for n, f in model.model_fields.items()
+            if n != "sourceline"
+        }
         assert names(elements[model.ELEMENT]) == fields, model.ELEMENT
 
 

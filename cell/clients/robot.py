@@ -10,6 +10,7 @@ from cell.protocol import (
     Empty,
     MotionResult,
     MoveRequest,
+    PathRequest,
     RobotState,
     SetTool,
     SoftServo,
@@ -108,6 +109,30 @@ class Robot(DeviceClient[RobotState]):
         return self._move(
             "move_j", T_base_flange, speed_mps, zone_m, None, configuration, timeout_s
         )
+
+    def move_path(
+        self,
+        targets: list[Pose],
+        *,
+        speed_mps: float,
+        accel_mps2: float = 2.0,
+        zone_m: float | None = None,
+        timeout_s: float = 120.0,
+    ) -> MotionResult:
+        """MoveL through every target (T_base_flange) at ``speed_mps`` without stopping at
+        them, from where the robot stands; answers when the path has ended. Errors as
+        `move_l`."""
+        if not all(isinstance(target, Pose) for target in targets):
+            raise TypeError("move_path takes its targets T_base_flange as Poses")
+        request = PathRequest(
+            targets=[PoseModel.from_pose(target) for target in targets],
+            speed_mps=speed_mps,
+            accel_mps2=accel_mps2,
+            zone_m=zone_m,
+        )
+        result = self._call("move_path", request, timeout_s)
+        assert isinstance(result, MotionResult)
+        return result
 
     def stop(self, timeout_s: float = 5.0) -> None:
         """Controlled stop on the path; a robot standing still is left alone."""

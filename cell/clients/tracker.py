@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import time
+from types import TracebackType
 
-from cell.bus import CommandError, DeadlineError
+from cell.bus import BusClosedError, CommandError, DeadlineError, Queue, QueueOverflowError
 from cell.clients.base import DeviceClient
 from cell.clients.errors import BeamBroken, DeviceError
 from cell.protocol import (
     Ack,
+    DecodeError,
     Empty,
     ErrorCode,
     SelectTarget,
@@ -17,7 +19,10 @@ from cell.protocol import (
     TrackerSample,
 )
 
-__all__ = ["BEAM_CODES", "Tracker"]
+__all__ = ["BEAM_CODES", "SampleRecording", "Tracker"]
+
+RECORDING_CAPACITY = 200_000
+"""Samples a recording holds unread: 33 min of a 100 Hz tracker, 13 min at 250 Hz."""
 
 BEAM_CODES = frozenset(
     {
@@ -70,6 +75,12 @@ class Tracker(DeviceClient[TrackerSample]):
             return BeamBroken(self.name, exc.code, f"measure: {exc.reason}")
         return super()._refused(verb, exc)
 
+    def record(self) -> SampleRecording:
+        """Every sample from now on, lossless, until the recording is closed (a path)."""
+        self._raise_if_gone()
+        key = self.bus.keys.state(self.device)
+        return SampleRecording(self.bus.queue(key, TrackerSample, RECORDING_CAPACITY))
+
     def wait_ok(self, timeout_s: float) -> TrackerSample:
         """The first ok sample taken from now on (after a beam break, the re-acquisition).
 
@@ -108,3 +119,50 @@ class Tracker(DeviceClient[TrackerSample]):
     def stop(self, timeout_s: float = 5.0) -> None:
         """Continuous measurement off: samples say ``stopped`` until `start`."""
         self._call("stop", Empty(), timeout_s)
+
+
+class SampleRecording:
+    """The tracker's samples since `Tracker.record`, in arrival order; a context manager.
+
+    A payload that does not decode is dropped and counted in ``garbled``; a full queue
+    (the reader fell behind) is counted in ``overflowed``. Neither ever passes silently.
+    """
+
+    def __init__(self, queue: Queue[TrackerSample]) -> None:
+        self._queue = queue
+        self._samples: list[TrackerSample] = []
+        self.garbled = 0
+        self.overflowed = 0
+
+    def take(self) -> list[TrackerSample]:
+        """Every sample recorded so far (the earlier ones again)."""
+        while True:
+            try:
+                sample = self._queue.get_nowait()
+            except QueueOverflowError as exc:
+                self.overflowed += exc.dropped
+                continue
+            except DecodeError:
+                self.garbled += 1
+                continue
+            except BusClosedError:
+                break
+            if sample is None:
+                break
+            self._samples.append(sample)
+        return list(self._samples)
+
+    def close(self) -> None:
+        self.take()
+        self._queue.close()
+
+    def __enter__(self) -> SampleRecording:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self._queue.close()

@@ -26,7 +26,7 @@ from cell.pose_model import PoseModel
 from cell.store import SavedPose, Store
 from cell.tasks.references import References
 
-POINTS = ("flange", "c1", "c2", "capto", "bushing")
+POINTS = ("flange", "c1", "c2", "capto", "bushing", "tcp")
 REFLECTOR_MOUNTS = ("c1", "c2")
 
 _NOMINAL_WHERE = {
@@ -36,6 +36,7 @@ _NOMINAL_WHERE = {
     "T_flange_chuck": "[robot.mounts.chuck]",
     "T_chuck_capto": "[robot.chuck_capto]",
     "T_capto_bushing": "[drill] bushing",
+    "T_capto_tcp": "[spindle] tcp",
     "T_capto_reflector": "[tracker.reflector_adapter]",
 }
 """Where each nominal relation lives in the cell description."""
@@ -111,6 +112,8 @@ class Relations:
             return cell.robot.chuck_capto
         if name == "T_capto_bushing":
             return cell.drill.bushing if cell.drill is not None else None
+        if name == "T_capto_tcp":
+            return cell.spindle.tcp if cell.spindle is not None else None
         if name == "T_capto_reflector":
             return cell.tracker.reflector_adapter
         return None
@@ -182,6 +185,14 @@ class Relations:
             "T_reflector_bushing", self.reflector_capto(mount), self.get("T_capto_bushing")
         )
 
+    def reflector_tcp(self, mount: str) -> Relation:
+        """T_reflector_tcp of the spindle's cutter tip: calibrated, else through its capto."""
+        _check_mount(mount)
+        saved = self._calibration("T_reflector_tcp")
+        if saved is not None and saved.detail.get("mount", "c2") == mount:
+            return self._saved("T_reflector_tcp", saved)
+        return _compose("T_reflector_tcp", self.reflector_capto(mount), self.get("T_capto_tcp"))
+
     def chain(self, point: str, mount: str) -> PointChain:
         """The frames of ``point`` with the reflector on ``mount``."""
         if point not in POINTS:
@@ -201,6 +212,8 @@ class Relations:
             )
         elif point == "capto":
             reflector_point = self.reflector_capto(mount)
+        elif point == "tcp":
+            reflector_point = self.reflector_tcp(mount)
         else:
             reflector_point = self.reflector_bushing(mount)
         return PointChain(

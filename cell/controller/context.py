@@ -70,7 +70,7 @@ class PlantState:
     """What the controller knows of the cell's state, from the tasks it ran."""
 
     reflector_on: str | None = "c2"
-    tool: Literal["unknown", "none", "drill"] = "unknown"
+    tool: Literal["unknown", "none", "drill", "spindle"] = "unknown"
     """"unknown" until a message mounts or removes the tool (the operator may have left one)."""
     docked: str | None = None
     unlocked: set[str] = field(default_factory=set)

@@ -423,7 +423,7 @@ def _plant_after(sequence: TaskSequence, first: int) -> PlantState:
                 if action.action == "mount-reflector":
                     plant.reflector_on = action.body
                 elif action.action == "mount-tool":
-                    plant.tool = "drill"
+                    plant.tool = action.tool or "drill"
                 else:
                     plant.tool = "none"
         elif isinstance(task, DockTask):

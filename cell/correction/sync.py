@@ -80,6 +80,8 @@ def by_pause(
             "in the measurement: it holds no motion to synchronise with"
         )
     onset = int(np.argmax(persistent))
+    if onset >= rest_n + 3:  # the noise of the pause itself, clear of the start of motion
+        noise = _noise(p[: onset - 2])
     if onset < rest_n:
         raise CorrectionError(
             f"the tool moves {t[onset] - t[0]:.2f} s after the measurement starts; it must "

@@ -33,7 +33,7 @@ __all__ = [
     "encode_deadline",
 ]
 
-PROTOCOL_VERSION = (1, 3)
+PROTOCOL_VERSION = (1, 4)
 """(major, minor) of the cell protocol that this build speaks."""
 
 M = TypeVar("M", bound=BaseModel)

@@ -7,7 +7,14 @@ from typing import NamedTuple
 from cell.protocol.messages import Ack, Empty, Message, StreamMessage
 from cell.protocol.module import ModuleState
 from cell.protocol.plc import EStop, EStopRequest, OutputsApplied, ProcessImage, SetOutputs
-from cell.protocol.robot import MotionResult, MoveRequest, RobotState, SetTool, SoftServo
+from cell.protocol.robot import (
+    MotionResult,
+    MoveRequest,
+    PathRequest,
+    RobotState,
+    SetTool,
+    SoftServo,
+)
 from cell.protocol.sim import (
     MountReflector,
     MountTool,
@@ -42,6 +49,7 @@ COMMANDS: dict[tuple[str, str], Command] = {
         Command("tracker", "stop", Empty, Ack),
         Command("robot", "move_l", MoveRequest, MotionResult),
         Command("robot", "move_j", MoveRequest, MotionResult),
+        Command("robot", "move_path", PathRequest, MotionResult),
         Command("robot", "stop", Empty, Ack),
         Command("robot", "set_tool", SetTool, Ack),
         Command("robot", "soft_servo", SoftServo, Ack),

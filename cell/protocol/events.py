@@ -13,6 +13,8 @@ Published with the EVENT QoS, so in order and lossless; the dashboard is the fir
 - `DeviationSample` while the robot holds still under a process load (drilling:
   thesis figs. 8.4-8.5): the measured controlled point L against its reference B.
 - `HoleDrilled` per hole, planned and as measured, in the drill frame.
+- `PathDeviation` after a path task (``polyline``): the measured error along the path,
+  against the path it was meant to follow (seed 002, 3.3.2).
 - `DeviceFault` for a lost, stalled or faulted device and for every refused
   command (``code`` is the ErrorCode, e.g. ``interlock`` with the PLC's text).
 - `ControllerNote` a line for the log (e.g. waiting for the beam to re-acquire).
@@ -43,6 +45,7 @@ __all__ = [
     "DeviationSample",
     "DeviceFault",
     "HoleDrilled",
+    "PathDeviation",
     "PoseSaved",
     "RunFinished",
     "RunStarted",
@@ -242,6 +245,24 @@ class ControllerNote(Message):
     task_index: int | None = Field(None, ge=0)
 
 
+class PathDeviation(Message):
+    """The error along a path just run (1.4): measured minus target at the same time.
+
+    ``arc_m`` is where along the target path each sample falls, ``error_m`` the error
+    there in world (x, y, z); ``correction_pass`` counts the corrections the program has
+    had (0: the program as written). Decimated to at most a few hundred samples.
+    """
+
+    event: Literal["path_deviation"] = "path_deviation"
+    t_s: float
+    run_id: str
+    task_id: str
+    point: str
+    correction_pass: int = Field(0, ge=0)
+    arc_m: list[float]
+    error_m: list[Vector3]
+
+
 ControllerEventModel = (
     RunStarted
     | RunFinished
@@ -252,6 +273,7 @@ ControllerEventModel = (
     | PoseSaved
     | DeviationSample
     | HoleDrilled
+    | PathDeviation
     | DeviceFault
     | ControllerNote
 )

@@ -9,7 +9,15 @@ from pydantic import AliasChoices, Field
 from cell.pose_model import PoseModel, Vector3
 from cell.protocol.messages import Message, StreamMessage
 
-__all__ = ["Joints6", "MotionResult", "MoveRequest", "RobotState", "SetTool", "SoftServo"]
+__all__ = [
+    "Joints6",
+    "MotionResult",
+    "MoveRequest",
+    "PathRequest",
+    "RobotState",
+    "SetTool",
+    "SoftServo",
+]
 
 Joints6 = Annotated[
     tuple[float, float, float, float, float, float], Field(description="axes 1-6, rad")
@@ -45,6 +53,25 @@ class MoveRequest(Message):
     speed_rad_s: float | None = Field(None, gt=0.0, description="reorientation speed, rad/s")
     zone_m: float | None = Field(None, ge=0.0, description="corner zone radius, m; None = fine")
     configuration: tuple[int, int, int, int] | None = None
+
+
+class PathRequest(Message):
+    """Command ``move_path``: MoveL through every flange target without stopping at them.
+
+    An NC program of close points runs this way (seed 002, 3.3.4): the controller blends
+    them at the feed ``speed_mps``, ramping the speed up at the start and down at the end
+    at ``accel_mps2``. The path starts where the robot stands; the reply comes when it has
+    reached the last target (``zone_m`` as for ``move_l``). Protocol 1.4.
+    """
+
+    targets: list[PoseModel] = Field(
+        min_length=1, description="flange poses (TCP0) in base, after the start"
+    )
+    speed_mps: float = Field(gt=0.0, description="TCP speed along the path, m/s")
+    accel_mps2: float = Field(
+        2.0, gt=0.0, description="speed ramp at the path's start and end, m/s²"
+    )
+    zone_m: float | None = Field(None, ge=0.0, description="at the last target; None = fine")
 
 
 class MotionResult(Message):

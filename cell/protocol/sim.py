@@ -149,9 +149,10 @@ class MountReflector(Message):
 
 
 class MountTool(Message):
-    """Sim command ``mount_tool``: the operator puts the drill in the chuck, or takes it out."""
+    """Sim command ``mount_tool``: the operator puts the drill or the spindle (1.4) in the
+    chuck, or takes the tool out."""
 
-    tool: Literal["drill"] | None
+    tool: Literal["drill", "spindle"] | None
 
 
 class SimBeamBreak(Message):

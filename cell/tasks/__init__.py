@@ -18,6 +18,7 @@ from cell.tasks.core import (
 )
 from cell.tasks.handler import TaskContext, TaskHandler, TaskStatus
 from cell.tasks.model import CORE_NAMESPACE, CompensatedTask, ControlPoint, TaskModel
+from cell.tasks.path import PathPoint, PolylineTask
 from cell.tasks.plant import SimAction
 from cell.tasks.references import DrillFrame, Hole, Location, Offset, References
 from cell.tasks.registry import ENTRY_POINT_GROUP, TaskRegistry, TaskType, TaskTypeError
@@ -42,6 +43,8 @@ __all__ = [
     "ModuleCondition",
     "MoveTask",
     "Offset",
+    "PathPoint",
+    "PolylineTask",
     "ProbeTask",
     "Problem",
     "References",

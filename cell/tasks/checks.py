@@ -122,7 +122,7 @@ class SequenceState:
         self.modules = {m.id: ModuleCondition.FREE for m in environment.cell.modules}
         self.changed_at: dict[str, int] = {}
         self.docked: str | None = None
-        self.tool: Literal["unknown", "none", "drill"] = "unknown"
+        self.tool: Literal["unknown", "none", "drill", "spindle"] = "unknown"
         self.tool_line = 0
         self.reflector: str | None = None
         self.reflector_line = 0
@@ -261,7 +261,7 @@ class SequenceState:
             self.reflector, self.reflector_line = action.body, line
         elif action.action == "mount-tool":
             if action.tool is None:
-                self.error(line, 'mount-tool needs tool="drill"')
+                self.error(line, 'mount-tool needs tool="drill" or tool="spindle"')
                 return
             if self.docked is not None:
                 self.error(
@@ -291,19 +291,28 @@ class SequenceState:
             )
 
     def require_point_available(self, task: TaskModel, point: str) -> None:
-        if point != "bushing":
+        tool = {"bushing": "drill", "tcp": "spindle"}.get(point)
+        if tool is None:
             return
+        what = {"drill": "the drill bushing", "spindle": "the spindle's cutter tip"}[tool]
+        mount = f'<simulate action="mount-tool" tool="{tool}"/>'
         if self.docked is not None:
             self.error(
                 task,
-                f"{task.label} controls the drill bushing, but the chuck holds module "
-                f"{self.docked!r}: undock it and mount the drill first",
+                f"{task.label} controls {what}, but the chuck holds module "
+                f"{self.docked!r}: undock it and mount the {tool} first",
             )
         elif self.tool == "none":
             self.error(
                 task,
-                f"{task.label} controls the drill bushing, but line {self.tool_line} emptied "
-                'the chuck: add a <message> with <simulate action="mount-tool" tool="drill"/>',
+                f"{task.label} controls {what}, but line {self.tool_line} emptied "
+                f"the chuck: add a <message> with {mount}",
+            )
+        elif self.tool not in ("unknown", tool):
+            self.error(
+                task,
+                f"{task.label} controls {what}, but line {self.tool_line} put the "
+                f"{self.tool} in the chuck: add a <message> with {mount}",
             )
 
     # -- modules -------------------------------------------------------------------
@@ -358,11 +367,12 @@ class SequenceState:
                 f"{self._since(self.docked)}: undock it first",
             )
             return
-        if self.tool == "drill":
+        if self.tool in ("drill", "spindle"):
             self.error(
                 task,
-                f"{task.label} docks {module!r}, but line {self.tool_line} put the drill in "
-                'the chuck: add a <message> with <simulate action="unmount-tool"/> before it',
+                f"{task.label} docks {module!r}, but line {self.tool_line} put the "
+                f"{self.tool} in the chuck: add a <message> with <simulate "
+                'action="unmount-tool"/> before it',
             )
         self.modules[module] = ModuleCondition.DOCKED
         self.changed_at[module] = task.sourceline
@@ -491,6 +501,7 @@ class SequenceState:
         nominal = {
             "T_chuck_capto": cell.robot.chuck_capto,
             "T_capto_bushing": cell.drill.bushing if cell.drill is not None else None,
+            "T_capto_tcp": cell.spindle.tcp if cell.spindle is not None else None,
             "T_capto_reflector": cell.tracker.reflector_adapter,
         }.get(name)
         return nominal.to_pose() if nominal is not None else None
@@ -541,6 +552,7 @@ _OFFSET_CHAINS = {
     "c2": ("T_flange_c2",),
     "capto": ("T_flange_chuck", "T_chuck_capto"),
     "bushing": ("T_flange_chuck", "T_chuck_capto", "T_capto_bushing"),
+    "tcp": ("T_flange_chuck", "T_chuck_capto", "T_capto_tcp"),
 }
 """T_flange_<point> as a chain of offsets, composed from the flange outwards."""
 

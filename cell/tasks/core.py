@@ -1,5 +1,5 @@
 """The core task types of thesis 8.4: calibrate, message, probe, move, adjust, dock, unlock,
-lock, undock and drill.
+lock, undock and drill; and the path of seed 002 (``polyline``, in `cell.tasks.path`).
 
 Each model holds its parameters in SI with the thesis's defaults, and its `check`
 states what must hold before it runs, so that a sequence that would dock into an
@@ -30,6 +30,7 @@ from cell.tasks.fields import (
     Speed,
 )
 from cell.tasks.model import CompensatedTask, ControlPoint, TaskModel
+from cell.tasks.path import PolylineTask
 from cell.tasks.plant import SimAction
 
 
@@ -320,4 +321,5 @@ CORE_TASKS: tuple[type[TaskModel], ...] = (
     LockTask,
     UndockTask,
     DrillTask,
+    PolylineTask,
 )

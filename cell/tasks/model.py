@@ -19,14 +19,15 @@ if TYPE_CHECKING:
 CORE_NAMESPACE = "urn:cell:tasks:1"
 """The XML namespace of the core task types; the version is its last field."""
 
-ControlPoint = Literal["flange", "c1", "c2", "capto", "bushing"]
+ControlPoint = Literal["flange", "c1", "c2", "capto", "bushing", "tcp"]
 """The point P whose pose a motion controls (docs/conventions.md frames).
 
 ``c1``/``c2`` are the male captos beside the chuck that carry the reflector
 (thesis 2.2, table 6.1); ``capto`` is the male capto clamped in the chuck, a
 docked module's or a tool's (the thesis's "ext", 6.4), at T_flange_chuck ·
 T_chuck_capto; ``bushing`` is the drill's tip when the drill is in the chuck,
-at T_flange_capto · T_capto_bushing.
+at T_flange_capto · T_capto_bushing; ``tcp`` is the milling spindle's cutter tip when the
+spindle is in the chuck, at T_flange_capto · T_capto_tcp.
 """
 
 

@@ -28,5 +28,5 @@ class SimAction(BaseModel):
 
     action: SimActionName
     body: BodyName | None = None
-    tool: Literal["drill"] | None = None
+    tool: Literal["drill", "spindle"] | None = None
     sourceline: int = Field(0, ge=0)

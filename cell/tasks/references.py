@@ -10,7 +10,7 @@ from cell.geometry import Pose
 from cell.pose_model import PoseModel
 from cell.tasks.fields import FrameId, Length, ModuleId, Repeated
 
-OffsetFrame = Literal["flange", "c1", "c2", "chuck", "bushing", "capto", "reflector"]
+OffsetFrame = Literal["flange", "c1", "c2", "chuck", "bushing", "tcp", "capto", "reflector"]
 
 KNOWN_OFFSETS = {
     "T_flange_c1": "the male capto c1 beside the chuck (thesis 2.2)",
@@ -18,6 +18,7 @@ KNOWN_OFFSETS = {
     "T_flange_chuck": "the chuck on the flange (thesis 2.2)",
     "T_chuck_capto": "a male capto clamped in the chuck (thesis 6.4: ext)",
     "T_capto_bushing": "the drill's bushing tip on the drill's capto (thesis 6.2)",
+    "T_capto_tcp": "the milling cutter's tip on the spindle's capto",
     "T_capto_reflector": "the reflector's adapter on a capto (thesis 2.1.2, 8.4)",
 }
 """The tool offsets a task file may state; calibrations in the store take precedence."""

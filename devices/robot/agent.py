@@ -1,10 +1,11 @@
 """The robot agent: `RobotState` at 250 Hz while moving and 10 Hz at rest, motion commands.
 
-A motion command (``move_l``, ``move_j``) answers once the motion has finished (a fine
-point: standing still and settled; a zone: within it), or with ``reply_err`` saying why it
-did not: ``unreachable``, ``joint_limit``, ``busy``, ``stopped`` (a ``stop`` command),
-``estop``, ``fault`` (the controller stopped it: a collision, an unreachable correction) or
-``expired`` (the querier's deadline passed, so the robot was stopped: nobody waited for it).
+A motion command (``move_l``, ``move_j``, ``move_path``) answers once the motion has
+finished (a fine point: standing still and settled; a zone: within it), or with
+``reply_err`` saying why it did not: ``unreachable``, ``joint_limit``, ``busy``,
+``stopped`` (a ``stop`` command), ``estop``, ``fault`` (the controller stopped it: a
+collision, an unreachable correction) or ``expired`` (the querier's deadline passed, so
+the robot was stopped: nobody waited for it).
 This is thesis 7.1.1's ordinary program flow, MoveLSync and its "Talk" back, over the bus.
 
 When the last controller's liveliness token vanishes (``alive/controller/*``), a motion
@@ -23,6 +24,7 @@ from cell.protocol import (
     EStop,
     MotionResult,
     MoveRequest,
+    PathRequest,
     RobotState,
     SetTool,
     SoftServo,
@@ -51,6 +53,7 @@ class RobotAgent(Agent):
         self._publisher = self.bus.publisher(self.keys.state(self.device), STREAM)
         self.serve("move_l", lambda request, context: self._move("MoveL", request, context))
         self.serve("move_j", lambda request, context: self._move("MoveJ", request, context))
+        self.serve("move_path", self._move_path)
         self.serve("stop", self._stop)
         self.serve("set_tool", self._set_tool)
         self.serve("soft_servo", self._soft_servo)
@@ -101,6 +104,21 @@ class RobotAgent(Agent):
             speed_rad_s=request.speed_rad_s,
             zone_m=request.zone_m,
             configuration=request.configuration,
+            deadline=context.deadline,
+        )
+        return MotionResult(
+            T_base_flange=pose_model(done.T_base_flange),
+            joints_rad=done.joints_rad,
+            duration_s=max(done.duration_s, 0.0),
+        )
+
+    def _move_path(self, request: PathRequest, context: CommandContext) -> MotionResult:
+        self.refuse_during_estop("move_path")
+        done = self.driver.move_path(
+            [matrix_of(target) for target in request.targets],
+            speed_mps=request.speed_mps,
+            accel_mps2=request.accel_mps2,
+            zone_m=request.zone_m,
             deadline=context.deadline,
         )
         return MotionResult(

@@ -71,6 +71,20 @@ class RobotDriver(Protocol):
         """
         ...
 
+    def move_path(
+        self,
+        targets: list[NDArray[np.float64]],
+        *,
+        speed_mps: float,
+        accel_mps2: float,
+        zone_m: float | None,
+        deadline: float | None,
+    ) -> MotionDone:
+        """MoveL through every flange target (4×4, base) at ``speed_mps`` without stopping
+        at them, from where the robot stands (a program of MoveL with zones, blended);
+        errors as `move`."""
+        ...
+
     def stop(self) -> None:
         """Controlled stop on the path; a robot standing still is left alone."""
         ...

@@ -299,21 +299,44 @@ class SimRobotDriver:
         configuration: tuple[int, int, int, int] | None,
         deadline: float | None,
     ) -> MotionDone:
-        self._wait(self.robot.latency.write_variable_s())
         target = Pose.from_matrix(T_base_flange, "the target T_base_flange")
+
+        def start(robot: SimRobot) -> None:
+            if kind == "MoveL":
+                rot = {} if speed_rad_s is None else {"rot_speed_rad_s": speed_rad_s}
+                robot.move_l(target, speed_mps, zone_m or 0.0, **rot)
+            else:
+                config = confdata_hint(configuration)[0] if configuration else None
+                fraction = min(max(speed_mps / MAX_TCP_SPEED_MPS, 1e-3), 1.0)
+                robot.move_j(target, fraction, zone_m or 0.0, config)
+
+        return self._run_motion(start, deadline)
+
+    def move_path(
+        self,
+        targets: list[NDArray[np.float64]],
+        *,
+        speed_mps: float,
+        accel_mps2: float,
+        zone_m: float | None,
+        deadline: float | None,
+    ) -> MotionDone:
+        """The path through ``targets`` without stopping (`SimRobot.move_path`)."""
+        poses = [Pose.from_matrix(T, f"path target {k + 1}") for k, T in enumerate(targets)]
+        return self._run_motion(
+            lambda robot: robot.move_path(poses, speed_mps, zone_m or 0.0, accel_mps2), deadline
+        )
+
+    def _run_motion(self, start: Callable[[SimRobot], None], deadline: float | None) -> MotionDone:
+        """Start a motion as the controller receives it, wait until it ends, report it."""
+        self._wait(self.robot.latency.write_variable_s())
         with self._lock:
             if self._estop or not self._enabled:
                 why = "the cell's e-stop is active" if self._estop else "the PLC holds no enable"
                 raise DriverError(ErrorCode.ESTOP, f"motion refused: {why}")
             robot = self.robot
             try:
-                if kind == "MoveL":
-                    rot = {} if speed_rad_s is None else {"rot_speed_rad_s": speed_rad_s}
-                    robot.move_l(target, speed_mps, zone_m or 0.0, **rot)
-                else:
-                    config = confdata_hint(configuration)[0] if configuration else None
-                    fraction = min(max(speed_mps / MAX_TCP_SPEED_MPS, 1e-3), 1.0)
-                    robot.move_j(target, fraction, zone_m or 0.0, config)
+                start(robot)
             except RobotBusyError as exc:
                 raise DriverError(ErrorCode.BUSY, str(exc)) from None
             except JointLimitError as exc:

@@ -126,6 +126,12 @@ class Tracker:
             raise BeamBroken(self.device, "beam_broken", last.reason or last.status.value)
         return result
 
+    def record(self) -> Recording:
+        """Every sample from now on (the world's readings, in order)."""
+        self._cell.faults.raise_for(self.device)
+        self._cell.world.take_readings()
+        return Recording(self._cell)
+
     def wait_ok(self, timeout_s: float) -> TrackerSample:
         self._cell.faults.raise_for(self.device)
         world = self._cell.world
@@ -140,6 +146,27 @@ class Tracker:
         reading = world.latest_reading
         reason = reading.reason if reading is not None else "no sample"
         raise BeamBroken(self.device, "beam_broken", f"not re-acquired: {reason}")
+
+
+class Recording:
+    """`cell.clients.tracker.SampleRecording` on the world's readings."""
+
+    def __init__(self, cell: SimCellClients) -> None:
+        self._cell = cell
+        self._samples: list[TrackerSample] = []
+        self.garbled = self.overflowed = 0
+
+    def take(self) -> list[TrackerSample]:
+        readings = self._cell.world.take_readings()
+        start = len(self._samples)
+        self._samples += [_sample(r, start + i) for i, r in enumerate(readings)]
+        return list(self._samples)
+
+    def __enter__(self) -> Recording:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
 
 
 class Robot:
@@ -222,6 +249,20 @@ class Robot:
     ) -> MotionResult:
         robot = self._cell.world.robot
         return self._move(lambda: robot.move_l(T_base_flange, speed_mps=speed_mps), timeout_s)
+
+    def move_path(
+        self,
+        targets: list[Pose],
+        *,
+        speed_mps: float,
+        accel_mps2: float = 2.0,
+        zone_m: float | None = None,
+        timeout_s: float = 120.0,
+    ) -> MotionResult:
+        robot = self._cell.world.robot
+        return self._move(
+            lambda: robot.move_path(targets, speed_mps, accel_mps2=accel_mps2), timeout_s
+        )
 
     def move_j(
         self, T_base_flange: Pose, *, speed_mps: float, timeout_s: float = 60.0
@@ -393,6 +434,8 @@ class SimTruth:
             return poses[f"frame/{owner}/capto"]
         if body == "bushing":
             return poses["drill/bushing"]
+        if body == "tcp":
+            return poses["spindle/tcp"]
         if body == "base":
             return poses["robot/base"]
         return poses[f"robot/{body}"]

@@ -12,6 +12,7 @@ from cell.controller.handlers.drill import DrillHandler
 from cell.controller.handlers.lock import LockHandler, UnlockHandler
 from cell.controller.handlers.message import ControllerMessageHandler
 from cell.controller.handlers.move import MoveHandler
+from cell.controller.handlers.polyline import PolylineHandler
 from cell.controller.handlers.probe import ProbeHandler
 from cell.controller.handlers.undock import UndockHandler
 from cell.tasks import (
@@ -22,6 +23,7 @@ from cell.tasks import (
     LockTask,
     MessageTask,
     MoveTask,
+    PolylineTask,
     ProbeTask,
     TaskHandler,
     TaskModel,
@@ -41,6 +43,7 @@ CORE_HANDLERS: dict[type[TaskModel], type[TaskHandler[Any]]] = {
     LockTask: LockHandler,
     UndockTask: UndockHandler,
     DrillTask: DrillHandler,
+    PolylineTask: PolylineHandler,
 }
 
 

@@ -17,7 +17,7 @@ class ControllerMessageHandler(MessageHandler):
 
     Whether an operator did it on the real cell or the simulation carried it out, the
     controller then knows where the reflector is and what the chuck holds; a mounted
-    drill is also declared to the robot controller as its tool load (ABB tooldata).
+    drill or spindle is also declared to the robot controller as its tool (ABB tooldata).
     """
 
     def update(self) -> TaskStatus:
@@ -40,24 +40,24 @@ class ControllerMessageHandler(MessageHandler):
 
 
 def apply_action(context: ControllerContext, action: SimAction) -> None:
-    """What an instruction leaves behind: the plant state, and the drill's tool load."""
+    """What an instruction leaves behind: the plant state, and the tool's frame and load."""
     plant = context.plant
     if action.action == "mount-reflector":
         plant.reflector_on = action.body
     elif action.action == "mount-tool":
-        plant.tool = "drill"
-        drill = context.relations.cell.drill
-        parts = [
-            context.relations.find(name)
-            for name in ("T_flange_chuck", "T_chuck_capto", "T_capto_bushing")
-        ]
-        T_flange_bushing = Pose.identity()
+        tool = action.tool or "drill"
+        plant.tool = tool
+        cell = context.relations.cell
+        spec = cell.spindle if tool == "spindle" else cell.drill
+        tip = "T_capto_tcp" if tool == "spindle" else "T_capto_bushing"
+        parts = [context.relations.find(name) for name in ("T_flange_chuck", "T_chuck_capto", tip)]
+        T_flange_tip = Pose.identity()
         for part in parts:
             if part is None:
                 return  # no tool frame known; the robot keeps its flange as the tool
-            T_flange_bushing = T_flange_bushing @ part.pose
-        mass_kg = drill.mass_kg if drill is not None else 0.0
-        context.clients.robot.set_tool("drill", T_flange_bushing, mass_kg=mass_kg)
+            T_flange_tip = T_flange_tip @ part.pose
+        mass_kg = spec.mass_kg if spec is not None else 0.0
+        context.clients.robot.set_tool(tool, T_flange_tip, mass_kg=mass_kg)
     else:
         plant.tool = "none"
         context.clients.robot.set_tool("tool0", Pose.identity(), mass_kg=0.0)
