@@ -132,12 +132,14 @@ def _rewritten(record: PathRecord, result: Correction, sha256: str) -> bytes:
     source = Path(record.task_file)
     xml = source.read_bytes()
     if hashlib.sha256(xml).hexdigest() != sha256:
+        from cell.tasks.checks import Problem
         from cell.taskxml import TaskFileError
 
-        raise TaskFileError(
-            f"{source} changed since run {record.run_id}; correct from the file as it was run "
+        message = (
+            f"changed since run {record.run_id}; correct from the file as it was run "
             "(restore it), or run the changed file first"
         )
+        raise TaskFileError([Problem(str(source), 0, message)])
     program = result.program
     rotations = program.rotations
     assert rotations is not None

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from lxml import etree
 
 from cell.geometry import Pose
+from cell.tasks.checks import Problem
 from cell.tasks.model import CORE_NAMESPACE
 from cell.taskxml.reader import TaskFileError
 
@@ -34,14 +35,14 @@ def replace_path(
     try:
         root = etree.fromstring(xml, parser)
     except etree.XMLSyntaxError as exc:
-        raise TaskFileError(f"{source}:{exc.lineno}: not well-formed XML: {exc.msg}") from exc
+        raise _error(source, f"not well-formed XML: {exc.msg}", exc.lineno or 0) from exc
     ns = f"{{{CORE_NAMESPACE}}}"
     found = [e for e in root.iter(f"{ns}polyline") if e.get("id") == task_id]
     if len(found) != 1:
         ids = [e.get("id") or "(no id)" for e in root.iter(f"{ns}polyline")]
-        raise TaskFileError(
-            f"{source}: {len(found)} <polyline id={task_id!r}>; polylines: "
-            f"{', '.join(ids) or 'none'}"
+        raise _error(
+            source,
+            f"{len(found)} <polyline id={task_id!r}>; polylines: {', '.join(ids) or 'none'}",
         )
     if len(points) != len(targets):
         raise ValueError("a corrected path keeps one target per point")
@@ -49,7 +50,7 @@ def replace_path(
     unit = root.get("length-unit", "mm")
     scale = _SCALE.get(unit)
     if scale is None:
-        raise TaskFileError(f"{source}: length-unit {unit!r} is neither mm nor m")
+        raise _error(source, f"length-unit {unit!r} is neither mm nor m", root.sourceline)
     old = [
         c for c in element if isinstance(c.tag, str) and c.tag in (f"{ns}waypoint", f"{ns}target")
     ]
@@ -82,3 +83,7 @@ def _indent(element: etree._Element) -> str:
     previous = element.getprevious()
     text = previous.tail if previous is not None else element.getparent().text
     return (text or "\n").rsplit("\n", 1)[-1]
+
+
+def _error(source: str, message: str, line: int = 0) -> TaskFileError:
+    return TaskFileError([Problem(source, line or 0, message)])

@@ -209,3 +209,60 @@ def test_without_agents_no_sim_and_a_dead_router_say_where_they_looked(tmp_path:
     assert dead.returncode == 1
     assert "cell execute: controller: cannot open a zenoh session" in dead.stderr
     assert nowhere in dead.stderr
+
+
+SHORT_PATH = """<?xml version="1.0" encoding="UTF-8"?>
+<tasks xmlns="urn:cell:tasks:1" version="1" name="short path" length-unit="mm">
+  <sequence>
+    <polyline id="air" point="tcp" speed="40" pause="1" approach-speed="250">
+{waypoints}
+    </polyline>
+  </sequence>
+</tasks>
+"""
+
+
+@pytest.mark.slow
+def test_a_path_runs_on_the_agents_and_its_correction_runs_too(tmp_path: Path) -> None:
+    """move_path over the bus, the CMM's samples journaled, cell correct, and the corrected
+    file run again: the machining cell's agents, 100 mm above the part, in the air."""
+    from cell.celldesc import load_cell
+    from cell.launcher import SimCell
+
+    machining = ROOT / "cell" / "data" / "machining_cell.toml"
+    waypoints = "\n".join(
+        f'      <waypoint><position x="2400" y="{y}" z="-350"/>'
+        '<quaternion q0="0" q1="0" q2="1" q3="0"/></waypoint>'
+        for y in range(60, -61, -15)
+    )
+    path = tmp_path / "path.xml"
+    path.write_text(SHORT_PATH.format(waypoints=waypoints))
+    corrected = tmp_path / "corrected.xml"
+    with SimCell(load_cell(machining), runs_dir=tmp_path / "sim") as sim:
+        connect = ("--cell", str(machining), "--connect", sim.endpoint, "--no-recording")
+        first = execute(str(path), "--yes", *connect, cwd=tmp_path)
+        assert first.returncode == 0, first.stdout + first.stderr
+        assert "path air:" in first.stdout
+        correct = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "cell",
+                "correct",
+                "latest",
+                "--task",
+                "air",
+                "--out",
+                str(corrected),
+            ],
+            cwd=tmp_path,
+            env=dict(os.environ, PYTHONPATH=str(ROOT)),
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert correct.returncode == 0, correct.stdout + correct.stderr
+        assert "9 points (as many as before)" in correct.stdout
+        second = execute(str(corrected), "--yes", *connect, cwd=tmp_path)
+        assert second.returncode == 0, second.stdout + second.stderr
+    assert len(list((tmp_path / "runs").glob("*/path-1-air.json"))) == 2
