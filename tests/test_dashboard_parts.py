@@ -198,3 +198,44 @@ def test_the_default_blueprint_looks_at_the_work_zone() -> None:
     places = [m.T_world_capto.position for m in layout.modules]
     places.append(layout.T_world_frame_capto.position)
     np.testing.assert_allclose(work_zone(layout), np.mean(places, axis=0))
+
+
+def _path_event(correction_pass: int, error_mm: float) -> p.PathDeviation:
+    arc = [0.001 * k for k in range(5)]
+    return p.PathDeviation(
+        t_s=1.0,
+        run_id="r",
+        task_id="contour",
+        point="tcp",
+        correction_pass=correction_pass,
+        arc_m=arc,
+        error_m=[(0.0, error_mm * 1e-3, 0.0)] * len(arc),
+    )
+
+
+def test_the_path_error_before_and_after_is_plotted_along_the_path(tmp_path) -> None:
+    """Seed 002: the error along the path, raw (pass 0) and corrected (pass 1), overlaid on
+    the arc-length timeline."""
+    from dashboard_rrd import read_rrd
+
+    from cell.dashboard import Dashboard, Sinks, close_recording, open_recording
+    from cell.dashboard.ingest import Arrival
+
+    layout = CellLayout.from_description(load_cell())
+    path = tmp_path / "path.rrd"
+    rec, _ = open_recording(Sinks(save=path), default_blueprint(layout), recording_id="t")
+    dashboard = Dashboard(rec, layout)
+    key = "cell/lab/controller/event"
+    for event in (_path_event(0, 2.5), _path_event(1, 0.1)):
+        dashboard.handle(Arrival("controller", key, p.encode(event), 1.0))
+    close_recording(rec)
+    rrd = read_rrd(path)
+    before = rrd.series(f"{series.PATH}/contour/pass_0")
+    after = rrd.series(f"{series.PATH}/contour/pass_1")
+    assert len(before) == len(after) == 5
+    assert before[0] == pytest.approx([0.0, 2.5, 0.0, 2.5])
+    assert after[0] == pytest.approx([0.0, 0.1, 0.0, 0.1])
+    lines = rrd.texts("/log/tasks")
+    assert any(
+        "contour: path error 2.500 mm (mean vector) over 4 mm, correction 0" in t for t in lines
+    )

@@ -165,6 +165,10 @@ class Dashboard:
                 series.log_drilling(self.rec, event.B.to_pose(), event.L.to_pose())
             case p.HoleDrilled():
                 self._on_hole(event)
+            case p.PathDeviation():
+                series.log_path_deviation(
+                    self.rec, event.task_id, event.correction_pass, event.arc_m, event.error_m
+                )
             case _:
                 pass
 

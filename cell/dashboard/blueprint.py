@@ -51,6 +51,9 @@ def default_blueprint(layout: CellLayout) -> rrb.Blueprint:
         rrb.TimeSeriesView(name="deviation L − B (µrad)", origin=series.DEVIATION_ROTATION),
         rrb.TimeSeriesView(name="correction S − R (µrad)", origin=series.CORRECTION_ROTATION),
         rrb.TimeSeriesView(name="drilling deviation (µrad)", origin=series.DRILLING_ROTATION),
+        rrb.TimeSeriesView(
+            name=f"path error (mm), timeline {series.PATH_TIMELINE}", origin=series.PATH
+        ),
         name="per axis",
     )
     side = rrb.Vertical(

@@ -11,6 +11,10 @@ Entity paths, one entity per plot with its series as the scalars' instances
     /metrics/correction_rotation     rotation vector of S·R⁻¹, µrad
     /metrics/drilling                L − B while drilling, µm
     /metrics/drilling_rotation       µrad
+    /metrics/path/<task>/pass_<n>    a path's measured error along it, x, y, z and ‖E‖, mm,
+                                     on the timeline ``path_mm`` (arc length, 0.1 mm steps):
+                                     pass 0 is the program as written, pass 1 after a
+                                     correction (seed 002), so before and after overlay
 
 Per-axis components are in world (tracker) axes, as the thesis plots them;
 a rotation's components are those of its rotation vector, which for the small
@@ -33,6 +37,10 @@ CORRECTION = "/metrics/correction"
 CORRECTION_ROTATION = "/metrics/correction_rotation"
 DRILLING = "/metrics/drilling"
 DRILLING_ROTATION = "/metrics/drilling_rotation"
+PATH = "/metrics/path"
+PATH_TIMELINE = "path_mm"
+PATH_COLOURS = ((230, 60, 60), (60, 190, 90), (70, 120, 255), (230, 160, 40))
+"""‖E‖ per correction pass: the raw path red, the first correction green, ..."""
 
 DEFAULT_TOLERANCE_POSITION_M = 50e-6
 DEFAULT_TOLERANCE_ROTATION_RAD = 0.0005
@@ -98,6 +106,29 @@ def log_iteration(
     cp, cr = difference(R, S)
     rec.log(CORRECTION, rr.Scalars(cp * 1e6))
     rec.log(CORRECTION_ROTATION, rr.Scalars(cr * 1e6))
+
+
+def log_path_deviation(
+    rec: rr.RecordingStream,
+    task_id: str,
+    correction_pass: int,
+    arc_m: list[float],
+    error_m: list[tuple[float, float, float]],
+) -> None:
+    """A path's error along its arc length (seed 002, figs. 10-12, against the path)."""
+    entity = f"{PATH}/{task_id}/pass_{correction_pass}"
+    colour = PATH_COLOURS[min(correction_pass, len(PATH_COLOURS) - 1)]
+    names = [f"pass {correction_pass} {axis}" for axis in AXES] + [f"pass {correction_pass} ‖E‖"]
+    rec.log(
+        entity,
+        rr.SeriesLines(names=names, colors=[*AXIS_COLOURS, colour], widths=[1, 1, 1, 2.5]),
+        static=True,
+    )
+    errors = np.asarray(error_m, dtype=float) * 1e3
+    for s, e in zip(arc_m, errors, strict=True):
+        rec.set_time(PATH_TIMELINE, sequence=round(s * 1e4))
+        rec.log(entity, rr.Scalars([*e, float(np.linalg.norm(e))]))
+    rec.disable_timeline(PATH_TIMELINE)
 
 
 def log_drilling(rec: rr.RecordingStream, B: Pose, L: Pose) -> None:

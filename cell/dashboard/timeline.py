@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+import numpy as np
+
 from cell import protocol as p
 
 __all__ = ["LogLine", "RunTimeline", "TaskRow"]
@@ -120,6 +122,15 @@ class RunTimeline:
                 return [LogLine("devices", "ERROR", text)]
             case p.DeviationSample():
                 return []
+            case p.PathDeviation():
+                mean = np.linalg.norm(np.mean(np.asarray(event.error_m), axis=0))
+                text = (
+                    f"{event.task_id}: path error {mean * 1e3:.3f} mm (mean vector) over "
+                    f"{event.arc_m[-1] * 1e3:.0f} mm, correction {event.correction_pass}"
+                    if event.arc_m
+                    else f"{event.task_id}: no path error measured"
+                )
+                return [LogLine("tasks", "INFO", text)]
             case p.UnknownEvent():
                 return [LogLine("tasks", "DEBUG", f"unknown controller event: {event.body}")]
         return []  # pragma: no cover - the match above is exhaustive
