@@ -332,11 +332,15 @@ class Correction:
     error: SmoothedError
 
 
-def process(run: MachiningRun, target: Program, method: str, sigma_m: float) -> Correction:
-    """Sync by the pause, the error against ``target``, smoothed (``zones`` or ``raw``)."""
+def process(
+    run: MachiningRun, target: Program, method: str, sigma_m: float, orientation: bool = False
+) -> Correction:
+    """Sync by the pause, the error against ``target``, smoothed (``zones`` or ``raw``);
+    ``orientation`` takes the measured rotation too (the seed's six coordinates)."""
     sync = by_pause(run.t_s, run.measured_m, run.program)
     correlated = by_correlation(run.t_s, run.measured_m, run.program, sync.t0_s, 0.5)
-    dev = deviation(run.t_s, run.measured_m, run.program, sync.t0_s, target)
+    rotations = run.measured_R if orientation else None
+    dev = deviation(run.t_s, run.measured_m, run.program, sync.t0_s, target, rotations=rotations)
     error = smooth(dev, sigma_m, run.sigma_rad, method=method)  # type: ignore[arg-type]
     return Correction(sync.t0_s, sync.residual_m, correlated.t0_s - sync.t0_s, error)
 
@@ -359,6 +363,7 @@ METHODS = (
     ("raw", "raw path"),
     ("naive", "naive mirror (no smoothing)"),
     ("zones", "seed: zone regression"),
+    ("six", "seed: zone regression, 6 coordinates"),
     ("second", "seed: second pass"),
     ("identified", "second pass, response identified"),
     ("prior", "one pass, response of the previous part"),
@@ -388,7 +393,7 @@ class _Runner:
 def bench_part(
     cell: CellDescription, chain: Chain, part: int, sigma_m: float = CTRACK_SIGMA_M
 ) -> tuple[PartResult, MachiningRun]:
-    """The five runs of one part (seed ``part`` of the stock), their true figures; and its
+    """The six runs of one part (seed ``part`` of the stock), their true figures; and its
     raw run, for `prior_pass`."""
     result = PartResult()
     run = _Runner(cell, chain, part, result)
@@ -398,6 +403,7 @@ def bench_part(
     run("naive", mirror(program, naive.error))
     first = process(raw, program, "zones", sigma_m)
     _note(result, first)
+    run("six", mirror(program, process(raw, program, "zones", sigma_m, orientation=True).error))
     corrected = mirror(program, first.error)
     second_run = run("zones", corrected)
     second = process(second_run, program, "zones", sigma_m)
@@ -470,6 +476,47 @@ def nominal_chain(cell: CellDescription, seed: int = 0) -> Chain:
     return Chain(cell.robot.base.to_pose(), T_flange_tcp, calibrated)
 
 
+def compliance(
+    cell: CellDescription, chain: Chain, force_N: float = 101.0
+) -> dict[str, list[float]]:
+    """The tip's deflection (m, per world axis) under ``force_N`` along x, y and z at the middle
+    of the path, for the IRB4400's stiffness and for this cell's (seed 4: 101 N in the plane)."""
+    from devices.sim.robot_errors import RobotErrorParams
+
+    middle = contour_points(cell)[N_POINTS // 2]
+    results = {}
+    for name, stiffness in (
+        ("IRB4400", RobotErrorParams().stiffness_Nm_per_rad),
+        (cell.id, cell.sim.robot.get("stiffness_Nm_per_rad")),
+    ):
+        robot_cell = cell
+        if stiffness is not None:
+            robot = {**cell.sim.robot, "stiffness_Nm_per_rad": list(stiffness)}
+            sim = cell.sim.model_copy(update={"robot": robot, "machining": {}})
+            robot_cell = cell.model_copy(update={"sim": sim})
+        world = _world(robot_cell, 0)
+        world.robot.move_l(_command(chain, middle), 0.1)
+        _settle(world)
+        tip = world.end_effector.T_world_tcp()[:3, 3]
+        R_base_world = world.truth.T_world_base.rotation_matrix.T
+        deflections = []
+        for axis in range(3):
+            force = np.zeros(3)
+            force[axis] = force_N
+            lever = tip - world.end_effector.T_world_flange[:3, 3]
+            world.robot.set_external_wrench(
+                R_base_world @ force, R_base_world @ np.cross(lever, force)
+            )
+            world.robot.step(0.2)
+            world.end_effector.update_flange()
+            loaded = world.end_effector.T_world_tcp()[:3, 3]
+            deflections.append(float(np.linalg.norm(loaded - tip)))
+            world.robot.set_external_wrench(np.zeros(3), np.zeros(3))
+            world.robot.step(0.2)
+        results[name] = deflections
+    return results
+
+
 def main(parts: int = 10, cell_file: Path | None = None, console: Console | None = None) -> None:
     """Run the benchmark and print its table."""
     console = console or terminal_console()
@@ -481,12 +528,18 @@ def main(parts: int = 10, cell_file: Path | None = None, console: Console | None
         result, raw = bench_part(cell, chain, part)
         results.append(result)
         raws.append(raw)
-        console.print(f"part {part + 1}/{parts}: five runs done", style="dim")
+        console.print(f"part {part + 1}/{parts}: six runs done", style="dim")
     for part, (result, raw) in enumerate(zip(results, raws, strict=True)):
         previous = results[part - 1].response  # part 0 takes the last part's
         assert previous is not None
         prior_pass(cell, chain, part, result, raw, previous)
     _print(console, results, cell)
+    for name, deflections in compliance(cell, chain).items():
+        console.print(
+            f"robot stiffness {name}: the tip moves "
+            + " / ".join(f"{d * 1e3:.3f}" for d in deflections)
+            + " mm under 101 N along world x / y / z at the middle of the path"
+        )
 
 
 def _print(console: Console, results: list[PartResult], cell: CellDescription) -> None:
