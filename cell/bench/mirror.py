@@ -588,6 +588,15 @@ def _print(console: Console, results: list[PartResult], cell: CellDescription) -
         axes.add_row(label, *(mm(v) for v in mean), *(mm(v) for v in rms))
     console.print(summary)
     console.print(axes)
+    passes = [("raw", "zones"), ("zones", "second"), ("zones", "identified")]
+    gains = []
+    for before, after in passes:
+        shares = [
+            share_removed(error_stats(r.errors[before]), error_stats(r.errors[after]))[0]
+            for r in results
+        ]
+        gains.append(f"{after} on {before} {pct(shares)} %")
+    console.print("gain of each pass (‖mean‖, on what the pass before left): " + "; ".join(gains))
     zones = [z for r in results for z in r.zones]
     rms = [x for r in results for x in r.zone_rms_m]
     met = sum(m for r in results for m in r.zone_met)

@@ -94,7 +94,7 @@ def correct_command(
     except (TaskFileError, OSError) as exc:
         _fail(str(exc), 2)
     out.write_bytes(text)
-    _print_summary(record, result, out)
+    _print_summary(record, result, out, before)
     _export(record, result, krl, rapid)
 
 
@@ -156,14 +156,19 @@ def _rewritten(record: PathRecord, result: Correction, sha256: str) -> bytes:
     )
 
 
-def _print_summary(record: PathRecord, result: Correction, out: Path) -> None:
+def _print_summary(
+    record: PathRecord, result: Correction, out: Path, previous: PathRecord | None
+) -> None:
     from rich.table import Table
 
     from cell.controller.progress import terminal_console
 
     console = terminal_console()
+    from cell.correction.pipeline import analyse
+
     analysis = result.analysis
     sync, stats = analysis.sync, analysis.stats
+    before_stats = analyse(previous).stats if previous is not None else None
     mm = 1e3
     console.print(
         f"run {record.run_id}, path {record.task_id!r} (correction {record.correction_pass}): "
@@ -203,6 +208,12 @@ def _print_summary(record: PathRecord, result: Correction, out: Path) -> None:
         console.print(table)
     else:
         console.print("no smoothing: the raw error at each point's time (the naive mirror)")
+    if before_stats is not None:
+        gain = 1.0 - stats.mean_norm_m / before_stats.mean_norm_m
+        console.print(
+            f"gain of correction {record.correction_pass} (this run against the run before, "
+            f"‖mean‖): {100 * gain:.1f} %"
+        )
     if result.response is not None:
         rows = "; ".join(" ".join(f"{v:+.3f}" for v in row) for row in result.response)
         console.print(f"response identified from the two runs (tangent, normal, axis): {rows}")
