@@ -3,11 +3,12 @@
 Under RSI's sensor-guided motion (KRL ``RSI_MOVECORR``) and EGM's position guidance
 (RAPID ``EGMRunPose``) the robot goes where the sensor says, every 4 ms: the driver is
 the interpolator. `SetpointStream` is that interpolator, pure: no I/O, no clock, time
-advances one cycle per `step`. It turns a MoveL (straight line, orientation slerped) or a
-MoveJ (straight in joint space, through the robot model) with a trapezoidal time law into
-flange set-points, adds the real-time loop's cumulative `Correction` (Bath 5.1), scales
-time by its speed override (Bath 9), and bounds what each cycle may change. A controlled
-stop decelerates along the path. Poses are T_base_flange (4×4, m).
+advances one cycle per `step`. It turns a MoveL (straight line, orientation slerped), a
+MoveJ (straight in joint space, through the robot model) or a path (MoveL through every
+waypoint without stopping, one time law over its length: `plan_path`) with a trapezoidal
+time law into flange set-points, adds the real-time loop's cumulative `Correction` (Bath
+5.1), scales time by its speed override (Bath 9), and bounds what each cycle may change.
+A controlled stop decelerates along the path. Poses are T_base_flange (4×4, m).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from devices.robot.driver import Correction, MotionKind
 
 __all__ = [
     "Limits",
+    "PathMotion",
     "SetpointStream",
     "TimeLaw",
     "compose",
@@ -194,6 +196,32 @@ class Motion:
         return (1.0 - s) * float(np.linalg.norm(self.T_target[:3, 3] - self.T_start[:3, 3]))
 
 
+@dataclass
+class PathMotion(Motion):
+    """MoveL through a polyline of flange poses, s ∈ [0, 1] along its length: the program of
+    blended MoveL that a controller runs at the feed (seed 002, 3.3.4)."""
+
+    poses: tuple[NDArray[np.float64], ...] = ()
+    _arc: NDArray[np.float64] = field(default_factory=lambda: np.zeros(1))
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        steps = [
+            float(np.linalg.norm(b[:3, 3] - a[:3, 3])) for a, b in itertools.pairwise(self.poses)
+        ]
+        self._arc = np.concatenate([[0.0], np.cumsum(steps)])
+
+    def pose_at(self, s: float, arm: SerialArm) -> NDArray[np.float64]:
+        at = min(max(s, 0.0), 1.0) * float(self._arc[-1])
+        k = min(max(int(np.searchsorted(self._arc, at, side="right")) - 1, 0), len(self.poses) - 2)
+        f = (at - self._arc[k]) / (self._arc[k + 1] - self._arc[k])
+        dp, rv = offset_between(self.poses[k], self.poses[k + 1])
+        return compose(self.poses[k], f * dp, f * rv)
+
+    def remaining_m(self, s: float) -> float:
+        return (1.0 - s) * float(self._arc[-1])
+
+
 class SetpointStream:
     """The interpolator of a sensor-guided robot: one flange set-point per cycle.
 
@@ -304,6 +332,48 @@ class SetpointStream:
             v, accel = 1e3, 1e6
         law = TimeLaw(v, accel if math.isfinite(accel) else 1e6)
         return Motion(kind, T0, T1, motion_q[0], motion_q[1], law, float(zone_m or 0.0))
+
+    def plan_path(
+        self,
+        targets: list[NDArray[np.float64]],
+        speed_mps: float,
+        accel_mps2: float,
+        zone_m: float | None,
+        q_now: NDArray[np.float64],
+    ) -> PathMotion:
+        """A path from the set-point at rest through every target; raises `KinematicsError`.
+
+        One trapezoid over the whole length at ``speed_mps`` (capped by the cycle's step and
+        the joints' speed), ramped at ``accel_mps2``: the speed does not drop at the points.
+        """
+        from cell.geometry import Pose
+
+        if not (math.isfinite(speed_mps) and speed_mps > 0.0 and accel_mps2 > 0.0):
+            raise ValueError(f"a path needs speed_mps and accel_mps2 > 0, got {speed_mps}")
+        if self.motion is not None:
+            raise ValueError("a path starts from rest; stop or finish the motion under way")
+        poses = (self.T_hold.copy(), *(np.asarray(T, dtype=float) for T in targets))
+        for k, (a, b) in enumerate(itertools.pairwise(poses)):
+            if float(np.linalg.norm(b[:3, 3] - a[:3, 3])) <= 1e-6:
+                raise ValueError(f"path point {k + 1} is where point {k} (or the start) is")
+        motion = PathMotion(
+            "MoveL", poses[0], poses[-1], None, None, TimeLaw(1.0, 1.0), float(zone_m or 0.0),
+            poses=poses,
+        )  # fmt: skip
+        length = motion.remaining_m(0.0)
+        q_path = [q_now]
+        n = max(8 * (len(poses) - 1), 8)
+        for s in np.linspace(0.0, 1.0, n + 1)[1:]:  # reach along the path
+            pose = Pose.from_matrix_unchecked(motion.pose_at(float(s), self.arm))
+            q_path.append(self.arm.inverse(pose, near=q_path[-1]))
+        dq_ds = max(float(np.abs(b - a).max()) for a, b in itertools.pairwise(q_path)) * n
+        cap_m = 0.9 * self.limits.step_m / self.cycle_s
+        v = min(
+            min(speed_mps, cap_m) / length,
+            self.max_joint_speed_rad_s / dq_ds if dq_ds > 0 else math.inf,
+        )
+        motion.law = TimeLaw(v, accel_mps2 / length)
+        return motion
 
     def start(self, motion: Motion) -> None:
         self.motion = motion

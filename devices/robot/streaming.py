@@ -380,6 +380,47 @@ class StreamingDriver:
             self._changed.notify_all()
             return self._wait(motion, started, deadline)
 
+    def move_path(
+        self,
+        targets: list[NDArray[np.float64]],
+        *,
+        speed_mps: float,
+        accel_mps2: float,
+        zone_m: float | None,
+        deadline: float | None,
+    ) -> MotionDone:
+        """The path through ``targets`` as one motion of the set-point stream, from rest."""
+        refused = self._refuse_motion()
+        if refused is not None:
+            raise DriverError(ErrorCode.INVALID, f"motion refused: {refused}")
+        with self._lock:
+            if self._estop:
+                raise DriverError(ErrorCode.ESTOP, "motion refused: the cell's e-stop is active")
+            stream, last = self._stream, self._last
+            if stream is None or last is None:
+                why = self._fault or f"no {self.protocol} message from the robot yet"
+                raise DriverError(
+                    ErrorCode.INVALID, f"motion refused: the robot is not streaming ({why})"
+                )
+            if stream.motion is not None:
+                raise DriverError(ErrorCode.BUSY, "a motion is under way; wait or stop it")
+            q_now = np.asarray(last.joints_planned_rad or last.joints_rad, dtype=float)
+            try:
+                path = [np.asarray(T, dtype=float) for T in targets]
+                motion = stream.plan_path(path, speed_mps, accel_mps2, zone_m, q_now)
+                self._check_total(motion)
+            except JointLimitError as exc:
+                raise DriverError(ErrorCode.JOINT_LIMIT, str(exc)) from None
+            except KinematicsError as exc:
+                raise DriverError(ErrorCode.UNREACHABLE, str(exc)) from None
+            except ValueError as exc:
+                raise DriverError(ErrorCode.BAD_REQUEST, str(exc)) from None
+            started = self._cycles
+            self._settled_for = 0
+            stream.start(motion)
+            self._changed.notify_all()
+            return self._wait(motion, started, deadline)
+
     def _check_total(self, motion: Motion) -> None:
         """Refuse a motion the robot would refuse (RSI: its total correction range)."""
 
