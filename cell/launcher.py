@@ -14,6 +14,10 @@ and says so (`SimCell.transport`); it refuses any other address. With the cell's
 control of the cell, the simulation's ``sim/**`` grants included: each agent presents its
 device's certificate.
 
+The PLC agent starts with its e-stop latched (a restart is not a reset). `SimCell` is the
+simulated cell's local operator: once every agent is alive it resets the e-stop at the
+PLC's panel, as the operator does after powering up a cell (`reset_estop` does it again).
+
 `agents_reachable` tells ``cell execute`` whether a cell's agents are already on a router.
 """
 
@@ -23,6 +27,7 @@ import contextlib
 import ctypes
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -50,6 +55,7 @@ from cell.celldesc import CellDescription, cell_devices, load_cell
 from cell.deployment import INSECURE_NOTE
 from cell.protocol import DEVICE_KINDS, DeviceId, Keys, parse_key
 from cell.protocol.access import CONTROLLER, identities
+from cell.safety.panel import PanelError, request_reset
 
 __all__ = [
     "SIM_ENDPOINT",
@@ -100,10 +106,12 @@ def agent_command(
     cell_file: Path,
     seed: int | None = None,
     keys: Path | None = None,
+    panel: Path | None = None,
 ) -> list[str]:
     """``cell agent`` for ``device`` from its shipped ``deploy/<kind>.json5``.
 
-    With ``keys``, it presents the device's certificate from there.
+    With ``keys``, it presents the device's certificate from there; a PLC agent serves its
+    reset panel at ``panel``.
     """
     command = [
         *_python(),
@@ -122,6 +130,8 @@ def agent_command(
         command += ["--seed", str(seed)]
     if keys is not None:
         command += ["--keys", str(keys)]
+    if panel is not None and device.kind == "plc":
+        command += ["--panel", str(panel)]
     return command
 
 
@@ -256,7 +266,9 @@ class SimCell:
     goes to ``<runs_dir or a temporary directory>/simcell-*/<name>.log`` when ``quiet``,
     to this terminal otherwise. Without ``keys`` the cell is on loopback only, plain TCP;
     with ``keys`` (a directory from ``cell keys init`` naming ``listen``'s host for the
-    router) it runs with mutual TLS and the cell's access control.
+    router) it runs with mutual TLS and the cell's access control. The PLC's reset panel is
+    ``panel`` (default: a socket in a temporary directory of its own; `cell sim` gives the
+    default path, where ``cell estop --reset`` looks).
     """
 
     def __init__(
@@ -269,6 +281,7 @@ class SimCell:
         quiet: bool = True,
         start_timeout_s: float = START_TIMEOUT_S,
         keys: Path | None = None,
+        panel: Path | None = None,
     ) -> None:
         description = cell if cell is not None else load_cell()
         if seed is not None:
@@ -294,6 +307,11 @@ class SimCell:
         self.logs: dict[str, Path] = {}
         self.startup_s: float | None = None
         self.directory: Path | None = None
+        self._panel_directory: Path | None = None
+        if panel is None:
+            self._panel_directory = Path(tempfile.mkdtemp(prefix="cell-panel-"))
+            panel = self._panel_directory / "plc.panel"
+        self.panel = panel
 
     @property
     def transport(self) -> str:
@@ -319,6 +337,7 @@ class SimCell:
             for device in cell_devices(self.cell):
                 self._start(str(device), self._agent_command(device))
             self.wait_alive([str(d) for d in cell_devices(self.cell)], self.start_timeout_s)
+            self.reset_estop()
         except BaseException:
             self.close()
             raise
@@ -336,6 +355,19 @@ class SimCell:
     def close(self) -> None:
         """Stop every process (SIGINT, SIGTERM, SIGKILL); no orphan survives."""
         stop_processes(self.processes)
+        if self._panel_directory is not None:
+            shutil.rmtree(self._panel_directory, ignore_errors=True)
+
+    def reset_estop(self, who: str = "the simulated cell's operator") -> str:
+        """Reset the e-stop at the PLC's panel, as its local operator does; the PLC's answer.
+
+        Raises `SimCellError` when the PLC refuses (the safety chain is open) or its panel
+        does not answer.
+        """
+        try:
+            return request_reset(self.panel, who)
+        except PanelError as exc:
+            raise SimCellError(f"the e-stop could not be reset: {exc}") from exc
 
     def _start(self, name: str, command: Sequence[str]) -> None:
         log = None
@@ -399,8 +431,13 @@ class SimCell:
         old = self.processes.get(name)
         if old is not None and old.poll() is None:
             stop_processes({name: old})
-        self._start(name, self._agent_command(DeviceId.parse(name)))
+        device = DeviceId.parse(name)
+        self._start(name, self._agent_command(device))
         self.wait_alive([name], timeout_s)
+        if device.kind == "plc":
+            self.reset_estop()
 
     def _agent_command(self, device: DeviceId) -> list[str]:
-        return agent_command(device, self.endpoint, self.cell_file, keys=self.keys)
+        return agent_command(
+            device, self.endpoint, self.cell_file, keys=self.keys, panel=self.panel
+        )

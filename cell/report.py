@@ -12,16 +12,17 @@ import os
 import tempfile
 from datetime import datetime
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Final, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from cell.pose_model import PoseModel
+from cell.uncertainty import PointUncertainty
 
 if TYPE_CHECKING:
     from cell.store import SavedPose
 
-REPORT_SCHEMA = "cell-run-report/1"
+REPORT_SCHEMA: Final = "cell-run-report/1"
 REPORT_NAME = "report.json"
 
 RunStatus = Literal["completed", "failed", "aborted"]
@@ -39,6 +40,15 @@ class Residual(_Report):
     rotation_rad: float = Field(ge=0.0)
 
 
+class VerifiedItem(_Report):
+    """One verified item of a final state: a hole, or a released module's capto."""
+
+    name: str
+    measured: Residual
+    truth: Residual | None = Field(None, description="simulation truth, never measured")
+    within_tolerance: bool
+
+
 class TaskReport(_Report):
     index: int = Field(ge=0, description="position in the sequence, from 0")
     id: str | None = None
@@ -50,6 +60,12 @@ class TaskReport(_Report):
     duration_s: float | None = Field(None, ge=0.0)
     iterations: int | None = Field(None, ge=0, description="compensation steps taken")
     residual: Residual | None = Field(None, description="the last measured errors")
+    uncertainty: PointUncertainty | None = Field(
+        None, description="U(P) of the last measurement at the controlled point (k = 2)"
+    )
+    decision_rule: Literal["simple", "guarded"] | None = Field(
+        None, description="how the residual was accepted: simple ε ≤ a, guarded ε + U ≤ a"
+    )
     truth_residual: Residual | None = Field(None, description="simulation: the true errors")
     truth_loop_residual: Residual | None = Field(
         None,
@@ -59,6 +75,20 @@ class TaskReport(_Report):
     )
     truth_hole_position_error_m: float | None = Field(
         None, ge=0.0, description="simulation: drilled hole against the planned one"
+    )
+    tolerance: Residual | None = Field(
+        None, description="a verification's tolerance: a_p and a_r of the final state"
+    )
+    truth_verified: Residual | None = Field(
+        None,
+        description="simulation: the true errors of the verified final state (a released "
+        "module's capto, the worst hole), against the same reference",
+    )
+    verified: list[VerifiedItem] = Field(
+        default_factory=list, description="a verification's items: each hole, or the module"
+    )
+    uncertainty_k2: Residual | None = Field(
+        None, description="a calibration's expanded uncertainty (k = 2) of what it saved"
     )
     saved: list[str] = Field(default_factory=list, description="calibrations/locations saved")
     error: str | None = Field(None, description="why the task failed or was aborted")
@@ -71,8 +101,15 @@ class CalibrationUsed(_Report):
     calibration_id: int
     created_at: datetime
     run_id: str | None = Field(None, description="the run that measured it")
+    method: str | None = None
     pose: PoseModel
     residual_rms: Residual | None = None
+    uncertainty_k2: Residual | None = Field(
+        None, description="expanded uncertainty (k = 2) of the relation, as its task stated it"
+    )
+    valid_for: dict[str, str | float] = Field(
+        default_factory=dict, description="what it holds for: the reflector's mount, a depth"
+    )
 
     @classmethod
     def from_saved(cls, saved: SavedPose) -> CalibrationUsed:
@@ -81,14 +118,39 @@ class CalibrationUsed(_Report):
             residual = Residual(
                 position_m=saved.residual_position_m, rotation_rad=saved.residual_rotation_rad
             )
+        detail = saved.detail
+        uncertainty = detail.get("uncertainty_k2")
         return cls(
             name=saved.name,
             calibration_id=saved.id,
             created_at=saved.created_at,
             run_id=saved.run_id,
+            method=detail.get("method"),
             pose=PoseModel.from_pose(saved.pose),
             residual_rms=residual,
+            uncertainty_k2=Residual.model_validate(uncertainty) if uncertainty else None,
+            valid_for={k: detail[k] for k in ("mount", "depth_m", "frame") if k in detail},
         )
+
+
+class NominalRelation(_Report):
+    """A relation the run used without a calibration of it (``--allow-nominal``)."""
+
+    name: str
+    source: str = Field(description="where its value came from")
+    calibrated_by: str = Field(description="the task type that calibrates it")
+
+
+class ModuleLeft(_Report):
+    """A module the run left in the chuck: its brake, and what the operator must do."""
+
+    module: str
+    docked: bool
+    locked: bool | None = Field(description="its locked sensor at the end; None: unknown")
+    locked_by_controller: bool = Field(
+        False, description="the run stopped while it was unlocked and the controller locked it"
+    )
+    action: str = Field(description="what the operator must do before the next run")
 
 
 class RunReport(_Report):
@@ -103,7 +165,17 @@ class RunReport(_Report):
     finished_at: datetime
     duration_s: float = Field(ge=0.0)
     tasks: list[TaskReport]
-    calibrations: list[CalibrationUsed] = Field(default_factory=list)
+    calibrations: list[CalibrationUsed] = Field(
+        default_factory=list, description="every calibrated relation the run used"
+    )
+    nominal_relations: list[NominalRelation] = Field(
+        default_factory=list,
+        description="every relation a calibration measures that the run used nominal",
+    )
+    allow_nominal: bool = Field(False, description="run with --allow-nominal")
+    modules_left: list[ModuleLeft] = Field(
+        default_factory=list, description="modules the run left docked, and what to do"
+    )
     error: str | None = Field(None, description="why the run failed or was aborted")
 
 
@@ -122,7 +194,9 @@ def write_report(report: RunReport, runs_dir: str | Path) -> Path:
     and replaces the report by rename, which POSIX makes atomic.
     """
     path = report_path(runs_dir, report.run_id)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if not path.parent.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        os.chmod(path.parent, 0o750)  # a run's folder is for the cell's operators only
     text = report.model_dump_json(by_alias=True, indent=2)
     fd, tmp = tempfile.mkstemp(prefix=".report-", suffix=".json.tmp", dir=path.parent)
     try:
@@ -130,7 +204,7 @@ def write_report(report: RunReport, runs_dir: str | Path) -> Path:
             out.write(text + "\n")
             out.flush()
             os.fsync(out.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes it 0600; a report is for everyone who may read runs/
+        os.chmod(tmp, 0o640)  # mkstemp makes it 0600; a report is for the operators' group
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

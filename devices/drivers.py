@@ -107,7 +107,7 @@ def _resolve(factory: str | Callable[[DriverContext], Any], origin: str) -> Call
         raise DriverTypeError(
             f"{origin}: cannot load the driver factory {factory!r}: {exc}"
         ) from exc
-    return value  # type: ignore[no-any-return]
+    return value
 
 
 CORE_DRIVERS = (

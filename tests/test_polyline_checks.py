@@ -58,7 +58,11 @@ def test_a_path_on_the_machining_cell_validates(tmp_path):
         ({"attributes": 'cut-from="3" cut-to="2"'}, "1 ≤ cut-from < cut-to ≤ 4"),
         ({"targets": _waypoints((0, 1), "target") + "\n"}, "4 <waypoint> and 2 <target>"),
         ({"ys": (60, 60, 0)}, "point 2 is where point 1 is"),
-        ({"ys": (60, 3000)}, "point 2 (line 6) for tcp is out of the robot's reach"),
+        (
+            {"ys": (60, 3000)},
+            "point 2 (line 6) for tcp, at (2400.0, 3000.0, -460.0 mm) in world, is out of the "
+            "robot's reach",
+        ),
         (
             {
                 "before": '    <message id="m"><text>drill</text>'

@@ -53,7 +53,8 @@ from cell.correction import (
 from cell.geometry import Pose
 from devices.sim.cmm import CTRACK_SIGMA_M
 from devices.sim.machining import machining_spec
-from devices.sim.tracker import SimTracker, tracker_spec
+from devices.sim.robot import SimRobot
+from devices.sim.tracker import SimTracker, TrackerReading, tracker_spec
 from devices.sim.world import SimWorld
 
 __all__ = [
@@ -232,6 +233,12 @@ def _world(cell: CellDescription, noise_seed: int) -> SimWorld:
     return world
 
 
+def _robot(world: SimWorld) -> SimRobot:
+    robot = world.robot
+    assert isinstance(robot, SimRobot)  # what SimWorld.from_cell builds
+    return robot
+
+
 def _command(chain: Chain, T_world_tcp: Pose) -> Pose:
     return chain.T_world_base.inv() @ T_world_tcp @ chain.T_flange_tcp.inv()
 
@@ -245,7 +252,7 @@ def reference(cell: CellDescription, chain: Chain, seed: int) -> Pose:
     """T_world_base as the seed's cell is referenced: the CMM's tip at rest at poses about the
     path (its points, 30 mm up and down) fitted rigidly to where the robot puts it."""
     world = _world(cell, seed)
-    robot = world.robot
+    robot = _robot(world)
     tips_world, tips_base = [], []
     for point in contour_points(cell)[::6]:
         for dz in (-0.03, 0.0, 0.03):
@@ -266,7 +273,7 @@ def run_program(
 ) -> MachiningRun:
     """Machine ``program`` on a fresh copy of the part: approach, pause, the path, measured."""
     world = _world(cell, noise_seed)
-    robot, end_effector = world.robot, world.end_effector
+    robot, end_effector = _robot(world), world.end_effector
     assert end_effector.machining is not None
     poses = _poses(program)
     robot.move_l(_command(chain, poses[0]), 0.1)
@@ -277,7 +284,7 @@ def run_program(
     truth_t: list[float] = []
     truth_p: list[NDArray[np.float64]] = []
     forces: list[float] = []
-    readings = []
+    readings: list[TrackerReading] = []
 
     def tick() -> None:
         world.step(TICK_S)
@@ -495,7 +502,7 @@ def compliance(
             sim = cell.sim.model_copy(update={"robot": robot, "machining": {}})
             robot_cell = cell.model_copy(update={"sim": sim})
         world = _world(robot_cell, 0)
-        world.robot.move_l(_command(chain, middle), 0.1)
+        _robot(world).move_l(_command(chain, middle), 0.1)
         _settle(world)
         tip = world.end_effector.T_world_tcp()[:3, 3]
         R_base_world = world.truth.T_world_base.rotation_matrix.T
@@ -591,11 +598,11 @@ def _print(console: Console, results: list[PartResult], cell: CellDescription) -
     passes = [("raw", "zones"), ("zones", "second"), ("zones", "identified")]
     gains = []
     for before, after in passes:
-        shares = [
+        gain = [
             share_removed(error_stats(r.errors[before]), error_stats(r.errors[after]))[0]
             for r in results
         ]
-        gains.append(f"{after} on {before} {pct(shares)} %")
+        gains.append(f"{after} on {before} {pct(gain)} %")
     console.print("gain of each pass (‖mean‖, on what the pass before left): " + "; ".join(gains))
     zones = [z for r in results for z in r.zones]
     rms = [x for r in results for x in r.zone_rms_m]

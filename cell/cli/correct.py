@@ -14,6 +14,9 @@ from cell.cli import app
 from cell.store import DEFAULT_RUNS_DIR
 
 if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
+
     from cell.correction.pipeline import Correction
     from cell.correction.record import PathRecord
 
@@ -82,7 +85,7 @@ def correct_command(
     try:
         result = correct(
             record,
-            method=smoothing.value,  # type: ignore[arg-type]
+            method=smoothing.value,
             sigma_m=None if sigma_mm is None else sigma_mm * 1e-3,
             orientation=orientation,
             previous=before,
@@ -144,7 +147,7 @@ def _rewritten(record: PathRecord, result: Correction, sha256: str) -> bytes:
     rotations = program.rotations
     assert rotations is not None
 
-    def pose(p: object, R: object) -> Pose:
+    def pose(p: NDArray[np.float64], R: NDArray[np.float64]) -> Pose:
         from scipy.spatial.transform import Rotation
 
         return Pose.from_quat(p, Rotation.from_matrix(R).as_quat(scalar_first=True))

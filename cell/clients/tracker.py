@@ -19,12 +19,12 @@ from cell.bus import (
     QueueOverflowError,
     ReplyConflictError,
 )
+from cell.bus.drops import OVERSIZED, UNDECODABLE
 from cell.clients.base import DEFAULT_STALE_S, DeviceClient
 from cell.clients.errors import BeamBroken, DeviceError, ProvenanceError
 from cell.clients.provenance import StreamHistory, check_against_stream, token_holders
 from cell.protocol import (
     Ack,
-    DecodeError,
     DeviceId,
     Empty,
     ErrorCode,
@@ -32,7 +32,9 @@ from cell.protocol import (
     TrackerMeasure,
     TrackerMeasurement,
     TrackerSample,
+    TrackerUncertainty,
 )
+from cell.uncertainty import TrackerModel
 
 __all__ = ["BEAM_CODES", "STALE_S", "SampleRecording", "Tracker"]
 
@@ -216,19 +218,31 @@ class Tracker(DeviceClient[TrackerSample]):
         """Continuous measurement off: samples say ``stopped`` until `start`."""
         self._call("stop", Empty(), timeout_s)
 
+    def uncertainty_model(self, timeout_s: float = 5.0) -> TrackerModel:
+        """The tracker's stated measurement model (`cell.uncertainty`), for U(P)."""
+        reply = self._call("uncertainty", Empty(), timeout_s)
+        assert isinstance(reply, TrackerUncertainty)
+        return reply.uncertainty
+
 
 class SampleRecording:
     """The tracker's samples since `Tracker.record`, in arrival order; a context manager.
 
-    A payload that does not decode is dropped and counted in ``garbled``; a full queue
-    (the reader fell behind) is counted in ``overflowed``. Neither ever passes silently.
+    A payload that does not decode or is oversized is dropped by the bus's queue and
+    counted in ``garbled``; a full queue (the reader fell behind) is counted in
+    ``overflowed``. Neither ever passes silently.
     """
 
     def __init__(self, queue: Queue[TrackerSample]) -> None:
         self._queue = queue
         self._samples: list[TrackerSample] = []
-        self.garbled = 0
         self.overflowed = 0
+
+    @property
+    def garbled(self) -> int:
+        """Payloads the queue dropped as not a sample (undecodable or oversized)."""
+        counts = self._queue.drops.counts()
+        return counts.get(UNDECODABLE, 0) + counts.get(OVERSIZED, 0)
 
     def take(self) -> list[TrackerSample]:
         """Every sample recorded so far (the earlier ones again)."""
@@ -237,9 +251,6 @@ class SampleRecording:
                 sample = self._queue.get_nowait()
             except QueueOverflowError as exc:
                 self.overflowed += exc.dropped
-                continue
-            except DecodeError:
-                self.garbled += 1
                 continue
             except BusClosedError:
                 break

@@ -7,21 +7,34 @@ up to the last event. A run stops at the first task that does not complete; the 
 after it are reported ``not_run``. ``resume`` continues a run at its first unfinished task
 (`Store.resume_run` refuses a task file that changed) and reports the earlier tasks from
 the journal. Every run ends with ``runs/<run-id>/report.json``, written atomically.
+
+A journal that cannot be written (the disk filled up, `cell.store.StoreFullError`) ends the
+run: the robot is stopped, the task fails saying so, the run's end is journalled if the
+store's reserve allows and its report written, and ``run_finished`` is published whatever
+the disk; `RunResult.problem` says what could not be kept.
 """
 
 from __future__ import annotations
 
+import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from typing import TYPE_CHECKING, Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar, cast
 
 from cell.clients import DeviceError
-from cell.controller.chain import Relations
+from cell.controller.chain import CALIBRATED_BY, Need, Relations
 from cell.controller.context import ControllerContext, ControllerSettings, PlantState
 from cell.controller.errors import ControllerError
 from cell.controller.events import Events
 from cell.controller.handlers.base import ControllerHandler
+from cell.controller.safe_end import (
+    modules_left,
+    restore_unlocked_modules,
+    secure_unlocked_modules,
+)
 from cell.controller.watchdog import Watchdog
 from cell.geometry import Pose
 from cell.pose_model import PoseModel
@@ -33,16 +46,22 @@ from cell.protocol import (
     TaskFinished,
     TaskStarted,
 )
-from cell.report import CalibrationUsed, RunReport, TaskReport, write_report
-from cell.store import new_run_id
+from cell.report import (
+    CalibrationUsed,
+    ModuleLeft,
+    NominalRelation,
+    RunReport,
+    RunStatus,
+    TaskReport,
+    write_report,
+)
+from cell.store import RunState, StoreError, new_run_id
 from cell.tasks import TaskHandler, TaskRegistry, TaskStatus
 from cell.tasks.core import DockTask, LockTask, MessageTask, UndockTask, UnlockTask
 from cell.tasks.model import TaskModel
 from cell.tasks.sequence import TaskSequence
 
 if TYPE_CHECKING:
-    from pathlib import Path
-
     from cell.celldesc import CellDescription
     from cell.clients import CellClients
     from cell.controller.clock import Clock
@@ -51,10 +70,25 @@ if TYPE_CHECKING:
     from cell.store import Store, TaskRecord
 
 
+log = logging.getLogger(__name__)
+
+T = TypeVar("T")
+
+
 class SetupError(ControllerError):
     """A task cannot run on this cell as described; found before anything moves."""
 
     code = "setup"
+
+
+class NominalRefusedError(SetupError):
+    """The run would use a relation nominal that a calibration task measures."""
+
+    code = "nominal"
+
+
+CALIBRATION_FILE = "tasks/calibrate.xml"
+"""The shipped task file that runs every calibration, named in the refusal."""
 
 
 @dataclass
@@ -62,6 +96,9 @@ class RunResult:
     report: RunReport
     report_path: Path
     context: ControllerContext
+    problem: str | None = None
+    """What of the run's record could not be kept (a full disk), or None."""
+    report_written: bool = True
 
 
 class Executor:
@@ -81,8 +118,10 @@ class Executor:
         watchdog: Watchdog,
         truth: TruthMonitor | None = None,
         settings: ControllerSettings | None = None,
+        allow_nominal: bool = False,
     ) -> None:
         self.sequence = sequence
+        self.allow_nominal = allow_nominal
         self.cell = cell
         self.store = store
         self.clients = clients
@@ -107,7 +146,21 @@ class Executor:
         self.first = 0
         self.resumed: str | None = None
         self._new_run_id: str | None = None
+        self.journal_error: str | None = None
+        self._started_at = datetime.now(UTC)
+        self._left: list[ModuleLeft] = []
         watchdog.on_fault(self._outside_fault)
+        store.on_full = self._disk_full
+
+    def _disk_full(self) -> None:
+        """The store spent its reserve: stop now, while the rest still holds the run's end."""
+        if self.journal_error is None:
+            self.journal_error = (
+                f"the disk holding {self.store.runs_dir} is full: the run stops, so that its "
+                "journal and report still fit"
+            )
+            log.error("%s", self.journal_error)
+            self.watchdog.abort(self.journal_error)
 
     def rebuild_simulation(self) -> list[str]:
         """On a simulated cell new to this run, carry out again the instructions of the
@@ -152,15 +205,58 @@ class Executor:
             self.first = self._first_unfinished(record.run_id)
             self.context.plant = _plant_after(self.sequence, self.first)
         self.handlers = []
-        for index, task in enumerate(self.sequence.tasks):
-            handler = self.registry.handler_for(task, index)
-            if index >= self.first:
-                try:
-                    handler.setup(self.context)
-                except (ControllerError, ValueError) as exc:
-                    where = self.sequence.where(task)
-                    raise SetupError(f"{where}: {task.label}: {exc}") from exc
-            self.handlers.append(handler)
+        with self.context.relations.quiet():  # checks, not uses
+            for index, task in enumerate(self.sequence.tasks):
+                handler = self.registry.handler_for(task, index)
+                if index >= self.first:
+                    try:
+                        handler.setup(self.context)
+                    except (ControllerError, ValueError) as exc:
+                        where = self.sequence.where(task)
+                        raise SetupError(f"{where}: {task.label}: {exc}") from exc
+                self.handlers.append(handler)
+        if not self.allow_nominal:
+            self._refuse_nominal()
+        if self.resumed is not None and self.context.plant.unlocked:
+            try:
+                restore_unlocked_modules(self.context)
+            except DeviceError as exc:
+                raise SetupError(
+                    f"cannot resume: {', '.join(sorted(self.context.plant.unlocked))} must be "
+                    f"unlocked for the tasks left, and could not be ({exc})"
+                ) from exc
+
+    def _refuse_nominal(self) -> None:
+        """Refuse a run whose tasks would rest on a relation no calibration measured.
+
+        A relation counts as calibrated when the store holds a calibration of it that fits
+        the task (the reflector's mount, the hole's depth) or an earlier task of this
+        sequence calibrates it.
+        """
+        relations, problems = self.context.relations, []
+        calibrated_here: list[Need] = []
+        reported: set[str] = set()  # one line per relation, at its first use
+        for index in range(self.first, len(self.sequence.tasks)):
+            handler = self.handlers[index]
+            if not isinstance(handler, ControllerHandler):
+                continue
+            task = handler.task
+            plant = _plant_after(self.sequence, index)
+            for need in handler.needs(plant):
+                if any(_serves(done, need) for done in calibrated_here):
+                    continue
+                why = relations.missing(need)
+                if why is None or need.name in reported:
+                    continue
+                reported.add(need.name)
+                problems.append(
+                    f"{self.sequence.where(task)}: {task.label} would use {need.name} "
+                    f"nominal ({why}): calibrate it first with <{CALIBRATED_BY[need.name]}> "
+                    f"({CALIBRATION_FILE} runs every calibration), or pass --allow-nominal"
+                )
+            calibrated_here += handler.calibrates(plant)
+        if problems:
+            raise NominalRefusedError("\n".join(problems))
 
     def _first_unfinished(self, run_id: str) -> int:
         first = self.store.first_unfinished_task(run_id)
@@ -179,31 +275,55 @@ class Executor:
     def run(self) -> RunResult:
         """Run from the first task; returns the report, also written to the run's folder."""
         store, context, sequence = self.store, self.context, self.sequence
+        self._started_at = datetime.now(UTC)
+        context.run_id = self.run_id
         if self.resumed is not None:
-            self.first = store.resume_run(self.resumed, sequence.sha256)
-            run_id = self.resumed
+            first = self._journal(lambda: store.resume_run(self.run_id, sequence.sha256))
+            self.first = self.first if first is None else first
         else:
-            run_id = store.start_run(
-                sequence.source,
-                sequence.sha256,
-                cell_id=self.cell.id,
-                simulation=context.simulation,
-                task_count=len(sequence.tasks),
-                run_id=self.run_id,
+            self._journal(
+                lambda: store.start_run(
+                    sequence.source,
+                    sequence.sha256,
+                    cell_id=self.cell.id,
+                    simulation=context.simulation,
+                    task_count=len(sequence.tasks),
+                    run_id=self.run_id,
+                )
             )
-        context.run_id = run_id
         self._publish_start()
         failed: TaskHandler[Any] | None = None
         for index in range(self.first, len(sequence.tasks)):
             handler = self.handlers[index]
-            if failed is not None:
+            if failed is not None or (self.journal_error is not None and index > self.first):
                 break
             self.current = index
             self._run_task(handler)
             if handler.status is not TaskStatus.COMPLETED:
                 failed = handler
         self.current = None
+        self._secure(failed)
         return self._finish(failed)
+
+    def _journal(self, write: Callable[[], T]) -> T | None:
+        """A journal write; when the disk refuses it, the run stops (the robot first)."""
+        try:
+            return write()
+        except StoreError as exc:
+            if self.journal_error is None:
+                self.journal_error = f"the journal could not be written: {exc}"
+                log.error("%s", self.journal_error)
+                self.watchdog.abort(self.journal_error)
+            return None
+
+    def _secure(self, failed: TaskHandler[Any] | None) -> None:
+        """After a stop, lock a module left unlocked where it stands; note what is left."""
+        plant = self.context.plant
+        before = set(plant.unlocked)
+        problems: dict[str, DeviceError] = {}
+        if before and (failed is not None or self.watchdog.reason() is not None):
+            problems = secure_unlocked_modules(self.context)
+        self._left = modules_left(self.context, problems, before - plant.unlocked)
 
     def _should_stop(self) -> str | None:
         return self.watchdog.reason() if self.watchdog.aborted else None
@@ -211,12 +331,14 @@ class Executor:
     def _run_task(self, handler: TaskHandler[Any]) -> None:
         context, task, index = self.context, handler.task, handler.index
         task_id = context.task_id(index)
-        self.store.start_task(
-            context.run_id,
-            index,
-            type=task.type_name(),
-            task_id=task.id,
-            sourceline=task.sourceline,
+        self._journal(
+            lambda: self.store.start_task(
+                context.run_id,
+                index,
+                type=task.type_name(),
+                task_id=task.id,
+                sourceline=task.sourceline,
+            )
         )
         self.events.publish(
             TaskStarted(
@@ -240,17 +362,22 @@ class Executor:
                 lambda: TaskStatus.ABORTED if self.watchdog.aborted else TaskStatus.FAILED,
             )
         report = handler.report()
-        status = handler.status.value
+        status = cast("RunState", handler.status.value)  # the handler has finished
         code = getattr(handler, "error_code", None) or (
             "aborted" if handler.status is TaskStatus.ABORTED else "failed"
         )
+        if code == "journal" and self.journal_error is None:  # a handler's write failed
+            self.journal_error = report.error or "the journal could not be written"
+            self.watchdog.abort(self.journal_error)
         result = report.model_dump(mode="json", exclude_none=True) | {"error_code": code}
-        self.store.finish_task(
-            context.run_id,
-            index,
-            status,
-            error=report.error,
-            result=result,  # type: ignore[arg-type]
+        self._journal(
+            lambda: self.store.finish_task(
+                context.run_id,
+                index,
+                status,
+                error=report.error,
+                result=result,
+            )
         )
         if handler.status is TaskStatus.COMPLETED:
             residual = report.residual
@@ -282,12 +409,13 @@ class Executor:
     def _publish_start(self) -> None:
         context = self.context
         relations = context.relations
-        base = relations.find("T_world_base")
         mount = context.plant.reflector_on if context.plant.reflector_on in ("c1", "c2") else "c2"
-        try:
-            flange_reflector = relations.flange_reflector(mount)
-        except ControllerError:
-            flange_reflector = None
+        with relations.quiet():  # what is known at the start, not a use
+            base = relations.find("T_world_base")
+            try:
+                flange_reflector = relations.flange_reflector(mount)
+            except ControllerError:
+                flange_reflector = None
         saved = [s for r in (base, flange_reflector) if r is not None for s in r.saved]
         calibration = ", ".join(f"{s.name} #{s.id}" for s in saved) or (
             "nominal" if base is not None else "unknown"
@@ -297,7 +425,7 @@ class Executor:
                 t_s=self.events.now(),
                 run_id=context.run_id,
                 cell_id=self.cell.id,
-                task_file=str(self.sequence.source),
+                task_file=Path(self.sequence.source).name,  # no host paths on the bus
                 tasks=tuple(
                     RunTask(
                         id=context.task_id(i),
@@ -322,32 +450,54 @@ class Executor:
     def _finish(self, failed: TaskHandler[Any] | None) -> RunResult:
         store, context = self.store, self.context
         run_id = context.run_id
-        if failed is None and self.watchdog.reason() is None:
+        status: RunStatus
+        if failed is None and self.watchdog.reason() is None and self.journal_error is None:
             status, error = "completed", None
         elif failed is not None:
             status = "aborted" if failed.status is TaskStatus.ABORTED else "failed"
             error = f"{failed.task.label} ({self.sequence.where(failed.task)}): {failed.error}"
         else:
             status = "aborted" if self.watchdog.aborted else "failed"
-            error = self.watchdog.reason()
-        store.finish_run(run_id, status, error)  # type: ignore[arg-type]
+            error = self.watchdog.reason() or self.journal_error
+        if self.journal_error is not None:
+            status = "failed"
+        self._journal(lambda: store.finish_run(run_id, status, error))
         report = self._report(status, error)
-        path = write_report(report, store.runs_dir)
+        path, problem = self._write_report(report)
         self.events.publish(
             RunFinished(
                 t_s=self.events.now(),
                 run_id=run_id,
-                status=status,  # type: ignore[arg-type]
+                status=status,
                 reason=error or "",
-                report=str(path),
+                report=f"{run_id}/report.json",  # relative to the runs folder: no host paths
             )
         )
-        return RunResult(report, path, context)
+        problem = "; ".join(p for p in (self.journal_error, problem) if p) or None
+        return RunResult(report, path, context, problem, report_written=path.exists())
 
-    def _report(self, status: str, error: str | None) -> RunReport:
+    def _write_report(self, report: RunReport) -> tuple[Path, str | None]:
+        """Write the report; on a full disk spend the store's reserve and try again."""
+        from cell.report import report_path
+
+        for attempt in range(2):
+            try:
+                return write_report(report, self.store.runs_dir), None
+            except OSError as exc:
+                if attempt == 0 and self.store.release_reserve():
+                    continue
+                problem = f"the report could not be written: {exc}"
+                log.error("%s", problem)
+                return report_path(self.store.runs_dir, report.run_id), problem
+        raise AssertionError("unreachable")
+
+    def _report(self, status: RunStatus, error: str | None) -> RunReport:
         store, context = self.store, self.context
-        run = store.run(context.run_id)
-        journal = {record.task_index: record for record in store.tasks(context.run_id)}
+        try:
+            started_at = store.run(context.run_id).started_at
+            journal = {record.task_index: record for record in store.tasks(context.run_id)}
+        except StoreError:  # the run's start never reached the journal
+            started_at, journal = self._started_at, {}
         tasks: list[TaskReport] = []
         for index, handler in enumerate(self.handlers):
             record = journal.get(index)
@@ -358,16 +508,24 @@ class Executor:
         finished = datetime.now(UTC)
         return RunReport(
             run_id=context.run_id,
-            status=status,  # type: ignore[arg-type]
+            status=status,
             task_file=str(self.sequence.source),
             task_sha256=self.sequence.sha256,
             cell_id=self.cell.id,
             simulation=context.simulation,
-            started_at=run.started_at,
+            started_at=started_at,
             finished_at=finished,
-            duration_s=max(0.0, (finished - run.started_at).total_seconds()),
+            duration_s=max(0.0, (finished - started_at).total_seconds()),
             tasks=tasks,
             calibrations=[CalibrationUsed.from_saved(s) for s in context.relations.used],
+            nominal_relations=[
+                NominalRelation(
+                    name=r.name, source=r.source, calibrated_by=CALIBRATED_BY.get(r.name, "")
+                )
+                for r in context.relations.nominal
+            ],
+            allow_nominal=self.allow_nominal,
+            modules_left=self._left,
             error=error,
         )
 
@@ -392,9 +550,15 @@ def _task_report(record: TaskRecord) -> TaskReport:
     for name in (
         "iterations",
         "residual",
+        "uncertainty",
+        "decision_rule",
         "truth_residual",
         "truth_loop_residual",
         "truth_hole_position_error_m",
+        "tolerance",
+        "truth_verified",
+        "verified",
+        "uncertainty_k2",
     ):
         if name in result:
             fields[name] = result[name]
@@ -402,6 +566,18 @@ def _task_report(record: TaskRecord) -> TaskReport:
     if fields["duration_s"] is not None and not math.isfinite(fields["duration_s"]):
         fields["duration_s"] = None
     return TaskReport.model_validate(fields)
+
+
+def _serves(done: Need, need: Need) -> bool:
+    """Whether a calibration of ``done`` earlier in the sequence serves ``need``."""
+    if done.name != need.name:
+        return False
+    for value, wanted in ((done.mount, need.mount), (done.frame, need.frame)):
+        if wanted is not None and value is not None and value != wanted:
+            return False
+    if need.depth_m is not None and done.depth_m is not None:
+        return abs(done.depth_m - need.depth_m) <= 1e-5
+    return True
 
 
 def _subject(task: TaskModel) -> str | None:

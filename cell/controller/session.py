@@ -10,15 +10,25 @@ The run goes on a worker thread so that the main thread can take the operator's 
 at once even while a command waits on a device: the first Ctrl-C stops the robot and
 aborts the run, which then ends cleanly (journal, report); a second exits at once (the
 journal is still consistent, each event being its own transaction).
+
+Disks fill up (`cell.controller.disk`): a run starts only with room for its journal and
+report (else it exits 1 before anything connects), a recording only with room for it, and
+a recording that would take the journal's room is dropped with a warning while the run
+goes on. The command never ends in a traceback: a defect prints one line and writes the
+traceback to a file it names.
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import os
 import shutil
 import signal
 import sys
+import tempfile
 import threading
+import traceback
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass, field
@@ -32,15 +42,30 @@ from cell.bus import BusOptions
 from cell.controller.clock import WallClock
 from cell.controller.connection import ConnectedCell, ConnectError, connect_cell
 from cell.controller.context import ControllerSettings
+from cell.controller.disk import (
+    RECORDING_MIN_FREE_BYTES,
+    RUN_MIN_FREE_BYTES,
+    RecordingGuard,
+    free_bytes,
+    megabytes,
+)
 from cell.controller.events import Events, EventSink
 from cell.controller.executor import Executor, RunResult, SetupError
 from cell.controller.handlers import bind_core_handlers
 from cell.controller.progress import PausingOperator, Progress, terminal_console
-from cell.controller.recording import RecordingOptions, finish_recording, start_recording
+from cell.controller.readiness import NotReady, readiness_problems
+from cell.controller.recording import (
+    RECORDING_NAME,
+    RecordingOptions,
+    finish_recording,
+    serve_until_interrupted,
+    start_recording,
+)
 from cell.controller.watchdog import Watchdog
 
 if TYPE_CHECKING:
     from cell.celldesc import CellDescription
+    from cell.dashboard.sinks import Sinks
     from cell.operator import Operator
     from cell.store import Store
     from cell.tasks import TaskRegistry
@@ -62,8 +87,9 @@ class ExecuteOptions:
     report: Path | None = None
     runs_dir: Path = Path("runs")
     seed: int | None = None
-    rerun: str | None = None
+    sinks: Sinks | None = None
     no_recording: bool = False
+    allow_nominal: bool = False
     settings: ControllerSettings = field(default_factory=ControllerSettings)
 
 
@@ -82,7 +108,27 @@ def execute(
     """Run ``cell execute`` and return its exit status.
 
     ``connector`` reaches the cell (default `connect_cell`); tests give an in-process one.
+    A defect of this program prints one line (the traceback goes to a file) and exits 1.
     """
+    try:
+        return _execute(options, console, connector)
+    except Exception as exc:  # a defect: one line for the operator, the traceback in a file
+        _error(f"cell execute: internal error: {type(exc).__name__}: {exc}")
+        _error(f"cell execute: this is a defect; its traceback is in {_save_traceback()}")
+        return EXIT_FAILED
+
+
+def _save_traceback() -> str:
+    try:
+        fd, path = tempfile.mkstemp(prefix="cell-execute-", suffix=".traceback.txt")
+        with os.fdopen(fd, "w", encoding="utf-8") as out:
+            traceback.print_exc(file=out)
+    except OSError as exc:
+        return f"(nowhere: {exc})"
+    return path
+
+
+def _execute(options: ExecuteOptions, console: Console | None, connector: Connector | None) -> int:
     console = console or terminal_console()
     connector = connector or connect_cell
     from cell.store import DATABASE_NAME, Store, StoreError
@@ -94,6 +140,17 @@ def execute(
     except (InvalidInput, StoreError) as exc:
         lines = exc.lines if isinstance(exc, InvalidInput) else [str(exc)]
         return _invalid([f"cell execute: {line}" for line in lines])
+    free = free_bytes(options.runs_dir)
+    if free < RUN_MIN_FREE_BYTES:
+        if store is not None:
+            store.close()
+        _error(
+            f"cell execute: {options.runs_dir}: {megabytes(free)} free on the disk that holds "
+            f"it; a run needs {megabytes(RUN_MIN_FREE_BYTES)} for its journal and report: free "
+            "some space, or pass --runs-dir on another disk"
+        )
+        _error(f"{options.file}: nothing was run")
+        return EXIT_FAILED
     try:
         registry = bind_core_handlers(_registry())
         sequence = _sequence(options, cell, store, registry)
@@ -111,6 +168,8 @@ def execute(
         def say(text: str) -> None:
             console.print(text, markup=False, soft_wrap=True)
 
+        where = ", ".join(options.bus.connect) or "the router of deploy/controller.json5"
+        say(f"reaching cell {cell.id!r} at {where}")
         try:
             with connector(
                 cell,
@@ -134,6 +193,11 @@ def execute(
         except ConnectError as exc:
             _error(f"cell execute: {exc}")
             return EXIT_FAILED
+        except NotReady as exc:
+            for problem in exc.problems:
+                _error(f"cell execute: the cell is not ready: {problem}")
+            _error(f"{options.file}: nothing was run")
+            return EXIT_FAILED
         except InvalidInput as exc:
             return _invalid(exc.lines, options.file)
 
@@ -151,7 +215,9 @@ def _inputs(options: ExecuteOptions) -> tuple[CellDescription, RecordingOptions]
     from cell.celldesc import CellDescriptionError, load_cell
 
     try:
-        recording = RecordingOptions.parse(options.rerun, options.no_recording)
+        if options.no_recording and options.sinks is not None and options.sinks.save is not None:
+            raise ValueError("give --save PATH or --no-recording, not both")
+        recording = RecordingOptions(options.sinks, off=options.no_recording)
         cell = load_cell(options.cell_file)
     except (ValueError, CellDescriptionError) as exc:
         raise InvalidInput([str(exc)]) from exc
@@ -225,7 +291,7 @@ def _sequence(
     return sequence
 
 
-def _operator(options: ExecuteOptions, sequence: TaskSequence, store: Store | None) -> object:
+def _operator(options: ExecuteOptions, sequence: TaskSequence, store: Store | None) -> Operator:
     from cell.operator import AutoOperator, TerminalOperator
     from cell.tasks import MessageTask
 
@@ -252,7 +318,7 @@ def _run(
     store: Store,
     registry: TaskRegistry,
     sequence: TaskSequence,
-    operator: object,
+    operator: Operator,
     connected: ConnectedCell,
     recording: RecordingOptions,
     console: Console,
@@ -263,25 +329,42 @@ def _run(
         cell=cell,
         store=store,
         registry=registry,
-        operator=PausingOperator(operator, progress),  # type: ignore[arg-type]
+        operator=PausingOperator(operator, progress),
         connected=connected,
         sinks=[progress],
         settings=options.settings,
+        allow_nominal=options.allow_nominal,
     )
     watchdog = executor.watchdog
     from cell.operator import TerminalOperator
 
     if isinstance(operator, TerminalOperator):  # Ctrl-C also ends a prompt that waits
         operator.interrupted = watchdog.interrupt.is_set
+    problems = readiness_problems(connected.clients)
+    if problems:
+        raise NotReady(problems)
     try:
         executor.prepare(options.resume)
         if options.resume is not None and connected.started_here and executor.first > 0:
             for line in executor.rebuild_simulation():
                 console.print(f"new simulated cell, done again: {line}", markup=False)
     except SetupError as exc:
-        raise InvalidInput([str(exc)]) from exc
+        raise InvalidInput(str(exc).splitlines()) from exc
+    _name_the_run(connected, executor.run_id)
     run_dir = store.run_dir(executor.run_id)
-    recorder, line = start_recording(
+    saved_to = (recording.sinks.save if recording.sinks else None) or run_dir / RECORDING_NAME
+    if recording.wanted() and not recording.off:
+        free = free_bytes(saved_to)
+        if free < RECORDING_MIN_FREE_BYTES:  # a live viewer may go on; nothing is saved
+            recording = dataclasses.replace(recording, off=True)
+            _error(
+                f"warning: no recording: {megabytes(free)} free where it would go "
+                f"({saved_to.parent}), less than the {megabytes(RECORDING_MIN_FREE_BYTES)} "
+                "a recording needs; the run goes on without it"
+            )
+    if recording.wanted() and connected.endpoints:
+        console.print("starting the recorder (cell dashboard) …", markup=False)
+    recorder, lines = start_recording(
         recording,
         endpoints=connected.endpoints,
         cell_id=cell.id,
@@ -291,25 +374,59 @@ def _run(
         bus=connected.bus,
         keys=connected.keys,
     )
-    console.print(line, markup=False, soft_wrap=True)
+    for line in lines:
+        console.print(line, markup=False, soft_wrap=True)
+    guard = None
+    if recorder is not None and not recording.off:
+        guard = RecordingGuard(saved_to, recorder.process.kill, _error)
     try:
         with progress, _interruptible(watchdog, console):
             result = _in_worker(executor.run)
-    finally:
-        problem = finish_recording(recorder)
-        if problem is not None:
-            _error(f"warning: {problem}")
-    progress.summary(result.report)
-    console.print(f"report: {result.report_path}", markup=False, soft_wrap=True)
-    if options.report is not None:
-        try:
-            options.report.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(result.report_path, options.report)
-        except OSError as exc:  # the run and its own report stand; only the copy failed
-            _error(f"--report {options.report}: the copy failed: {exc}")
+        progress.summary(result.report)
+        if result.problem is not None:
+            _error(f"cell execute: {result.problem}")
+        if not result.report_written:
+            _error(f"cell execute: no report at {result.report_path}; the summary above is all")
         else:
-            console.print(f"report copied to {options.report}", markup=False, soft_wrap=True)
+            console.print(f"report: {result.report_path}", markup=False, soft_wrap=True)
+            if options.report is not None:
+                _copy_report(result.report_path, options.report, console)
+        if recording.serve:
+            serve_until_interrupted(recorder, lambda text: console.print(text, markup=False))
+    finally:
+        if guard is not None:
+            guard.close()
+        if guard is None or guard.dropped is None:
+            problem = finish_recording(recorder)
+            if problem is not None:
+                _error(f"warning: {problem}")
+            with contextlib.suppress(OSError):
+                os.chmod(saved_to, 0o640)
+    if not result.report_written:
+        return EXIT_FAILED
     return EXIT_COMPLETED if result.report.status == "completed" else EXIT_FAILED
+
+
+def _name_the_run(connected: ConnectedCell, run_id: str) -> None:
+    """The cell's lease says which run holds it, for a second controller's refusal."""
+    from cell.clients import DeviceError
+
+    clients = connected.clients
+    holder = getattr(clients, "holder", None)
+    if holder is not None:
+        with contextlib.suppress(DeviceError):
+            clients.robot.take_lease(holder, run_id)
+
+
+def _copy_report(report_path: Path, copy: Path, console: Console) -> None:
+    """``--report PATH``: the run and its own report stand if only the copy fails."""
+    try:
+        copy.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(report_path, copy)
+    except OSError as exc:
+        _error(f"--report {copy}: the copy failed: {exc}")
+    else:
+        console.print(f"report copied to {copy}", markup=False, soft_wrap=True)
 
 
 def make_executor(
@@ -322,6 +439,7 @@ def make_executor(
     connected: ConnectedCell,
     sinks: list[EventSink],
     settings: ControllerSettings | None = None,
+    allow_nominal: bool = False,
 ) -> Executor:
     """An executor on a connected cell: its watchdog hears the clients' faults, its events
     go to ``sinks`` and to the bus."""
@@ -343,6 +461,7 @@ def make_executor(
         watchdog=watchdog,
         truth=connected.truth,
         settings=settings,
+        allow_nominal=allow_nominal,
     )
 
 

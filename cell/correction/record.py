@@ -26,7 +26,7 @@ from cell.pose_model import PoseModel
 
 __all__ = ["FORMAT", "Measured", "PathRecord", "PathSample"]
 
-FORMAT = "cell-path/1"
+FORMAT: Literal["cell-path/1"] = "cell-path/1"
 
 
 class PathSample(BaseModel):

@@ -10,6 +10,7 @@ Key tree (``<cell>`` is the cell description's id, e.g. ``lab``)::
     cell/<cell>/
     ├── <kind>/<id>/state        the device's state stream (latest value wins)
     ├── <kind>/<id>/event        the device's events, DeviceEvent (lossless queue)
+    ├── robot/<id>/heartbeat     Heartbeat: the lease holder's cyclic heartbeat to the robot
     ├── <kind>/<id>/cmd/<verb>   a queryable: request → reply, or reply_err(ErrorReply)
     ├── alive/<kind>/<id>        liveliness token of each agent and of the controller
     ├── estop                    EStop, the one key everyone subscribes to
@@ -55,6 +56,7 @@ from cell.protocol.commands import (
     STATE_MODELS,
     Command,
     command,
+    streams,
 )
 from cell.protocol.events import (
     CompensationIteration,
@@ -86,6 +88,7 @@ from cell.protocol.keys import (
     parse_key,
 )
 from cell.protocol.messages import (
+    MAX_TEXT,
     Ack,
     DeviceEvent,
     Empty,
@@ -104,7 +107,11 @@ from cell.protocol.plc import (
     SetOutputs,
 )
 from cell.protocol.robot import (
+    Heartbeat,
     Joints6,
+    LeaseGrant,
+    LeaseRelease,
+    LeaseRequest,
     MotionResult,
     MoveRequest,
     PathRequest,
@@ -115,8 +122,10 @@ from cell.protocol.robot import (
 from cell.protocol.sim import (
     BodyPose,
     DrilledHole,
+    ModuleContact,
     MountReflector,
     MountTool,
+    PlaceSmr,
     SimBeamBreak,
     SimModuleTruth,
     SimPlcTruth,
@@ -132,6 +141,7 @@ from cell.protocol.tracker import (
     TrackerMode,
     TrackerSample,
     TrackerStatus,
+    TrackerUncertainty,
 )
 
 __all__ = [
@@ -139,6 +149,7 @@ __all__ = [
     "COMMANDS",
     "DEVICE_KINDS",
     "HEADER_SIZE",
+    "MAX_TEXT",
     "PROTOCOL_VERSION",
     "ROOT",
     "SIM_COMMANDS",
@@ -163,10 +174,15 @@ __all__ = [
     "ErrorCode",
     "ErrorReply",
     "EtherCatState",
+    "Heartbeat",
     "HoleDrilled",
     "Joints6",
     "Keys",
+    "LeaseGrant",
+    "LeaseRelease",
+    "LeaseRequest",
     "Message",
+    "ModuleContact",
     "ModuleState",
     "MotionResult",
     "MountReflector",
@@ -176,6 +192,7 @@ __all__ = [
     "ParsedKey",
     "PathDeviation",
     "PathRequest",
+    "PlaceSmr",
     "PoseSaved",
     "ProcessImage",
     "ProtocolVersionError",
@@ -203,6 +220,7 @@ __all__ = [
     "TrackerMode",
     "TrackerSample",
     "TrackerStatus",
+    "TrackerUncertainty",
     "UnknownEvent",
     "command",
     "decode",
@@ -212,4 +230,5 @@ __all__ = [
     "encode",
     "encode_deadline",
     "parse_key",
+    "streams",
 ]

@@ -35,7 +35,7 @@ from pydantic import Field, RootModel
 from cell.pose_model import PoseModel, Vector3
 from cell.protocol.codec import HEADER_SIZE, DecodeError, ProtocolVersionError, decode
 from cell.protocol.keys import describe_source
-from cell.protocol.messages import Message
+from cell.protocol.messages import Message, Name, bounded_vector
 
 __all__ = [
     "CompensationIteration",
@@ -96,7 +96,8 @@ class CompensationIteration(Message):
     """One step of S = B·L⁻¹·R (thesis ch. 4) for the controlled point P, all in world.
 
     B reference, L measured, R reported, V = B·L⁻¹, S = V·R (the steer pose);
-    ε_p and ε_r are taken about P (thesis eqs. 4.15-4.16). S is what is commanded next
+    ε_p and ε_r are taken about P (thesis eqs. 4.15-4.16), U(P) is L's expanded uncertainty
+    and ``decision_rule`` how ε is accepted. S is what is commanded next
     (gain and saturation applied); the step that ends the loop commands nothing, and its
     S is R (the journal holds no S for it). ``status`` is the loop's after the step.
     """
@@ -119,6 +120,13 @@ class CompensationIteration(Message):
     tolerance_rotation_rad: float | None = Field(None, gt=0.0, description="a_r of the task, rad")
     task_index: int | None = Field(None, ge=0)
     status: str = Field("running", description="cell.compensation.LoopStatus after the step")
+    uncertainty_position_m: float | None = Field(
+        None, ge=0.0, description="U(P) of L, position, k = 2 (cell.uncertainty)"
+    )
+    uncertainty_rotation_rad: float | None = Field(None, ge=0.0, description="U(P), rotation")
+    decision_rule: Literal["simple", "guarded"] | None = Field(
+        None, description="simple: ε ≤ a; guarded: ε + U ≤ a"
+    )
 
 
 class DeviceFault(Message):
@@ -173,7 +181,9 @@ class RunFinished(Message):
     run_id: str
     status: Literal["completed", "failed", "aborted"]
     reason: str = ""
-    report: str | None = Field(None, description="path of the run's report.json")
+    report: str | None = Field(
+        None, description="the run's report.json, relative to the runs folder (no host paths)"
+    )
 
 
 class PoseSaved(Message):
@@ -245,8 +255,14 @@ class ControllerNote(Message):
     task_index: int | None = Field(None, ge=0)
 
 
+MAX_PATH_SAMPLES = 2000
+"""The most samples a `PathDeviation` carries (the controller decimates to a few hundred)."""
+
+PathError3 = bounded_vector(10.0, "m")
+
+
 class PathDeviation(Message):
-    """The error along a path just run (1.4): measured minus target at the same time.
+    """The error along a path just run (1.5): measured minus target at the same time.
 
     ``arc_m`` is where along the target path each sample falls, ``error_m`` the error
     there in world (x, y, z); ``correction_pass`` counts the corrections the program has
@@ -255,12 +271,12 @@ class PathDeviation(Message):
 
     event: Literal["path_deviation"] = "path_deviation"
     t_s: float
-    run_id: str
-    task_id: str
-    point: str
-    correction_pass: int = Field(0, ge=0)
-    arc_m: list[float]
-    error_m: list[Vector3]
+    run_id: Name
+    task_id: Name
+    point: Name
+    correction_pass: int = Field(0, ge=0, le=1000)
+    arc_m: list[Annotated[float, Field(ge=-1e4, le=1e4)]] = Field(max_length=MAX_PATH_SAMPLES)
+    error_m: list[PathError3] = Field(max_length=MAX_PATH_SAMPLES)  # type: ignore[valid-type]
 
 
 ControllerEventModel = (

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -23,7 +24,7 @@ from cell.robots.chain import ChainError, ChainJoint, arm_from_chain
 __all__ = ["arm_from_urdf", "chain_from_urdf"]
 
 
-def _load(path: Path):  # type: ignore[no-untyped-def]
+def _load(path: Path) -> Any:  # a yourdfpy.URDF; yourdfpy ships no types
     try:
         import yourdfpy
     except ImportError as exc:

@@ -7,14 +7,15 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from datetime import UTC, datetime
 from enum import StrEnum
-from typing import Generic, Protocol, TypeVar
+from typing import Generic, Literal, Protocol, TypeVar
 
 from cell.operator import Operator
-from cell.report import Residual, TaskReport
+from cell.report import Residual, TaskReport, VerifiedItem
 from cell.store import Store
 from cell.tasks.model import TaskModel
 from cell.tasks.plant import SimAction
 from cell.tasks.sequence import TaskSequence
+from cell.uncertainty import PointUncertainty
 
 
 class TaskStatus(StrEnum):
@@ -83,9 +84,15 @@ class TaskHandler(ABC, Generic[T]):
         self.error: str | None = None
         self.iterations: int | None = None
         self.residual: Residual | None = None
+        self.uncertainty: PointUncertainty | None = None
+        self.decision_rule: Literal["simple", "guarded"] | None = None
         self.truth_residual: Residual | None = None
         self.truth_loop_residual: Residual | None = None
         self.truth_hole_position_error_m: float | None = None
+        self.tolerance: Residual | None = None
+        self.truth_verified: Residual | None = None
+        self.verified: list[VerifiedItem] = []
+        self.uncertainty_k2: Residual | None = None
         self.saved: list[str] = []
         self._context: TaskContext | None = None
         self._started_at: datetime | None = None
@@ -182,9 +189,15 @@ class TaskHandler(ABC, Generic[T]):
             duration_s=self._duration_s,
             iterations=self.iterations,
             residual=self.residual,
+            uncertainty=self.uncertainty,
+            decision_rule=self.decision_rule,
             truth_residual=self.truth_residual,
             truth_loop_residual=self.truth_loop_residual,
             truth_hole_position_error_m=self.truth_hole_position_error_m,
+            tolerance=self.tolerance,
+            truth_verified=self.truth_verified,
+            verified=list(self.verified),
+            uncertainty_k2=self.uncertainty_k2,
             saved=list(self.saved),
             error=self.error,
         )

@@ -50,7 +50,7 @@ def replace_path(
     unit = root.get("length-unit", "mm")
     scale = _SCALE.get(unit)
     if scale is None:
-        raise _error(source, f"length-unit {unit!r} is neither mm nor m", root.sourceline)
+        raise _error(source, f"length-unit {unit!r} is neither mm nor m", root.sourceline or 0)
     old = [
         c for c in element if isinstance(c.tag, str) and c.tag in (f"{ns}waypoint", f"{ns}target")
     ]
@@ -80,8 +80,9 @@ def replace_path(
 
 def _indent(element: etree._Element) -> str:
     """The whitespace before the element on its line."""
-    previous = element.getprevious()
-    text = previous.tail if previous is not None else element.getparent().text
+    previous, parent = element.getprevious(), element.getparent()
+    before = previous if previous is not None else parent
+    text = None if before is None else before.tail if before is previous else before.text
     return (text or "\n").rsplit("\n", 1)[-1]
 
 

@@ -4,14 +4,14 @@ The module agent is the only writer of its Capto's true pose, ``sim/body/<id>.ca
 (docs/simulation.md). While the robot's chuck holds it (the robot agent's truth says so),
 it follows the chuck's seat, ``sim/body/chuck.capto``, at every pose the robot publishes
 (250 Hz while it moves) through `devices.sim.modules.SimModule`'s friction and brake, and
-publishes the wrench it puts on the chuck in its own truth; the robot agent applies that
-wrench to the robot's compliance. The brake follows the PLC agent's applied
-``unlock.<id>`` output; the docked and locked sensors go to the PLC agent's inputs.
+publishes in its own truth the wrench it puts on the chuck and its contact law; the robot
+agent solves that law with the robot's compliance in each of its ticks. The brake follows
+the PLC agent's applied ``unlock.<id>`` output; the docked and locked sensors go to the PLC
+agent's inputs.
 """
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Callable
 
@@ -19,14 +19,14 @@ import numpy as np
 
 from cell.bus import Bus, DeadlineError
 from cell.celldesc import CellDescription
-from cell.protocol import BodyPose, DeviceId
-from devices.agent import driver_thread
+from cell.protocol import BodyPose, DeviceId, SimPlcTruth, SimRobotTruth
+from devices.agent import EventSink
 from devices.module.driver import ModuleStatus
 from devices.poses import matrix_of
 from devices.sim.end_effector import CHUCK_ACTUATION_S
-from devices.sim.modules import SimModule
+from devices.sim.modules import SimModule, contact_message
 from devices.sim.truth import resolve_truth, with_seed
-from devices.simlink import SimLink
+from devices.simdriver import SimDriver
 
 __all__ = ["IDLE_PERIOD_S", "SimModuleDriver"]
 
@@ -35,31 +35,35 @@ IDLE_PERIOD_S = 0.02
 MAX_FOLLOW_DT_S = 0.1  # a longer gap between chuck poses counts as this long for friction
 
 
-class SimModuleDriver:
+class SimModuleDriver(SimDriver[Callable[[], None]]):
     """The `ModuleDriver` of a simulated hexapod or pogo stick."""
 
+    worker = "body"
+
     def __init__(self, bus: Bus, device: DeviceId, cell: CellDescription) -> None:
-        self.cell = cell
-        self.device = device
+        super().__init__(bus, device, cell)
         self.kind = cell.module(device.id).kind
-        self.link = link = SimLink(bus, device, cell.sim.seed)
-        self._lock = threading.Lock()
-        self._stopping = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._on_change: Callable[[], None] = lambda: None
-        self._on_event: Callable[[str, str], None] = lambda level, text: None
+        link = self.link
         self._chuck = link.watch_body("chuck.capto")
-        self._robot = link.watch_truth(DeviceId("robot", cell.robot.id))
-        self._plc = link.watch_truth(DeviceId("plc", cell.plc.id))
+        self._robot = link.watch_truth(DeviceId("robot", cell.robot.id), SimRobotTruth)
+        self._plc = link.watch_truth(DeviceId("plc", cell.plc.id), SimPlcTruth)
         self._body = link.body(f"{device.id}.capto")
         self._truth = link.truth()
-        self._build(cell.sim.seed)
-        link.serve_reset(self.reset)
+        self._serve()
+
+    def open(self, on_change: Callable[[], None], on_event: EventSink | None = None) -> None:
+        """The protocol's ``open``, its parameters by their names (`SimDriver.open`)."""
+        super().open(on_change, on_event)
 
     def _build(self, seed: int) -> None:
         truth = resolve_truth(with_seed(self.cell, seed))
+        travel = self.cell.module(self.device.id).travel_range
         self.module = SimModule(
-            self.device.id, self.kind, truth.T_world_module_capto[self.device.id], seed
+            self.device.id,
+            self.kind,
+            truth.T_world_module_capto[self.device.id],
+            seed,
+            travel=(*travel.position_m, *travel.rotation_rad),
         )
         self._t0 = time.monotonic()
         self._chuck_seq: int | None = None
@@ -67,27 +71,8 @@ class SimModuleDriver:
         self._force, self._torque = np.zeros(3), np.zeros(3)
 
     def reset(self, seed: int) -> None:
-        with self._lock:
-            self._build(seed)
-            self._publish(force=True)
-        self._on_change()
-
-    # -- lifecycle ------------------------------------------------------------------------------
-    def open(
-        self, on_change: Callable[[], None], on_event: Callable[[str, str], None] | None = None
-    ) -> None:
-        self._on_change = on_change
-        if on_event is not None:
-            self._on_event = on_event
-        self.link.declare()
-        with self._lock:
-            self._publish(force=True)
-        self._thread = driver_thread(self._run, f"{self.device} body", self._on_event)
-
-    def close(self) -> None:
-        self._stopping.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
+        super().reset(seed)
+        self._on_update()
 
     def _run(self) -> None:
         while not self._stopping.is_set():
@@ -98,10 +83,10 @@ class SimModuleDriver:
             with self._lock:
                 before = self.status()
                 self._step(chuck)
-                self._publish()
+                self._publish_truth()
                 after = self.status()
             if after != before:
-                self._on_change()
+                self._on_update()
 
     def _step(self, chuck: BodyPose | None) -> None:
         module, link = self.module, self.link
@@ -133,7 +118,7 @@ class SimModuleDriver:
             self._force, self._torque = np.zeros(3), np.zeros(3)
             self._on_event("info", f"released: the chuck let go of {module.id}")
 
-    def _publish(self, force: bool = False) -> None:
+    def _publish_truth(self, force: bool = False) -> None:
         module = self.module
         T = module.matrix
         self._body.publish(T, force)
@@ -147,6 +132,7 @@ class SimModuleDriver:
             torque_Nm=tuple(float(v) for v in self._torque),
             at_m=tuple(float(v) for v in T[:3, 3]),
             wind_up_m=float(np.linalg.norm(module.wind_up[:3])),
+            contact=contact_message(module.contact()) if module.docked else None,
         )
 
     def status(self) -> ModuleStatus:

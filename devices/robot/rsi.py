@@ -294,7 +294,7 @@ class RsiDriver(StreamingDriver):
         except etree.XMLSyntaxError as exc:
             raise ValueError(f"not XML: {exc}") from None
         if root.tag != "Rob":
-            raise ValueError(f"<{root.tag}>, not <Rob>")
+            raise ValueError(f"<{etree.QName(root).localname}>, not <Rob>")
         config = self.config
 
         def get(element: str, names: tuple[str, ...]) -> tuple[float, ...] | None:

@@ -5,8 +5,8 @@ c1, c2, the chuck and what it clamps (``chuck.capto``), the drill and its ``bush
 the static ``base`` and drill frame (``<frame>.capto``, ``<frame>``). It runs the drill's
 process model, reading spindle and feed from the PLC agent's applied outputs and publishing
 the sensors (chuck clamped, pre-pressure, depth reached) that the PLC agent copies into its
-inputs, and the holes drilled. A docked module's friction wrench, from that module's agent,
-loads the robot's compliance through `devices.sim.end_effector.WrenchCoupling`.
+inputs, and the holes drilled. A docked module's contact law, from that module's agent, is
+solved with the robot's compliance in every tick (`devices.sim.end_effector.ContactCoupling`).
 
 The controller's interface is modelled as WebWare (thesis 5.1.3, tables 5.2-5.4): a command
 reaches the controller after a variable write (mean 4.8 ms), a motion's end is signalled
@@ -29,15 +29,26 @@ from cell.bus import Bus, CommandContext
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
 from cell.kinematics import JointLimitError, KinematicsError, confdata_hint
-from cell.protocol import Ack, DeviceId, DrilledHole, ErrorCode, MountTool
-from devices.agent import DriverError, driver_thread
+from cell.protocol import (
+    Ack,
+    DeviceId,
+    DrilledHole,
+    ErrorCode,
+    MountTool,
+    SimModuleTruth,
+    SimPlcTruth,
+    SimTrackerTruth,
+)
+from devices.agent import DriverError, EventSink
 from devices.robot.driver import MotionDone, MotionKind, RobotReport
-from devices.sim.end_effector import ROBOT_TICK_S, EndEffector, ModuleLoad
+from devices.sim.end_effector import ROBOT_TICK_S, EndEffector
+from devices.sim.modules import ContactLaw, contact_law
 from devices.sim.robot import MotionStatus, RobotBusyError, SimRobot
 from devices.sim.seeding import rng_for
 from devices.sim.truth import SimWorldError, resolve_truth, with_seed
 from devices.sim.world import READY_T_BASE_FLANGE, robot_at
-from devices.simlink import BodyPublisher, SimLink
+from devices.simdriver import SimDriver
+from devices.simlink import BodyPublisher
 
 __all__ = ["MAX_TCP_SPEED_MPS", "SimRobotDriver"]
 
@@ -58,34 +69,38 @@ class _Pending:
     stop_reason: str | None = None
 
 
-class SimRobotDriver:
+class SimRobotDriver(SimDriver[Callable[[RobotReport], None]]):
     """The `RobotDriver` of the simulated robot cell: real-time ticks, sim truth on the bus."""
 
+    worker = "ticks"
+
     def __init__(self, bus: Bus, device: DeviceId, cell: CellDescription) -> None:
-        self.cell = cell
-        self.device = device
-        self.link = SimLink(bus, device, cell.sim.seed)
-        self._lock = threading.RLock()
+        super().__init__(bus, device, cell, threading.RLock())
         self._changed = threading.Condition(self._lock)
-        self._stopping = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._on_report: Callable[[RobotReport], None] = lambda report: None
-        self._on_event: Callable[[str, str], None] = lambda level, text: None
         self._estop = False
         self._enabled = True
         self._tool = "tool0"
         link = self.link
         self._modules = [m.id for m in cell.modules]
-        self._plc_truth = link.watch_truth(DeviceId("plc", cell.plc.id))
-        self._tracker_truth = link.watch_truth(DeviceId("tracker", cell.tracker.id))
-        self._module_truth = {m: link.watch_truth(DeviceId("module", m)) for m in self._modules}
+        self._plc_truth = link.watch_truth(DeviceId("plc", cell.plc.id), SimPlcTruth)
+        self._tracker_truth = link.watch_truth(
+            DeviceId("tracker", cell.tracker.id), SimTrackerTruth
+        )
+        self._module_truth = {
+            m: link.watch_truth(DeviceId("module", m), SimModuleTruth) for m in self._modules
+        }
         for module in self._modules:
             link.watch_body(f"{module}.capto")
         self._truth = link.truth()
         self._bodies: dict[str, BodyPublisher] = {}
-        self._build(cell.sim.seed)
         link.serve("mount_tool", self._mount_tool)
-        link.serve_reset(self.reset)
+        self._serve()
+
+    def open(
+        self, on_report: Callable[[RobotReport], None], on_event: EventSink | None = None
+    ) -> None:
+        """The protocol's ``open``, its parameters by their names (`SimDriver.open`)."""
+        super().open(on_report, on_event)
 
     # -- the model ----------------------------------------------------------------------------
     def _build(self, seed: int) -> None:
@@ -116,35 +131,17 @@ class SimRobotDriver:
             if pending is not None:
                 pending.stop_code = ErrorCode.STOPPED
                 pending.stop_reason = "the simulated cell was reset"
-            self._build(seed)
+            super().reset(seed)
             self._changed.notify_all()
-            self._publish_truth(force=True)
 
     def _sim_event(self, t: float, source: str, message: str) -> None:
         if source in ("robot", "drill") and "stop" in message:
             self._stop_text = message
         self._on_event("warning" if "stop" in message else "info", f"{source}: {message}")
 
-    # -- lifecycle ----------------------------------------------------------------------------
-    def open(
-        self,
-        on_report: Callable[[RobotReport], None],
-        on_event: Callable[[str, str], None] | None = None,
-    ) -> None:
-        self._on_report = on_report
-        if on_event is not None:
-            self._on_event = on_event
-        self.link.declare()
-        with self._lock:
-            self._publish_truth(force=True)
-        self._thread = driver_thread(self._run, f"{self.device} ticks", self._on_event)
-
-    def close(self) -> None:
-        self._stopping.set()
+    def _wake(self) -> None:
         with self._lock:
             self._changed.notify_all()
-        if self._thread is not None:
-            self._thread.join(2.0)
 
     def _run(self) -> None:
         """The 4 ms tick in wall-clock time; behind by more than 0.1 s, simulated time slips."""
@@ -168,7 +165,7 @@ class SimRobotDriver:
                 self._publish_truth()
                 self._changed.notify_all()
             for report in reports:
-                self._on_report(report)
+                self._on_update(report)
 
     def _tick(self) -> None:
         link, end_effector, robot = self.link, self.end_effector, self.robot
@@ -217,21 +214,15 @@ class SimRobotDriver:
             self.end_effector.hold_reflector(False)
         return next((place for place in places if place in self._modules), None)
 
-    def _module_load(self) -> ModuleLoad | None:
+    def _module_load(self) -> ContactLaw | None:
+        """The held module's contact law from its agent's truth, solved here each tick."""
         module = self.end_effector.holds_module
         if module is None:
             return None
         truth = self.link.current(self._module_truth[module], MODULE_WRENCH_MAX_AGE_S)
-        if truth is None or not truth.docked:
+        if truth is None or not truth.docked or truth.contact is None:
             return None
-        return ModuleLoad(
-            module,
-            np.array(truth.force_N),
-            np.array(truth.torque_Nm),
-            np.array(truth.at_m),
-            truth.locked,
-            truth.wind_up_m,
-        )
+        return contact_law(module, truth.contact, truth.locked)
 
     # -- reports and truth ------------------------------------------------------------------
     def _reports(self) -> list[RobotReport]:
@@ -386,10 +377,10 @@ class SimRobotDriver:
             code, why = ErrorCode.STOPPED, "stopped"
         return DriverError(code, f"motion stopped{progress}: {why}")
 
-    def stop(self) -> None:
+    def stop(self, code: str = ErrorCode.STOPPED, reason: str = "by a stop command") -> None:
         self._wait(self.robot.latency.write_variable_s())
         with self._lock:
-            self._halt(ErrorCode.STOPPED, "by a stop command")
+            self._halt(code, reason)
 
     def _halt(self, code: str, reason: str) -> None:
         pending = self._pending

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import shutil
 import subprocess
+import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,10 +23,64 @@ from cell.reachability import default_inverse_kinematics
 from cell.store import Store
 from cell.tasks import Environment, TaskRegistry
 from cell.tasks.sequence import TaskSequence
-from tests.controller.simcell import SimCellClients, SimClock, SimTruth
+from devices.inproc import SimCellClients, SimClock, SimTruth
 
 ROOT = Path(__file__).resolve().parents[2]
 TASKS = ROOT / "tasks"
+
+
+def without_verify(path: Path) -> str:
+    """A shipped task file without its closing verification (the message before it, and
+    the verify): for tests of faults and stops on an uncalibrated cell."""
+    text = path.read_text(encoding="utf-8")
+    start = text.index("    <!-- the final state")
+    return text[:start] + text[text.index("  </sequence>") :]
+
+
+def calibrated_copy(template: Path, runs_dir: Path) -> Path:
+    """``runs_dir`` holding a copy of the store of ``template``, where calibrate.xml ran."""
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(template / "cell.sqlite", runs_dir / "cell.sqlite")
+    return runs_dir
+
+
+MOVES = """<?xml version="1.0" encoding="UTF-8"?>
+<tasks xmlns="urn:cell:tasks:1" version="1" length-unit="mm">
+  <references>
+    <location id="a"><position x="4000" y="-100" z="-250"/>
+      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
+    <location id="b"><position x="4040" y="-60" z="-210"/>
+      <quaternion q0="0" q1="0" q2="0.70710678" q3="-0.70710678"/></location>
+  </references>
+  <sequence>
+    <message id="reflector"><text>Mount the reflector on c2.</text>
+      <simulate action="mount-reflector" body="c2"/></message>
+    <move id="to-a" to="a" point="c2" speed="200"/>
+    <move id="to-b" to="b" point="c2" compensated="true"/>
+    <move id="back" to="a" point="c2" compensated="true"/>
+  </sequence>
+</tasks>
+"""
+"""A reflector on c2, an uncompensated move and two compensated ones: the smallest run."""
+
+
+def execute(*args: str, cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    """``cell execute ...`` as a user runs it, in a subprocess."""
+    return subprocess.run(
+        [sys.executable, "-m", "cell", "execute", *args],
+        cwd=cwd,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
+    )
+
+
+def only_report(runs: Path) -> Path:
+    """The report of the one run in ``runs``."""
+    (report,) = runs.glob("*/report.json")
+    return report
 
 
 def start_until(
@@ -88,7 +145,7 @@ class Cell:
         if tmp is not None:
             tmp.write_text(str(source), encoding="utf-8")
         environment = Environment.for_cell(
-            self.description, self.store, default_inverse_kinematics()
+            self.description, self.store, default_inverse_kinematics(self.description)
         )
         return taskxml.load(path, environment=environment, registry=self.registry())
 
@@ -101,7 +158,11 @@ class Cell:
         *,
         registry: TaskRegistry | None = None,
         settings: ControllerSettings | None = None,
+        allow_nominal: bool = True,
     ) -> Executor:
+        """An executor on this cell; ``allow_nominal`` as ``cell execute --allow-nominal``
+        (most tests run a few tasks on an uncalibrated cell; those of the calibrations and
+        of the refusal say otherwise)."""
         clients = self.clients
         watchdog = Watchdog(clients.robot.stop)
         clients.faults.listeners.clear()
@@ -118,6 +179,7 @@ class Cell:
             watchdog=watchdog,
             truth=SimTruth(clients.world),  # type: ignore[arg-type]
             settings=settings,
+            allow_nominal=allow_nominal,
         )
 
     def run(self, sequence: TaskSequence, resume: str | None = None, **kw: object) -> RunResult:

@@ -34,6 +34,7 @@ def main() -> int:
     ) as bus:
         robot = Robot(bus, DeviceId("robot", cell.robot.id))
         robot.setup(30.0)
+        robot.take_lease(DeviceId("controller", "netns-move"))  # one owner moves the robot
         start = robot.state().T_base_flange.to_pose()
         target = start.matrix.copy()
         target[2, 3] += args.dz

@@ -112,10 +112,7 @@ class PolylineHandler(ControllerHandler[PolylineTask]):
             tracker=str(ctx.tracker_id),
             sigma_position_m=sigma.sigma_position_m if sigma else None,
             sigma_rotation_rad=sigma.sigma_rotation_rad if sigma else None,
-            samples=[
-                PathSample(t_s=s.t_s, T_world_reflector=s.T_world_reflector)  # type: ignore[arg-type]
-                for s in ok
-            ],
+            samples=[PathSample(t_s=s.t_s, T_world_reflector=s.T_world_reflector) for s in ok],
             rejected=len(samples) - len(ok) + recording.garbled + recording.overflowed,
         )
         path = record_path(ctx.store.run_dir(ctx.run_id), record)

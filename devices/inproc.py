@@ -1,23 +1,26 @@
-"""A `cell.clients.CellClients` on the pure `devices.sim.world.SimWorld`, in one process.
+"""The simulated cell answered in this process: `cell.clients` on the pure `SimWorld`.
 
-The controller's tests drive handlers and whole runs against it: the `cell.clients` API
-the controller uses, with the same typed errors, answered by the simulated cell stepped
-in simulated time. Waiting (a motion, a settle time, a measurement window) advances the world, so a
-run is deterministic for a seed and runs faster than real time. Faults are injected
-with `lose`, `stall` and `estop`; the beam with the world's own `tracker.break_beam`.
+`SimCellClients` gives the controller the `cell.clients.CellClients` API, with the same
+typed errors, answered by `devices.sim.world.SimWorld` stepped in simulated time: waiting
+(a motion, a settle time, a measurement window) advances the world, so a run is
+deterministic for a seed and runs several times faster than real time. There is no bus
+and there are no agent processes; the controller itself is unchanged (it never imports
+`devices`). The benchmarks (`cell bench adjust`, `cell bench drill`) and the controller's
+tests use it through `connect_inproc`; `cell execute` reaches agents on a bus instead.
+Faults are injected with `lose` and `press_estop`; the beam with the world's own
+`tracker.break_beam`.
 """
 
 from __future__ import annotations
 
-import os
 import sys
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from cell.bus import BusOptions
 from cell.celldesc import CellDescription, load_cell
 from cell.clients import (
     BeamBroken,
@@ -38,10 +41,16 @@ from cell.protocol import (
     TrackerMeasurement,
     TrackerSample,
 )
+from cell.uncertainty import TrackerModel
 from devices.sim.plc import InterlockError
-from devices.sim.robot import RobotBusyError
-from devices.sim.tracker import TrackerReading
-from devices.sim.world import ROBOT_TICK_S, SimWorld
+from devices.sim.robot import RobotBusyError, SimRobot
+from devices.sim.smr import SmrSite
+from devices.sim.tracker import TrackerReading, uncertainty_model
+from devices.sim.truth import SimWorldError
+from devices.sim.world import REFLECTOR, ROBOT_TICK_S, SMR, SimWorld
+
+if TYPE_CHECKING:
+    from cell.bus import BusOptions
 
 REST_TIMEOUT_S = 30.0
 
@@ -78,16 +87,28 @@ class Faults:
 _STATUS = {"ok", "beam_broken", "out_of_angle", "out_of_range", "stopped"}
 
 
-def _sample(reading: TrackerReading, seq: int) -> TrackerSample:
-    ok = reading.ok and reading.pose is not None
+def _sample(reading: TrackerReading, seq: int, target: str) -> TrackerSample:
     status = reading.status.value if reading.status.value in _STATUS else "beam_broken"
+    if target == SMR:
+        p = reading.position_m if reading.ok else None
+        return TrackerSample(
+            seq=seq,
+            t_s=reading.t_s,
+            target=SMR,
+            mode="3dof",
+            status="ok" if p is not None else status,
+            position_m=None if p is None else (float(p[0]), float(p[1]), float(p[2])),
+            reason=reading.reason,
+        )
+    ok = reading.ok and reading.pose is not None
     return TrackerSample(
         seq=seq,
         t_s=reading.t_s,
-        target="reflector",
+        target=REFLECTOR,
         mode="6dof",
         status="ok" if ok else status,
         T_world_reflector=PoseModel.from_pose(reading.pose) if ok and reading.pose else None,
+        reason=reading.reason,
     )
 
 
@@ -103,7 +124,10 @@ class Tracker:
         if reading is None:
             return None
         self._seq = max(self._seq, round(reading.t_s * 1000))
-        return _sample(reading, self._seq)
+        return _sample(reading, self._seq, self._target(reading))
+
+    def _target(self, reading: TrackerReading) -> str:
+        return SMR if reading.target == SMR else REFLECTOR
 
     def measure(
         self,
@@ -118,7 +142,7 @@ class Tracker:
         world.take_readings()  # only samples taken after the request
         world.step(window_s if window_s is not None else (samples or 1) / 100.0)
         readings = world.take_readings()
-        batch = [_sample(r, i) for i, r in enumerate(readings)]
+        batch = [_sample(r, i, self._target(r)) for i, r in enumerate(readings)]
         if not batch:
             raise DeviceDeadline(self.device, "deadline", "no samples in the window")
         result = TrackerMeasurement.from_samples(batch)
@@ -133,12 +157,18 @@ class Tracker:
         self._cell.world.take_readings()
         return Recording(self._cell)
 
+    def uncertainty_model(self, timeout_s: float = 5.0) -> TrackerModel:
+        self._cell.faults.raise_for(self.device)
+        return uncertainty_model(self._cell.world.tracker.spec)
+
     def wait_ok(self, timeout_s: float) -> TrackerSample:
         self._cell.faults.raise_for(self.device)
         world = self._cell.world
+        start = world.t_s
 
-        def locked(w: SimWorld) -> bool:
-            return w.latest_reading is not None and w.latest_reading.ok
+        def locked(w: SimWorld) -> bool:  # a sample taken from now on, as the agent's
+            reading = w.latest_reading
+            return reading is not None and reading.ok and reading.t_s > start
 
         if world.run_until(locked, timeout_s):
             sample = self.latest()
@@ -147,6 +177,15 @@ class Tracker:
         reading = world.latest_reading
         reason = reading.reason if reading is not None else "no sample"
         raise BeamBroken(self.device, "beam_broken", f"not re-acquired: {reason}")
+
+    def select_target(self, target: str, timeout_s: float = 5.0) -> None:
+        """Track the reflector or the ball (``smr``); the tracker re-acquires (`wait_ok`)."""
+        self._cell.faults.raise_for(self.device)
+        if target not in (REFLECTOR, SMR):
+            raise DeviceRefused(
+                self.device, "no_target", f"no target {target!r}; targets: {REFLECTOR}, {SMR}"
+            )
+        self._cell.world.select_target(target)
 
 
 class Recording:
@@ -160,7 +199,10 @@ class Recording:
     def take(self) -> list[TrackerSample]:
         readings = self._cell.world.take_readings()
         start = len(self._samples)
-        self._samples += [_sample(r, start + i) for i, r in enumerate(readings)]
+        self._samples += [
+            _sample(r, start + i, SMR if r.target == SMR else REFLECTOR)
+            for i, r in enumerate(readings)
+        ]
         return list(self._samples)
 
     def __enter__(self) -> Recording:
@@ -182,13 +224,13 @@ class Robot:
 
     def state(self) -> RobotState:
         self._cell.faults.raise_for(self.device)
-        robot = self._cell.world.robot
+        robot = self._cell.sim_robot
         q = tuple(float(v) for v in robot.joints_rad)
         return RobotState(
             seq=self._state_seq(),
             t_s=self._cell.world.t_s,
             T_base_flange=PoseModel.from_pose(robot.reported_flange_pose()),
-            joints_rad=q,  # type: ignore[arg-type]
+            joints_rad=q,
             moving=robot.moving,
             settled=robot.settled,
         )
@@ -205,7 +247,7 @@ class Robot:
     def _move_locked(self, command: Callable[[], None], timeout_s: float) -> MotionResult:
         self._cell.faults.raise_for(self.device)
         world = self._cell.world
-        robot = world.robot
+        robot = self._cell.sim_robot
         world.step(float(robot.latency.write_variable_s()))
         try:
             command()
@@ -217,7 +259,7 @@ class Robot:
         start = world.t_s
 
         def ended(w: SimWorld) -> bool:
-            status = w.robot.motion
+            status = robot.motion
             return status is not None and status.phase in ("done", "stopped")
 
         if not world.run_until(ended, timeout_s):
@@ -236,7 +278,7 @@ class Robot:
         q = tuple(float(v) for v in robot.joints_rad)
         return MotionResult(
             T_base_flange=PoseModel.from_pose(robot.reported_flange_pose()),
-            joints_rad=q,  # type: ignore[arg-type]
+            joints_rad=q,
             duration_s=world.t_s - start,
         )
 
@@ -248,7 +290,7 @@ class Robot:
         zone_m: float | None = None,
         timeout_s: float = 60.0,
     ) -> MotionResult:
-        robot = self._cell.world.robot
+        robot = self._cell.sim_robot
         return self._move(lambda: robot.move_l(T_base_flange, speed_mps=speed_mps), timeout_s)
 
     def move_path(
@@ -260,7 +302,7 @@ class Robot:
         zone_m: float | None = None,
         timeout_s: float = 120.0,
     ) -> MotionResult:
-        robot = self._cell.world.robot
+        robot = self._cell.sim_robot
         return self._move(
             lambda: robot.move_path(targets, speed_mps, accel_mps2=accel_mps2), timeout_s
         )
@@ -268,7 +310,7 @@ class Robot:
     def move_j(
         self, T_base_flange: Pose, *, speed_mps: float, timeout_s: float = 60.0
     ) -> MotionResult:
-        robot = self._cell.world.robot
+        robot = self._cell.sim_robot
         fraction = min(1.0, max(0.05, speed_mps / 2.0))
         return self._move(lambda: robot.move_j(T_base_flange, speed_fraction=fraction), timeout_s)
 
@@ -284,7 +326,7 @@ class Robot:
 
     def soft_servo(self, active: bool, softness_percent: tuple[float, ...] | None = None) -> None:
         self._cell.faults.raise_for(self.device)
-        robot = self._cell.world.robot
+        robot = self._cell.sim_robot
         if active:
             softness = softness_percent or (70.0, 100.0, 100.0, 100.0, 100.0, 100.0)
             robot.soft_servo({axis + 1: value for axis, value in enumerate(softness)})
@@ -361,9 +403,31 @@ class SimOperator:
         self._cell = cell
         self.actions: list[tuple[str, str | None]] = []
 
-    def mount_reflector(self, target: str, body: str, timeout_s: float = 5.0) -> None:
+    def mount_reflector(
+        self, target: str, body: str | None, timeout_s: float = 5.0, index: int = 0
+    ) -> None:
         self.actions.append(("mount_reflector", body))
-        self._cell.world.mount_reflector(body)
+        try:
+            self._cell.world.mount_reflector(body, index=index)
+        except SimWorldError as exc:
+            raise DeviceRefused("sim/operator", "invalid", f"mount_reflector: {exc}") from exc
+
+    def place_smr(
+        self,
+        body: str | None,
+        feature: str = "",
+        u: float = 0.0,
+        v: float = 0.0,
+        hole: str | None = None,
+        timeout_s: float = 5.0,
+    ) -> None:
+        """The operator puts the ball on ``feature`` of ``body`` at (u, v); None takes it off."""
+        self.actions.append(("place_smr", None if body is None else f"{body}.{feature}"))
+        site = None if body is None else SmrSite(body, feature, u, v, hole)
+        try:
+            self._cell.world.place_smr(site)
+        except SimWorldError as exc:
+            raise DeviceRefused("sim/operator", "invalid", f"place_smr: {exc}") from exc
 
     def mount_tool(self, tool: str | None, timeout_s: float = 5.0) -> None:
         self.actions.append(("mount_tool", tool))
@@ -374,7 +438,13 @@ class SimCellClients:
     """The controller's view of the simulated cell, as `cell.clients.CellClients` gives it."""
 
     def __init__(self, world: SimWorld) -> None:
+        if not isinstance(world.robot, SimRobot):
+            raise TypeError(
+                f"the in-process cell drives the simulated IRB4400 (SimRobot), "
+                f"not a {type(world.robot).__name__}: build the world with SimWorld.from_cell"
+            )
         self.world = world
+        self.sim_robot: SimRobot = world.robot
         self.description = world.cell
         self.faults = Faults()
         self.lock = threading.RLock()  # the operator's Ctrl-C stops the robot from another thread
@@ -425,11 +495,10 @@ class SimTruth:
 
     def pose(self, body: str, timeout_s: float = 1.0) -> Pose:
         poses = self.world.body_poses()
-        truth = self.world.truth
         if body.endswith(".capto"):
             owner = body.removesuffix(".capto")
-            if owner == "chuck":
-                return poses["robot/chuck"] @ truth.T_chuck_capto
+            if owner == "chuck":  # the seat of a male Capto, as clamped (agents: chuck.capto)
+                return Pose.from_matrix_unchecked(self.world.end_effector.seat().copy())
             if f"module/{owner}" in poses:
                 return poses[f"module/{owner}"]
             return poses[f"frame/{owner}/capto"]
@@ -439,6 +508,10 @@ class SimTruth:
             return poses["spindle/tcp"]
         if body == "base":
             return poses["robot/base"]
+        if body == "reflector":
+            return poses["reflector"]
+        if f"frame/{body}" in poses:
+            return poses[f"frame/{body}"]
         return poses[f"robot/{body}"]
 
     def holes(self) -> list[object]:
@@ -448,45 +521,24 @@ class SimTruth:
         return None
 
 
-class FaultOnEvent:
-    """An event sink that loses a device at a task's first compensation iteration.
-
-    ``CELL_TEST_FAULT=lose:<device>:<task index>`` asks for it in a ``cell execute``
-    started through ``tests/controller/sim_cli.py``.
-    """
-
-    def __init__(self, clients: SimCellClients, spec: str) -> None:
-        verb, device, index = spec.split(":")
-        if verb != "lose":
-            raise ValueError(f"CELL_TEST_FAULT: unknown fault {spec!r}")
-        self.clients, self.device, self.index = clients, device, int(index)
-
-    def publish(self, event: object) -> None:
-        if getattr(event, "event", "") != "compensation_iteration":
-            return
-        if (
-            getattr(event, "task_index", None) == self.index
-            and self.device not in self.clients.faults.lost
-        ):
-            print(f"test: {self.device} vanishes", file=sys.stderr, flush=True)
-            self.clients.lose(self.device)
-
-
 @contextmanager
-def connect_double(
+def connect_inproc(
     cell: CellDescription,
     *,
-    bus: BusOptions,
-    no_sim: bool,
-    seed: int | None,
-    runs_dir: Path,
-    say: Callable[[str], None],
+    bus: BusOptions | None = None,
+    no_sim: bool = False,
+    seed: int | None = None,
+    runs_dir: Path | None = None,
+    say: Callable[[str], None] = lambda text: None,
+    events: object | None = None,
 ) -> Iterator[ConnectedCell]:
-    """`cell.controller.connection.connect_cell` for the in-process simulated cell."""
+    """`cell.controller.connection.connect_cell` for the simulated cell in this process.
+
+    ``events`` is an extra event sink (e.g. a fault injector); ``bus``, ``no_sim``
+    and ``runs_dir`` are accepted for the same signature and ignored.
+    """
     clients = SimCellClients.for_cell(cell, seed)
-    say("simulated cell in this process (controller tests)")
-    fault = os.environ.get("CELL_TEST_FAULT")
-    events = FaultOnEvent(clients, fault) if fault else None
+    say("simulated cell in this process, in simulated time (no agents, no bus)")
     yield ConnectedCell(
         clients,  # type: ignore[arg-type]
         SimTruth(clients.world),  # type: ignore[arg-type]
