@@ -178,7 +178,14 @@ def test_a_path_runs_on_the_agents_and_its_correction_runs_too(tmp_path: Path) -
     path.write_text(SHORT_PATH.format(waypoints=waypoints))
     corrected = tmp_path / "corrected.xml"
     with SimCell(load_cell(machining), runs_dir=tmp_path / "sim") as sim:
-        connect = ("--cell", str(machining), "--connect", sim.endpoint, "--no-recording")
+        connect = (
+            "--cell",
+            str(machining),
+            "--connect",
+            sim.endpoint,
+            "--no-recording",
+            "--allow-nominal",  # the chuck's relation: no task of this cell calibrates it
+        )
         first = execute(str(path), "--yes", *connect, cwd=tmp_path)
         assert first.returncode == 0, first.stdout + first.stderr
         assert "path air:" in first.stdout

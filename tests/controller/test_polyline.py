@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 from cell import taskxml
 from cell.celldesc import load_cell
 from cell.cli import app
+from cell.controller.executor import NominalRefusedError
 from cell.correction.pipeline import analyse
 from cell.correction.record import PathRecord
 from cell.protocol import PathDeviation
@@ -121,3 +122,18 @@ def test_correct_names_what_is_missing(machined: tuple[Cell, str], tmp_path: Pat
     )
     assert unknown.exit_code == 1
     assert "no run 'nothing'" in unknown.output
+
+
+def test_the_cutter_tip_through_a_nominal_chuck_relation_is_refused_unless_allowed(
+    machined: tuple[Cell, str],
+) -> None:
+    """The CMM cannot see T_reflector_tcp: a path run on the nominal chuck relation says so
+    before it starts (its calibrate task covers T_world_base and T_flange_reflector)."""
+    cell, _ = machined
+    executor = cell.executor(cell.load(TASKS / "contour.xml"), allow_nominal=False)
+    with pytest.raises(NominalRefusedError) as refused:
+        executor.prepare()
+    message = str(refused.value)
+    assert "polyline 'contour' would use T_c2_capto nominal" in message
+    assert "--allow-nominal" in message
+    assert "T_world_base" not in message  # calibrated by the file's own calibrate task

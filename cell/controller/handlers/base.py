@@ -136,10 +136,11 @@ def mount_of(plant: PlantState) -> str:
 
 def robot_needs(plant: PlantState, point: str | None = None) -> list[Need]:
     """What a motion measured through the reflector on the robot rests on: T_world_base,
-    T_flange_reflector and, for a clamped capto, the chuck's relation (eq. 6.19)."""
+    T_flange_reflector and, for a clamped capto or a tool's tip through it (the spindle's
+    ``tcp``), the chuck's relation (eq. 6.19)."""
     mount = mount_of(plant)
     needs = [Need("T_world_base"), Need("T_flange_reflector", mount=mount)]
-    if point == "capto":
+    if point in ("capto", "tcp"):
         needs.append(Need(f"T_{mount}_capto"))
     elif point == "bushing":
         needs.append(Need("T_reflector_bushing", mount=mount))

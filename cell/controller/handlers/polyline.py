@@ -19,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cell.controller.context import truth_body
-from cell.controller.handlers.base import ControllerHandler, residual_of
+from cell.controller.chain import Need
+from cell.controller.context import PlantState, truth_body
+from cell.controller.handlers.base import ControllerHandler, residual_of, robot_needs
 from cell.controller.motion import move_point
 from cell.correction import CorrectionError
 from cell.correction.pipeline import analyse
@@ -59,6 +60,11 @@ class PolylineHandler(ControllerHandler[PolylineTask]):
 
     def prepare(self) -> None:
         self.ctx.relations.world_base()
+
+    def needs(self, plant: PlantState) -> list[Need]:
+        """The path is commanded and measured through the point's chain: the tracker (or
+        CMM) cannot see T_reflector_P, whose error is where the cutter really went."""
+        return robot_needs(plant, self.task.point)
 
     def steps(self) -> Iterator[None]:
         task, ctx = self.task, self.ctx
