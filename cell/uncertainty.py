@@ -328,7 +328,30 @@ ION = TrackerModel(
 )
 """The FARO ION with an SMR, position only."""
 
-DATASHEETS: dict[str, TrackerModel] = {"LTD800": LTD800, "ION": ION}
+_CTRACK_WHITE = 0.8  # share of the variance that is white: σ_white = 0.05 mm exactly
+
+CTRACK = TrackerModel(
+    model="C-track",
+    dof=6,
+    source=(
+        "Creaform C-track, seed 002 2.2.2 and 3.3.1 (σ = 0.05 mm per coordinate sample to "
+        "sample, taken as the white part; accuracy ±0.15 mm; 30 Hz); a session bias of "
+        "0.025 mm 1σ and 0.1 mrad white in orientation assumed (devices.sim.cmm)"
+    ),
+    sample_rate_hz=30.0,
+    radial_sigma_m=0.05e-3 / math.sqrt(_CTRACK_WHITE),
+    radial_sigma_ppm=0.0,
+    lateral_sigma_m=0.05e-3 / math.sqrt(_CTRACK_WHITE),
+    lateral_sigma_ppm=0.0,
+    orientation_sigma_rad=0.1e-3 / math.sqrt(_CTRACK_WHITE),
+    position_split=(1.0 - _CTRACK_WHITE, 0.0, _CTRACK_WHITE),
+    orientation_split=(1.0 - _CTRACK_WHITE, 0.0, _CTRACK_WHITE),
+    vibration_corner_hz=0.4,  # no vibration part; the corner is only a placeholder
+    vibration_damping=0.4,
+)
+"""The optical CMM of seed 002, as the simulated C-track is built."""
+
+DATASHEETS: dict[str, TrackerModel] = {"LTD800": LTD800, "ION": ION, "C-track": CTRACK}
 """The stated model of each tracker a cell description may name (``[tracker] model``)."""
 
 

@@ -42,3 +42,12 @@ def test_ctrack_noise_seed_keeps_the_session_bias():
 
     assert np.abs(mean(1) - mean(2)).max() < 5e-6  # the bias is the session's
     assert np.abs(mean(1) - target.position).max() > 5e-6  # and there is one
+
+
+def test_the_ctrack_datasheet_is_the_model_the_simulated_ctrack_samples():
+    """U(P) of a task in the machining cell is taken at what the C-track really does."""
+    from cell.uncertainty import datasheet
+    from devices.sim.tracker import uncertainty_model
+
+    stated = uncertainty_model(CTRACK).model_dump(exclude={"source"})
+    assert stated == datasheet("C-track").model_dump(exclude={"source"})
