@@ -176,7 +176,8 @@ def _print_summary(
     console.print(
         f"run {record.run_id}, path {record.task_id!r} (correction {record.correction_pass}): "
         f"{len(record.samples)} samples from {record.tracker}, {analysis.deviation.n} on the "
-        "machining part"
+        "machining part",
+        soft_wrap=True,
     )
     line = (
         f"sync on the pause: motion at {sync.t0_s:.4f} s of the sensor's clock, fit residual "
@@ -227,7 +228,8 @@ def _print_summary(
     console.print(
         f"wrote {out}: {result.program.n_points} points (as many as before), moved by "
         f"{distances.mean() * mm:.3f} mm on average, {distances.max() * mm:.3f} mm at most; "
-        f"correction {record.correction_pass + 1}"
+        f"correction {record.correction_pass + 1}",
+        soft_wrap=True,  # a file's path stays whole, to be copied
     )
 
 
