@@ -196,11 +196,11 @@ class CalibrateChuckTask(CompensatedTask):
         state.require_reflector_on_robot(self)
         if self.method == "chuck":
             state.require_robot_free_to_move(self)
-            if state.tool == "drill":
+            if state.tool in ("drill", "spindle"):
                 state.error(
                     self,
                     f"{self.label} clamps the reflector in the chuck, but line "
-                    f"{state.tool_line} put the drill there: remove it first",
+                    f"{state.tool_line} put the {state.tool} there: remove it first",
                 )
             return
         assert self.at is not None
