@@ -508,6 +508,9 @@ def test_every_command_answers_garbage_and_its_agent_lives_on(
         p.MoveRequest: p.MoveRequest.model_validate(
             {"T_base_flange": {"position_m": (1.0, 0.0, 1.0)}, "speed_mps": 0.1}
         ),
+        p.PathRequest: p.PathRequest.model_validate(
+            {"targets": [{"position_m": (1.0, 0.0, 1.0)}], "speed_mps": 0.03}
+        ),
         p.SetTool: p.SetTool(name="tool0"),
         p.SoftServo: p.SoftServo(active=True),
         p.TrackerMeasure: p.TrackerMeasure(samples=3),

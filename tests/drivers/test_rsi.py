@@ -80,6 +80,45 @@ def test_every_answer_echoes_the_ipoc_and_holds_without_a_command(rig) -> None:
     assert reports[-1].joints_rad == pytest.approx(tuple(robot.plant.robot.joints_rad))
 
 
+def test_a_path_runs_through_its_waypoints_at_the_feed_without_stopping(rig) -> None:
+    """move_path (protocol 1.5) on the RSI stream: one blended MoveL through every point."""
+    driver, robot, _, _ = rig
+    robot.step(wait_s=0.5)
+    T0 = robot.plant.state()[0]
+    targets = []
+    for offset in ([0.02, 0.0, 0.0], [0.02, 0.02, 0.0], [0.0, 0.02, 0.0]):
+        T = T0.copy()
+        T[:3, 3] += offset
+        targets.append(T)
+    result: dict = {}
+
+    def go() -> None:
+        try:
+            result["done"] = driver.move_path(
+                targets, speed_mps=0.05, accel_mps2=2.0, zone_m=None, deadline=None
+            )
+        except DriverError as exc:
+            result["error"] = exc
+
+    thread = threading.Thread(target=go, daemon=True)
+    thread.start()
+    positions = []
+    for _ in range(5000):
+        robot.step(wait_s=0.5)
+        positions.append(robot.plant.state()[0][:3, 3].copy())
+        if not thread.is_alive():
+            break
+    assert "done" in result, result
+    path = np.array(positions)
+    assert np.linalg.norm(path[-1] - targets[-1][:3, 3]) < 50e-6
+    speed = np.linalg.norm(np.diff(path, axis=0), axis=1) / 0.004
+    for corner in targets[:2]:  # passed, and at the feed there, not stopped at it
+        k = int(np.argmin(np.linalg.norm(path - corner[:3, 3], axis=1)))
+        assert np.linalg.norm(path[k] - corner[:3, 3]) < 0.5e-3
+        assert speed[max(k - 5, 0) : k + 5].min() > 0.04
+    assert not robot.events
+
+
 def test_a_move_l_reaches_its_target_through_increments(rig) -> None:
     driver, robot, _, _ = rig
     robot.step(wait_s=0.5)
