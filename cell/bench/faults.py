@@ -57,6 +57,7 @@ from cell.bus import Bus, Queue, QueueOverflowError, deploy_config, open_session
 from cell.clients import CellClients, DeviceError
 from cell.geometry import Pose
 from cell.launcher import SimCell, router_command, spawn
+from cell.protocol.examples import example_request
 
 __all__ = ["FaultRow", "FloodRow", "main"]
 
@@ -434,30 +435,20 @@ def floods(bench: Bench, seconds: float) -> list[FloodRow]:
     return rows
 
 
-EXAMPLES: dict[type[BaseModel], BaseModel] = {
-    p.MoveRequest: p.MoveRequest.model_validate(
-        {"T_base_flange": {"position_m": (1.0, 0.0, 1.0)}, "speed_mps": 0.1}
-    ),
-    p.SetTool: p.SetTool(name="tool0"),
-    p.SoftServo: p.SoftServo(active=False),
-    p.TrackerMeasure: p.TrackerMeasure(samples=3),
-    p.SelectTarget: p.SelectTarget(target="reflector"),
-    p.SetOutputs: p.SetOutputs(outputs={"spindle_on": False}),
-    p.EStopRequest: p.EStopRequest(active=True, source="flood"),
-    p.LeaseRequest: p.LeaseRequest(holder="controller/flood"),
-    p.LeaseRelease: p.LeaseRelease(lease="x"),
-    p.MountReflector: p.MountReflector(target="reflector", body="c2"),
-    p.MountTool: p.MountTool(tool=None),
-    p.SimBeamBreak: p.SimBeamBreak(duration_s=0.0),
-    p.SimReset: p.SimReset(seed=7),
+STREAM_EXAMPLES: dict[type[BaseModel], BaseModel] = {
     p.DeviceEvent: p.DeviceEvent(t_s=0.0, text="flood"),
     p.Heartbeat: p.Heartbeat(seq=0, t_s=0.0, lease="x", holder="controller/flood"),
     p.ControllerEvent: p.ControllerEvent(p.RunFinished(t_s=0.0, run_id="r", status="completed")),
 }
+"""Streams the cell may not have published while the bench listened; the others are
+flooded with a sample taken from the running cell."""
 
 
 def _example(model: type[BaseModel]) -> BaseModel:
-    return EXAMPLES.get(model) or model()
+    if model in STREAM_EXAMPLES:
+        return STREAM_EXAMPLES[model]
+    assert issubclass(model, p.Message)
+    return example_request(model)
 
 
 def _samples(bus: Bus, keys: list[str], seconds: float) -> dict[str, bytes]:
@@ -516,7 +507,8 @@ def _tables(console: Console, fault_rows: list[FaultRow], flood_rows: list[Flood
         table.add_row(
             fault.fault, _ms(fault.reported_s), _ms(fault.still_s), _mm(fault.travel_m), fault.note
         )
-    console.print(table)
+    if fault_rows:
+        console.print(table)
     table = Table(title="Floods: one kind of message as fast as one process sends it")
     for column in ("kind", "key", "s", "sent", "peak growth MB", "agent", "reaction", "works"):
         table.add_column(
@@ -527,27 +519,42 @@ def _tables(console: Console, fault_rows: list[FaultRow], flood_rows: list[Flood
         sent = "-" if flood.sent is None else f"{flood.sent:,}"
         table.add_row(flood.kind, flood.key, f"{flood.seconds:g}", sent, growth, flood.grown,
                       flood.reaction, flood.works)  # fmt: skip
-    console.print(table)
+    if flood_rows:
+        console.print(table)
 
 
-def main(full: bool = False, console: Console | None = None) -> None:
-    """Every fault, then every flood (2 s each, or 60 s with ``full``); print the tables."""
+def main(full: bool = False, console: Console | None = None, only: str | None = None) -> None:
+    """Every fault, then every flood (2 s each, or 60 s with ``full``); print the tables.
+    ``only``: ``faults`` or ``floods``, to run one half."""
+    if only not in (None, "faults", "floods"):
+        raise ValueError(f"only takes 'faults' or 'floods', not {only!r}")
     console = console or Console()
     flood_s = 60.0 if full else 2.0
     started = time.monotonic()
+    length = "about 35 min" if full else "about 5 min"
+    if only == "floods":
+        length = "about 30 min" if full else "about 2 min"
+    elif only == "faults":
+        length = "about 3 min"
     console.print(
-        f"cell bench faults: {'--full' if full else 'default'} run, floods of {flood_s:g} s "
-        f"each ({'about 35 min' if full else 'about 5 min'} in all on 2 cores)",
+        f"cell bench faults: {'--full' if full else 'default'} run"
+        f"{f', {only} only' if only else ''}, floods of {flood_s:g} s each ({length} in all "
+        "on 2 cores)",
         markup=False,
     )
+    fault_rows: list[FaultRow] = []
+    flood_rows: list[FloodRow] = []
     with SimCell(seed=29) as cell, open_session(
         deploy_config("controller"), cell_id=cell.cell.id, name="bench", connect=[cell.endpoint]
     ) as bus:  # fmt: skip
         bench = Bench(cell, bus, console)
-        fault_rows = faults(bench)
-        flood_rows = floods(bench, flood_s)
+        if only != "floods":
+            fault_rows = faults(bench)
+        if only != "faults":
+            flood_rows = floods(bench, flood_s)
         bench.clients.close()
-    fault_rows.append(_guarded("network partition (controller cut off)", Bench.partition_alone))
-    _show(console, fault_rows[-1])
+    if only != "floods":
+        fault_rows.append(_guarded("network partition (controller cut off)", Bench.partition_alone))
+        _show(console, fault_rows[-1])
     _tables(console, fault_rows, flood_rows)
     console.print(f"cell bench faults: took {time.monotonic() - started:.0f} s", markup=False)
