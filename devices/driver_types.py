@@ -13,9 +13,10 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from devices.module.driver import ModuleDriver
     from devices.module.sim_driver import SimModuleDriver
+    from devices.plc.ads import AdsPlcDriver
     from devices.plc.driver import PlcDriver
     from devices.plc.sim_driver import SimPlcDriver
-    from devices.robot.driver import RealtimeRobotDriver, RobotDriver
+    from devices.robot.driver import PathDriver, RealtimeRobotDriver, RobotDriver
     from devices.robot.egm import EgmDriver
     from devices.robot.rsi import RsiDriver
     from devices.robot.sim_driver import SimRobotDriver
@@ -25,14 +26,19 @@ if TYPE_CHECKING:
     def robot_drivers(sim: SimRobotDriver, rsi: RsiDriver, egm: EgmDriver) -> list[RobotDriver]:
         return [sim, rsi, egm]
 
-    def realtime_robot_drivers(rsi: RsiDriver, egm: EgmDriver) -> list[RealtimeRobotDriver]:
-        return [rsi, egm]
+    def realtime_robot_drivers(
+        sim: SimRobotDriver, rsi: RsiDriver, egm: EgmDriver
+    ) -> list[RealtimeRobotDriver]:
+        return [sim, rsi, egm]
+
+    def path_drivers(sim: SimRobotDriver, rsi: RsiDriver, egm: EgmDriver) -> list[PathDriver]:
+        return [sim, rsi, egm]
 
     def tracker_drivers(sim: SimTrackerDriver) -> list[TrackerDriver]:
         return [sim]
 
-    def plc_drivers(sim: SimPlcDriver) -> list[PlcDriver]:
-        return [sim]
+    def plc_drivers(sim: SimPlcDriver, ads: AdsPlcDriver) -> list[PlcDriver]:
+        return [sim, ads]
 
     def module_drivers(sim: SimModuleDriver) -> list[ModuleDriver]:
         return [sim]

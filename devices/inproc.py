@@ -33,6 +33,7 @@ from cell.clients import (
 from cell.controller.connection import ConnectedCell
 from cell.geometry import Pose
 from cell.kinematics import KinematicsError
+from cell.path import ToolPath
 from cell.pose_model import PoseModel
 from cell.protocol import (
     MotionResult,
@@ -295,16 +296,20 @@ class Robot:
 
     def move_path(
         self,
-        targets: list[Pose],
+        path: ToolPath,
+        T_flange_tcp: Pose,
         *,
         speed_mps: float,
-        accel_mps2: float = 2.0,
-        zone_m: float | None = None,
-        timeout_s: float = 120.0,
+        accel_mps2: float | None = None,
+        timeout_s: float | None = None,
     ) -> MotionResult:
+        """The TCP along ``path`` (base), as `cell.clients.Robot.move_path`."""
         robot = self._cell.sim_robot
+        accel = {} if accel_mps2 is None else {"accel_mps2": accel_mps2}
+        if timeout_s is None:
+            timeout_s = 2.0 * path.length_m / speed_mps + 30.0
         return self._move(
-            lambda: robot.move_path(targets, speed_mps, accel_mps2=accel_mps2), timeout_s
+            lambda: robot.move_path(path, speed_mps, T_flange_tcp.matrix, **accel), timeout_s
         )
 
     def move_j(

@@ -142,6 +142,7 @@ class Bench:
         self.clients = CellClients.connect(bus, cell.cell, timeout_s=60.0)
         self.faults: list[tuple[float, DeviceError]] = []
         self.clients.on_fault(lambda fault: self.faults.append((time.monotonic(), fault)))
+        self.clients.on_hold(lambda late: self.faults.append((time.monotonic(), late)))
         self.flange = Track(bus, bus.keys.sim_body("flange"), p.BodyPose)
         self.reports = Track(bus, bus.keys.state(self.clients.robot.device), p.RobotState)
         self.estops = bus.queue(bus.keys.estop(), p.EStop, capacity=100_000)
@@ -154,6 +155,8 @@ class Bench:
     def fresh(self, seed: int) -> None:
         """Every agent up, the e-stop reset, the robot at its start, this bench's lease."""
         clients = self.clients
+        if self._mover_thread is not None:  # the last case's move, held, may go on: let it end
+            self._mover_thread.join(60.0)
         _wait(lambda: all(d.present for d in clients.devices), 60.0)
         sim = clients.sim
         assert sim is not None
@@ -531,9 +534,9 @@ def main(full: bool = False, console: Console | None = None, only: str | None = 
     console = console or Console()
     flood_s = 60.0 if full else 2.0
     started = time.monotonic()
-    length = "about 35 min" if full else "about 5 min"
+    length = "about 55 min" if full else "about 5 min"
     if only == "floods":
-        length = "about 30 min" if full else "about 2 min"
+        length = "about 50 min" if full else "about 2 min"
     elif only == "faults":
         length = "about 3 min"
     console.print(

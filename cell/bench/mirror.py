@@ -51,6 +51,8 @@ from cell.correction import (
     smooth,
 )
 from cell.geometry import Pose
+from cell.path import ToolPath
+from cell.tasks.polyline import PATH_ZONE_M
 from devices.sim.cmm import CTRACK_SIGMA_M
 from devices.sim.machining import machining_spec
 from devices.sim.robot import SimRobot
@@ -296,7 +298,13 @@ def run_program(
     machining = end_effector.machining
     for _ in range(round(PAUSE_S / TICK_S)):  # seed 3.3.1: the pause to synchronise on
         tick()
-    robot.move_path([_command(chain, p) for p in poses[1:]], program.speed_mps)
+    path = ToolPath.polyline([p.matrix for p in poses], PATH_ZONE_M)  # the TCP in world
+    robot.move_path(
+        path.transformed(chain.T_world_base.inv().matrix),
+        program.speed_mps,
+        chain.T_flange_tcp.matrix,
+        accel_mps2=PATH_ACCEL_MPS2,
+    )
     while robot.moving or not robot.settled:
         tick()
     for _ in range(round(0.5 / TICK_S)):
@@ -625,5 +633,5 @@ def _print(console: Console, results: list[PartResult], cell: CellDescription) -
     )
     console.print(
         f"cell {cell.id!r}; the real-time loop combined with this correction was not run: "
-        "no 250 Hz path loop (issue 11) in this build"
+        "the polyline task does not arm the 4 ms path loop (docs/realtime.md)"
     )

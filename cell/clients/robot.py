@@ -3,8 +3,8 @@
 Before it moves anything a controller takes the cell's lease (`take_lease`); from then on
 a sidecar process (`cell.clients.heartbeat`) sends the robot a heartbeat every 40 ms,
 which renews the lease and, during a motion, is its watchdog (`cell.safety.lease`); it
-stops at once when the controller stops or dies. Motions, the tool and the soft servo
-carry the lease; ``stop`` needs none.
+stops at once when the controller stops or dies. Motions (a path too), the tool, the soft
+servo and arming the real-time loop carry the lease; ``stop`` and ``realtime_stop`` need none.
 """
 
 from __future__ import annotations
@@ -20,10 +20,17 @@ from typing import TYPE_CHECKING
 import zenoh
 
 from cell.bus import Bus, BusClosedError, CommandError, Qos
-from cell.clients.base import DeviceClient
-from cell.clients.errors import CellHeld, ControllerFault, DeviceError, DeviceRefused
+from cell.clients.base import DEFAULT_STALE_S, DeviceClient
+from cell.clients.errors import (
+    CellHeld,
+    ControllerFault,
+    DeviceError,
+    DeviceRefused,
+    DeviceStalled,
+)
 from cell.clients.freeze import awake
 from cell.geometry import Pose
+from cell.path import ToolPath
 from cell.pose_model import PoseModel
 from cell.protocol import (
     Ack,
@@ -35,8 +42,12 @@ from cell.protocol import (
     LeaseRelease,
     LeaseRequest,
     MotionResult,
+    MovePath,
     MoveRequest,
-    PathRequest,
+    PathModel,
+    RealtimeStart,
+    RealtimeState,
+    RealtimeSummary,
     RobotState,
     SetTool,
     SoftServo,
@@ -49,6 +60,9 @@ __all__ = ["HEARTBEAT", "HeartbeatSender", "Robot"]
 
 log = logging.getLogger(__name__)
 
+MAX_RESUMES = 3
+"""A move held by the fault monitor (a stream late while it ran) is sent again at most this
+often once the stream is back; one held more often fails as `DeviceStalled`."""
 FROZEN_WINDOW_S = 10.0
 """A watchdog stop up to this long after this process was frozen is blamed on the freeze."""
 
@@ -112,6 +126,51 @@ class Robot(DeviceClient[RobotState]):
     _lease: LeaseGrant | None = None
     _heartbeat: HeartbeatSender | HeartbeatSidecar | None = None
     _moves_in_flight = 0
+    _hold: str | None = None  # why the fault monitor holds motion, or None
+    _holds = 0  # holds begun so far
+
+    def __init__(self, bus: Bus, device: DeviceId, *, stale_after_s: float = DEFAULT_STALE_S):
+        super().__init__(bus, device, stale_after_s=stale_after_s)
+        self._hold_changed = threading.Condition(self._lock)
+
+    # -- holds: a stream late during motion stops it, and the motion resumes once it is back --
+    def _hold_condition(self) -> threading.Condition:
+        return self._hold_changed
+
+    def hold(self, reason: str) -> bool:
+        """Stop the motion because a device's stream is late (the fault monitor's call; the
+        stop is sent from a thread of its own); a move of this client's waits, and goes on
+        when `release_hold` comes within the stream's limit. True if this began a hold."""
+        with self._hold_condition():
+            if self._hold is not None:
+                return False
+            self._hold, self._holds = reason, self._holds + 1
+        threading.Thread(target=self._stop_for_hold, name="hold", daemon=True).start()
+        return True
+
+    def _stop_for_hold(self) -> None:
+        """The stop of a hold, off the monitor's thread: a frozen robot does not answer it,
+        and the monitor must go on to raise the e-stop then."""
+        try:
+            self.stop(timeout_s=2.0)
+        except (DeviceError, BusClosedError) as exc:
+            log.warning("the hold's stop failed: %s", exc)
+
+    def release_hold(self) -> None:
+        changed = self._hold_condition()
+        with changed:
+            self._hold = None
+            changed.notify_all()
+
+    @property
+    def held(self) -> str | None:
+        """Why motion is held now, or None."""
+        return self._hold
+
+    def _wait_released(self, timeout_s: float) -> bool:
+        changed = self._hold_condition()
+        with changed:
+            return changed.wait_for(lambda: self._hold is None, timeout_s)
 
     @property
     def in_motion(self) -> bool:
@@ -235,15 +294,30 @@ class Robot(DeviceClient[RobotState]):
             configuration=configuration,
             lease=self._lease_id(),
         )
-        with self._lock:
-            self._moves_in_flight += 1
-        try:
-            result = self._call(verb, request, timeout_s)
-        finally:
+        for _ in range(MAX_RESUMES + 1):
+            holds = self._holds
             with self._lock:
-                self._moves_in_flight -= 1
-        assert isinstance(result, MotionResult)
-        return result
+                self._moves_in_flight += 1
+            try:
+                result = self._call(verb, request, timeout_s)
+            except DeviceRefused as exc:
+                if exc.code != ErrorCode.STOPPED or self._holds == holds:
+                    raise
+                why = self._hold or "a stream was late"
+                if not self._wait_released(self.stale_after_s):
+                    raise DeviceStalled(
+                        self.name, "stalled", f"{verb} held and not resumed: {why}"
+                    ) from None
+                continue  # the stream is back: the same target again, from where it stopped
+            finally:
+                with self._lock:
+                    self._moves_in_flight -= 1
+            assert isinstance(result, MotionResult)
+            return result
+        raise DeviceStalled(
+            self.name, "stalled", f"{verb} was held {MAX_RESUMES + 1} times: the cell's streams "
+            "keep falling late (an overloaded host or network?)",
+        )  # fmt: skip
 
     def move_l(
         self,
@@ -279,31 +353,6 @@ class Robot(DeviceClient[RobotState]):
             "move_j", T_base_flange, speed_mps, zone_m, None, configuration, timeout_s
         )
 
-    def move_path(
-        self,
-        targets: list[Pose],
-        *,
-        speed_mps: float,
-        accel_mps2: float = 2.0,
-        zone_m: float | None = None,
-        timeout_s: float = 120.0,
-    ) -> MotionResult:
-        """MoveL through every target (T_base_flange) at ``speed_mps`` without stopping at
-        them, from where the robot stands; answers when the path has ended. Errors as
-        `move_l`."""
-        if not all(isinstance(target, Pose) for target in targets):
-            raise TypeError("move_path takes its targets T_base_flange as Poses")
-        request = PathRequest(
-            targets=[PoseModel.from_pose(target) for target in targets],
-            speed_mps=speed_mps,
-            accel_mps2=accel_mps2,
-            zone_m=zone_m,
-            lease=self._lease_id(),
-        )
-        result = self._call("move_path", request, timeout_s)
-        assert isinstance(result, MotionResult)
-        return result
-
     def stop(self, timeout_s: float = 5.0) -> None:
         """Controlled stop on the path; a robot standing still is left alone."""
         self._call("stop", Empty(), timeout_s)
@@ -335,3 +384,54 @@ class Robot(DeviceClient[RobotState]):
             active=active, softness_percent=softness_percent, lease=self._lease_id()
         )
         self._call("soft_servo", request, timeout_s)
+
+    # -- the real-time loop and path motions (docs/realtime.md) --------------------------------
+    def move_path(
+        self,
+        path: ToolPath,
+        T_flange_tcp: Pose,
+        *,
+        speed_mps: float,
+        accel_mps2: float | None = None,
+        timeout_s: float | None = None,
+    ) -> MotionResult:
+        """The TCP along ``path`` (base frame) at ``speed_mps``; answers at the path's end.
+
+        The robot must stand with the TCP at the path's start. The default timeout is the
+        path's length at the feed, doubled (a speed override may slow it), plus 30 s.
+        """
+        request = MovePath(
+            path=PathModel.from_path(path),
+            T_flange_tcp=PoseModel.from_pose(T_flange_tcp),
+            speed_mps=speed_mps,
+            accel_mps2=accel_mps2,
+            lease=self._lease_id(),
+        )
+        if timeout_s is None:
+            timeout_s = 2.0 * path.length_m / speed_mps + 30.0
+        result = self._call("move_path", request, timeout_s)
+        assert isinstance(result, MotionResult)
+        return result
+
+    def realtime_start(self, request: RealtimeStart, timeout_s: float = 5.0) -> None:
+        """Arm the real-time loop in the robot agent's process, fed by the tracker's stream.
+
+        It corrects the robot at rest too, so it needs the cell's lease, as a motion does."""
+        request = request.model_copy(update={"lease": self._lease_id()})
+        reply = self._call("realtime_start", request, timeout_s)
+        assert isinstance(reply, Ack)
+
+    def realtime_stop(self, timeout_s: float = 10.0) -> RealtimeSummary:
+        """Disarm the loop; what it did while armed. Like ``stop`` it needs no lease."""
+        reply = self._call("realtime_stop", Empty(), timeout_s)
+        assert isinstance(reply, RealtimeSummary)
+        return reply
+
+    def realtime_state(self) -> RealtimeState | None:
+        """The loop's latest published state (None before any, or if not subscribed)."""
+        latest = getattr(self, "_realtime", None)
+        if latest is None:
+            self._realtime = latest = self.bus.latest(
+                self.bus.keys.realtime(self.device), RealtimeState
+            )
+        return latest.latest()

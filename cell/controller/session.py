@@ -66,6 +66,7 @@ from cell.controller.watchdog import Watchdog
 if TYPE_CHECKING:
     from cell.celldesc import CellDescription
     from cell.dashboard.sinks import Sinks
+    from cell.learning.feedforward import Feedforward
     from cell.operator import Operator
     from cell.store import Store
     from cell.tasks import TaskRegistry
@@ -91,6 +92,8 @@ class ExecuteOptions:
     no_recording: bool = False
     allow_nominal: bool = False
     settings: ControllerSettings = field(default_factory=ControllerSettings)
+    payload_model: Path | None = None
+    """A trained payload-aware model (`cell.learning`): feed-forward before the tracker loop."""
 
 
 class InvalidInput(Exception):  # noqa: N818 - a reason to exit 2, not an error of the code
@@ -135,6 +138,7 @@ def _execute(options: ExecuteOptions, console: Console | None, connector: Connec
 
     try:
         cell, recording = _inputs(options)
+        feedforward = _feedforward(options.payload_model)
         existing = (options.runs_dir / DATABASE_NAME).exists()
         store = Store.open(options.runs_dir, create=False) if existing else None
     except (InvalidInput, StoreError) as exc:
@@ -189,6 +193,7 @@ def _execute(options: ExecuteOptions, console: Console | None, connector: Connec
                     connected,
                     recording,
                     console,
+                    feedforward,
                 )
         except ConnectError as exc:
             _error(f"cell execute: {exc}")
@@ -226,6 +231,19 @@ def _inputs(options: ExecuteOptions) -> tuple[CellDescription, RecordingOptions]
     if options.report is not None:
         _check_writable(options.report)
     return cell, recording
+
+
+def _feedforward(path: Path | None) -> Feedforward | None:
+    """``--payload-model PATH``, read before anything moves."""
+    if path is None:
+        return None
+    from cell.learning.feedforward import Feedforward
+    from cell.learning.model import ModelFileError
+
+    try:
+        return Feedforward.load(path)
+    except ModelFileError as exc:
+        raise InvalidInput([f"--payload-model {exc}"]) from exc
 
 
 def _check_writable(report: Path) -> None:
@@ -322,6 +340,7 @@ def _run(
     connected: ConnectedCell,
     recording: RecordingOptions,
     console: Console,
+    feedforward: Feedforward | None = None,
 ) -> int:
     progress = Progress(console)
     executor = make_executor(
@@ -333,6 +352,7 @@ def _run(
         connected=connected,
         sinks=[progress],
         settings=options.settings,
+        feedforward=feedforward,
         allow_nominal=options.allow_nominal,
     )
     watchdog = executor.watchdog
@@ -439,6 +459,7 @@ def make_executor(
     connected: ConnectedCell,
     sinks: list[EventSink],
     settings: ControllerSettings | None = None,
+    feedforward: Feedforward | None = None,
     allow_nominal: bool = False,
 ) -> Executor:
     """An executor on a connected cell: its watchdog hears the clients' faults, its events
@@ -461,6 +482,7 @@ def make_executor(
         watchdog=watchdog,
         truth=connected.truth,
         settings=settings,
+        feedforward=feedforward,
         allow_nominal=allow_nominal,
     )
 

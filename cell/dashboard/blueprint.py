@@ -60,8 +60,13 @@ def default_blueprint(layout: CellLayout) -> rrb.Blueprint:
         rrb.TimeSeriesView(name="correction S − R (µrad)", origin=series.CORRECTION_ROTATION),
         rrb.TimeSeriesView(name="drilling deviation (µrad)", origin=series.DRILLING_ROTATION),
         rrb.TimeSeriesView(
-            name=f"path error (mm), timeline {series.PATH_TIMELINE}", origin=series.PATH
+            name=f"path error per correction pass (mm), timeline {series.PATH_TIMELINE}",
+            origin=series.PATH,
         ),
+        rrb.TimeSeriesView(name="real-time path error (µm)", origin=series.PATH_ERROR),
+        rrb.TimeSeriesView(name="real-time correction (µm)", origin=series.PATH_CORRECTION),
+        rrb.TimeSeriesView(name="speed override (%)", origin=series.OVERRIDE),
+        rrb.Spatial2DView(name="ballbar, sim truth (mm, deviation ×500)", origin=series.BALLBAR),
         name="per axis",
     )
     side = rrb.Vertical(

@@ -18,6 +18,10 @@ Entity paths, one entity per plot with its series as the scalars' instances
                                      on the timeline ``path_mm`` (arc length, 0.1 mm steps):
                                      pass 0 is the program as written, pass 1 after a
                                      correction (seed 002), so before and after overlay
+    /metrics/path_error              the real-time loop's error, norm and [x, y, z], µm
+    /metrics/path_correction         its cumulative correction, base x, y, z, µm
+    /metrics/override                its speed override, %
+    /ballbar                         the ballbar's polar plot (simulation truth), 2D
 
 The convergence charts are against the iteration and on a log scale (Rerun's plots have no
 log axis, so the bars are the decades themselves): a loop's first step from millimetres and its
@@ -51,6 +55,12 @@ PATH = "/metrics/path"
 PATH_TIMELINE = "path_mm"
 PATH_COLOURS = ((230, 60, 60), (60, 190, 90), (70, 120, 255), (230, 160, 40))
 """‖E‖ per correction pass: the raw path red, the first correction green, ..."""
+PATH_ERROR = "/metrics/path_error"
+PATH_CORRECTION = "/metrics/path_correction"
+OVERRIDE = "/metrics/override"
+BALLBAR = "/ballbar"
+BALLBAR_MAGNIFICATION = 500.0
+"""The polar plot's deviations are drawn this much larger than the circle (1 µm → 0.5 mm)."""
 
 DEFAULT_TOLERANCE_POSITION_M = 50e-6
 DEFAULT_TOLERANCE_ROTATION_RAD = 0.0005
@@ -89,6 +99,7 @@ def log_styles(rec: rr.RecordingStream) -> None:
         (CORRECTION_ROTATION, "S − R r"),
         (DRILLING, "deviation "),
         (DRILLING_ROTATION, "deviation r"),
+        (PATH_CORRECTION, "correction "),
     ):
         names = [f"{prefix}{axis}" for axis in AXES]
         rec.log(path, rr.SeriesLines(names=names, colors=list(AXIS_COLOURS)), static=True)
@@ -174,6 +185,61 @@ def log_path_deviation(
         rec.set_time(PATH_TIMELINE, sequence=round(s * 1e4))
         rec.log(entity, rr.Scalars([*e, float(np.linalg.norm(e))]))
     rec.disable_timeline(PATH_TIMELINE)
+
+
+def log_path_styles(rec: rr.RecordingStream) -> None:
+    names = ["‖b‖", "x", "y", "z"]
+    colours = [TOLERANCE_COLOUR, *AXIS_COLOURS]
+    rec.log(PATH_ERROR, rr.SeriesLines(names=names, colors=colours), static=True)
+    rec.log(OVERRIDE, rr.SeriesLines(names=["override"], colors=[AXIS_COLOURS[2]]), static=True)
+
+
+def log_realtime(
+    rec: rr.RecordingStream,
+    error_m: tuple[float, float, float],
+    correction_m: tuple[float, float, float],
+    override: float,
+) -> None:
+    """The real-time loop's state: its error (the path error of Bath eqs. 8-13), its
+    cumulative correction and its speed override."""
+    e = np.asarray(error_m) * 1e6
+    rec.log(PATH_ERROR, rr.Scalars([float(np.linalg.norm(e)), *e.tolist()]))
+    rec.log(PATH_CORRECTION, rr.Scalars(np.asarray(correction_m) * 1e6))
+    rec.log(OVERRIDE, rr.Scalars([override * 100.0]))
+
+
+def log_ballbar(
+    rec: rr.RecordingStream,
+    direction: str,
+    radius_m: float,
+    angles_rad: list[float],
+    deviations_m: list[float],
+    rms_m: float,
+) -> None:
+    """The ballbar's polar plot as Renishaw draws it: the reference circle and each
+    direction's reading, deviations magnified `BALLBAR_MAGNIFICATION` times (mm on the plot)."""
+    theta = np.linspace(0.0, 2.0 * np.pi, 361)
+    r0 = radius_m * 1e3
+    rec.log(
+        f"{BALLBAR}/reference",
+        rr.LineStrips2D(
+            [np.column_stack([r0 * np.cos(theta), r0 * np.sin(theta)])], colors=[TOLERANCE_COLOUR]
+        ),
+        static=True,
+    )
+    a = np.asarray(angles_rad)
+    r = r0 + np.asarray(deviations_m) * 1e3 * BALLBAR_MAGNIFICATION
+    colour = AXIS_COLOURS[0] if direction == "ccw" else AXIS_COLOURS[2]
+    rec.log(
+        f"{BALLBAR}/{direction}",
+        rr.LineStrips2D(
+            [np.column_stack([r * np.cos(a), r * np.sin(a)])],
+            colors=[colour],
+            labels=[
+                f"{direction}: RMS {rms_m * 1e6:.1f} µm (×{BALLBAR_MAGNIFICATION:g}, sim truth)"
+            ],
+        ),
+    )
 
 
 def log_drilling(rec: rr.RecordingStream, B: Pose, L: Pose) -> None:

@@ -9,6 +9,7 @@ Key tree (``<cell>`` is the cell description's id, e.g. ``lab``)::
 
     cell/<cell>/
     ├── <kind>/<id>/state        the device's state stream (latest value wins)
+    ├── robot/<id>/realtime      RealtimeState: the robot's real-time loop (`realtime`)
     ├── <kind>/<id>/event        the device's events, DeviceEvent (lossless queue)
     ├── robot/<id>/heartbeat     Heartbeat: the lease holder's cyclic heartbeat to the robot
     ├── <kind>/<id>/cmd/<verb>   a queryable: request → reply, or reply_err(ErrorReply)
@@ -32,7 +33,8 @@ nothing). Each kind's state message and command verbs are listed in
 
 One concept per module: `keys` (the tree above), `codec` (the wire format and
 the command deadline), `messages` (the bases, replies and errors), one module per
-device kind (`tracker`, `robot`, `plc`, `module`), `sim` (simulation truth and
+device kind (`tracker`, `robot`, `plc`, `module`), `realtime` (the robot's path motion and
+its real-time loop), `sim` (simulation truth and
 commands), `events` (controller events) and `commands` (each kind's verbs and
 stream). The protocol's versions and why it is JSON: docs/bus.md.
 """
@@ -59,6 +61,7 @@ from cell.protocol.commands import (
     streams,
 )
 from cell.protocol.events import (
+    BallbarPolar,
     CompensationIteration,
     ControllerEvent,
     ControllerEventModel,
@@ -106,6 +109,15 @@ from cell.protocol.plc import (
     ProcessImage,
     SetOutputs,
 )
+from cell.protocol.realtime import (
+    ArcModel,
+    LineModel,
+    MovePath,
+    PathModel,
+    RealtimeStart,
+    RealtimeState,
+    RealtimeSummary,
+)
 from cell.protocol.robot import (
     Heartbeat,
     Joints6,
@@ -114,7 +126,6 @@ from cell.protocol.robot import (
     LeaseRequest,
     MotionResult,
     MoveRequest,
-    PathRequest,
     RobotState,
     SetTool,
     SoftServo,
@@ -156,6 +167,8 @@ __all__ = [
     "SIM_STATE_MODELS",
     "STATE_MODELS",
     "Ack",
+    "ArcModel",
+    "BallbarPolar",
     "BodyPose",
     "Command",
     "CompensationIteration",
@@ -181,21 +194,26 @@ __all__ = [
     "LeaseGrant",
     "LeaseRelease",
     "LeaseRequest",
+    "LineModel",
     "Message",
     "ModuleContact",
     "ModuleState",
     "MotionResult",
     "MountReflector",
     "MountTool",
+    "MovePath",
     "MoveRequest",
     "OutputsApplied",
     "ParsedKey",
     "PathDeviation",
-    "PathRequest",
+    "PathModel",
     "PlaceSmr",
     "PoseSaved",
     "ProcessImage",
     "ProtocolVersionError",
+    "RealtimeStart",
+    "RealtimeState",
+    "RealtimeSummary",
     "RobotState",
     "RunFinished",
     "RunStarted",

@@ -38,6 +38,7 @@ from cell.protocol.keys import describe_source
 from cell.protocol.messages import Message, Name, bounded_vector
 
 __all__ = [
+    "BallbarPolar",
     "CompensationIteration",
     "ControllerEvent",
     "ControllerEventModel",
@@ -244,6 +245,24 @@ class HoleDrilled(Message):
         )
 
 
+class BallbarPolar(Message):
+    """Simulation truth: what the ballbar read during a ballbar task, for its polar plot.
+
+    The deviation of the balls' distance from the ballbar's length at each angle about
+    the pivot (in the circle's plane, from its start), per direction; at most 4096 points.
+    """
+
+    event: Literal["ballbar_polar"] = "ballbar_polar"
+    t_s: float
+    run_id: str = Field(max_length=128)
+    task_id: str = Field(max_length=128)
+    radius_m: float = Field(gt=0.0, le=100.0)
+    direction: Literal["ccw", "cw"]
+    angles_rad: list[Annotated[float, Field(ge=-10.0, le=10.0)]] = Field(max_length=4096)
+    deviations_m: list[Annotated[float, Field(ge=-10.0, le=10.0)]] = Field(max_length=4096)
+    rms_m: float = Field(ge=0.0, le=10.0)
+
+
 class ControllerNote(Message):
     """A line for the run's log that is neither a task's end nor a fault (a beam wait)."""
 
@@ -290,6 +309,7 @@ ControllerEventModel = (
     | DeviationSample
     | HoleDrilled
     | PathDeviation
+    | BallbarPolar
     | DeviceFault
     | ControllerNote
 )

@@ -17,7 +17,6 @@ __all__ = [
     "LeaseRequest",
     "MotionResult",
     "MoveRequest",
-    "PathRequest",
     "RobotState",
     "SetTool",
     "SoftServo",
@@ -70,35 +69,6 @@ class MoveRequest(Message):
         None, ge=0.0, le=1.0, description="corner zone radius, m; None = fine"
     )
     configuration: tuple[int, int, int, int] | None = None
-    lease: LeaseId = ""
-
-
-MAX_PATH_TARGETS = 2000
-"""The most targets one ``move_path`` takes: a 2000-point NC program is about 300 kB, a
-third of the largest payload a reader accepts (`cell.bus.drops.MAX_PAYLOAD_BYTES`)."""
-
-
-class PathRequest(Message):
-    """Command ``move_path``: MoveL through every flange target without stopping at them.
-
-    An NC program of close points runs this way (seed 002, 3.3.4): the controller blends
-    them at the feed ``speed_mps``, ramping the speed up at the start and down at the end
-    at ``accel_mps2``. The path starts where the robot stands; the reply comes when it has
-    reached the last target (``zone_m`` as for ``move_l``). Protocol 1.5.
-    """
-
-    targets: list[PoseModel] = Field(
-        min_length=1,
-        max_length=MAX_PATH_TARGETS,
-        description="flange poses (TCP0) in base, after the start",
-    )
-    speed_mps: float = Field(gt=0.0, le=10.0, description="TCP speed along the path, m/s")
-    accel_mps2: float = Field(
-        2.0, gt=0.0, le=100.0, description="speed ramp at the path's start and end, m/s²"
-    )
-    zone_m: float | None = Field(
-        None, ge=0.0, le=1.0, description="at the last target; None = fine"
-    )
     lease: LeaseId = ""
 
 

@@ -25,8 +25,9 @@ from cell.tasks.core import (
 )
 from cell.tasks.handler import TaskContext, TaskHandler, TaskStatus
 from cell.tasks.model import CORE_NAMESPACE, CompensatedTask, ControlPoint, TaskModel
-from cell.tasks.path import PathPoint, PolylineTask
+from cell.tasks.path import BallbarTask, PathSegment, PathTask, RealtimeTask
 from cell.tasks.plant import SimAction
+from cell.tasks.polyline import PathPoint, PolylineTask
 from cell.tasks.references import DrillFrame, Hole, Location, Offset, References
 from cell.tasks.registry import ENTRY_POINT_GROUP, TaskRegistry, TaskType, TaskTypeError
 from cell.tasks.sequence import TaskSequence
@@ -38,6 +39,7 @@ __all__ = [
     "CORE_TASKS",
     "ENTRY_POINT_GROUP",
     "AdjustTask",
+    "BallbarTask",
     "CalibrateAdapterTask",
     "CalibrateBushingTask",
     "CalibrateChuckTask",
@@ -57,9 +59,12 @@ __all__ = [
     "MoveTask",
     "Offset",
     "PathPoint",
+    "PathSegment",
+    "PathTask",
     "PolylineTask",
     "ProbeTask",
     "Problem",
+    "RealtimeTask",
     "References",
     "SequenceState",
     "SimAction",

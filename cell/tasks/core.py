@@ -1,5 +1,5 @@
 """The core task types of thesis 8.4: calibrate, message, probe, move, adjust, dock, unlock,
-lock, undock and drill; and the path of seed 002 (``polyline``, in `cell.tasks.path`).
+lock, undock and drill; and the path of seed 002 (``polyline``, in `cell.tasks.polyline`).
 
 Each model holds its parameters in SI with the thesis's defaults, and its `check`
 states what must hold before it runs, so that a sequence that would dock into an
@@ -31,8 +31,9 @@ from cell.tasks.fields import (
     Speed,
 )
 from cell.tasks.model import CompensatedTask, ControlPoint, TaskModel
-from cell.tasks.path import PolylineTask
+from cell.tasks.path import BallbarTask, PathTask, RealtimeMode, RealtimeTask
 from cell.tasks.plant import SimAction
+from cell.tasks.polyline import PolylineTask
 from cell.tasks.verify import VerifyTask
 
 
@@ -288,9 +289,11 @@ class UndockTask(TaskModel):
         return f"{self.module}, retreat {self.retreat_m * 1e3:g} mm"
 
 
-class DrillTask(CompensatedTask):
+class DrillTask(CompensatedTask, RealtimeTask):
     """Drill one hole (thesis 6.2, 8.3): bushing to the hole with the loop, pre-pressure,
     spindle and feed through the PLC with the tracker watching the feed, retract.
+    ``realtime`` (off by default) keeps the real-time loop correcting the robot every 4 ms
+    from the stand-off through the feed (Bath sec. 7: continuous compensation).
 
     The hole is in the ``<drill-frame>`` of the references; ``located_by`` names
     a probe of the frame's capto that relocates the frame (thesis eq. 6.14).
@@ -312,6 +315,7 @@ class DrillTask(CompensatedTask):
     )
     retract_m: Length = Field(0.02, gt=0.0)
     speed_mps: Speed = Field(0.05, gt=0.0)
+    realtime: RealtimeMode = Field("off", description="continuous compensation of the feed")
 
     def check(self, state: SequenceState) -> None:
         state.require_reflector_on_robot(self)
@@ -350,5 +354,8 @@ CORE_TASKS: tuple[type[TaskModel], ...] = (
     PolylineTask,
     *CALIBRATION_TASKS,
     VerifyTask,
+    PathTask,
+    BallbarTask,
 )
-"""Every task type of the core namespace: thesis 8.4's, the calibrations of ch. 6, verify."""
+"""Every task type of the core namespace: thesis 8.4's, the calibrations of ch. 6, verify,
+the Bath seed's path and ballbar."""

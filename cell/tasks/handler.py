@@ -10,7 +10,7 @@ from enum import StrEnum
 from typing import Generic, Literal, Protocol, TypeVar
 
 from cell.operator import Operator
-from cell.report import Residual, TaskReport, VerifiedItem
+from cell.report import BallbarReport, RealtimeReport, Residual, TaskReport, VerifiedItem
 from cell.store import Store
 from cell.tasks.model import TaskModel
 from cell.tasks.plant import SimAction
@@ -89,10 +89,14 @@ class TaskHandler(ABC, Generic[T]):
         self.truth_residual: Residual | None = None
         self.truth_loop_residual: Residual | None = None
         self.truth_hole_position_error_m: float | None = None
+        self.declared_payload_kg: float | None = None
+        self.feedforward_m: float | None = None
         self.tolerance: Residual | None = None
         self.truth_verified: Residual | None = None
         self.verified: list[VerifiedItem] = []
         self.uncertainty_k2: Residual | None = None
+        self.realtime: RealtimeReport | None = None
+        self.truth_ballbar: BallbarReport | None = None
         self.saved: list[str] = []
         self._context: TaskContext | None = None
         self._started_at: datetime | None = None
@@ -198,6 +202,10 @@ class TaskHandler(ABC, Generic[T]):
             truth_verified=self.truth_verified,
             verified=list(self.verified),
             uncertainty_k2=self.uncertainty_k2,
+            realtime=self.realtime,
+            truth_ballbar=self.truth_ballbar,
             saved=list(self.saved),
             error=self.error,
+            declared_payload_kg=self.declared_payload_kg,
+            feedforward_m=self.feedforward_m,
         )

@@ -1,13 +1,12 @@
 """The robot agent: `RobotState` at 250 Hz while moving and 20 Hz at rest, motion commands.
 
-A motion command (``move_l``, ``move_j``, ``move_path``) answers once the motion has
-finished (a fine point: standing still and settled; a zone: within it), or with
-``reply_err`` saying why it did not: ``unreachable``, ``joint_limit``, ``busy``,
-``stopped`` (a ``stop`` command), ``estop``, ``watchdog`` (its controller's heartbeat
-lapsed), ``fault`` (the controller stopped it: a collision, an unreachable correction) or
-``expired`` (the querier's deadline passed, so the robot was stopped: nobody waited for
-it). This is thesis 7.1.1's ordinary program flow, MoveLSync and its "Talk" back, over the
-bus.
+A motion command (``move_l``, ``move_j``) answers once the motion has finished (a fine
+point: standing still and settled; a zone: within it), or with ``reply_err`` saying why it
+did not: ``unreachable``, ``joint_limit``, ``busy``, ``stopped`` (a ``stop`` command),
+``estop``, ``watchdog`` (its controller's heartbeat lapsed), ``fault`` (the controller
+stopped it: a collision, an unreachable correction) or ``expired`` (the querier's deadline
+passed, so the robot was stopped: nobody waited for it). This is thesis 7.1.1's ordinary
+program flow, MoveLSync and its "Talk" back, over the bus.
 
 One owner (`cell.safety.lease`): a controller takes the cell's lease (``lease``) before
 it moves anything, and a second one is refused, told who holds the cell and since when.
@@ -16,13 +15,23 @@ a motion the holder's heartbeat (``robot/<id>/heartbeat``) is a watchdog: silent
 `cell.safety.lease.WATCHDOG_S`, or the holder's liveliness token gone, the robot stops,
 whatever other controllers hold tokens. ``stop`` needs no lease: anyone may stop. Without
 the PLC's e-stop heartbeat the robot refuses to move (`devices.agent.Agent`).
+
+A driver with a real-time cycle also serves ``move_path``, ``realtime_start`` and
+``realtime_stop`` (`devices.robot.realtime`, docs/realtime.md). A path is a motion like
+the others; the armed loop corrects the robot at rest too, so arming it needs the lease,
+and the loop is disarmed when the lease ends or changes hands, its heartbeat lapses during a
+motion, its holder vanishes or the e-stop is raised.
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import numpy as np
+from numpy.typing import NDArray
 
 from cell.bus import STREAM, Bus, CommandContext, DeadlineError, QueueOverflowError
 from cell.protocol import (
@@ -36,7 +45,6 @@ from cell.protocol import (
     LeaseRequest,
     MotionResult,
     MoveRequest,
-    PathRequest,
     RobotState,
     SetTool,
     SoftServo,
@@ -52,7 +60,8 @@ from cell.safety.lease import (
 )
 from devices.agent import Agent, DriverError
 from devices.poses import matrix_of, pose_model
-from devices.robot.driver import MotionDone, MotionKind, RobotDriver, RobotReport
+from devices.robot.driver import MotionKind, RobotDriver, RobotReport
+from devices.robot.realtime import RealtimeService
 
 __all__ = ["REST_PERIOD_S", "WATCH_PERIOD_S", "RobotAgent"]
 
@@ -80,18 +89,19 @@ class RobotAgent(Agent):
         self._motions = 0  # motion commands running now
         self._motions_lock = threading.Lock()
         self._halted = False  # the watchdog stopped the motion under way
+        self._realtime: RealtimeService | None = None  # served once the agent opens
 
     def _open(self) -> None:
         self._publisher = self.bus.publisher(self.keys.state(self.device), STREAM)
         self.serve("move_l", lambda request, context: self._move("MoveL", request, context))
         self.serve("move_j", lambda request, context: self._move("MoveJ", request, context))
-        self.serve("move_path", self._move_path)
         self.serve("stop", self._stop)
         self.serve("set_tool", self._set_tool)
         self.serve("soft_servo", self._soft_servo)
         self.serve("lease", self._take_lease)
         self.serve("release", self._release)
         self._heartbeats = self.bus.queue(self.keys.heartbeat(self.device), Heartbeat, capacity=256)
+        self._realtime = RealtimeService(self, self.driver, self._reported_joints)
         self._controllers = self.bus.watch_alive(
             on_vanish=self._controller_vanished, key=self.keys.alive_kind("controller")
         )
@@ -99,7 +109,13 @@ class RobotAgent(Agent):
         self.thread(self._watch_motion, "watchdog")
 
     def _close(self) -> None:
+        if self._realtime is not None:
+            self._realtime.close()
         self.driver.close()
+
+    def _reported_joints(self) -> NDArray[np.float64] | None:
+        last = self._last
+        return None if last is None else np.array(last.joints_rad)
 
     # -- state ------------------------------------------------------------------------------
     def _on_report(self, report: RobotReport) -> None:
@@ -159,11 +175,28 @@ class RobotAgent(Agent):
             raise DriverError(ErrorCode.LEASE, "release refused: that is not the cell's lease")
         return Ack(detail="lease released")
 
-    def _authorise(self, lease_id: str, what: str) -> None:
+    def _authorise(self, lease_id: str, what: str) -> Lease:
         try:
-            self.lease.authorise(lease_id, time.monotonic(), what)
+            return self.lease.authorise(lease_id, time.monotonic(), what)
         except LeaseRefused as exc:
             raise DriverError(ErrorCode.LEASE, str(exc)) from None
+
+    def authorise(self, lease_id: str, what: str) -> Lease:
+        """The current lease if ``lease_id`` is it with a fresh heartbeat; else `DriverError`
+        (code ``lease``) saying why."""
+        return self._authorise(lease_id, what)
+
+    @contextmanager
+    def motion(self) -> Iterator[None]:
+        """A motion command runs: the watchdog watches its heartbeat meanwhile."""
+        with self._motions_lock:
+            self._motions += 1
+            self._halted = False
+        try:
+            yield
+        finally:
+            with self._motions_lock:
+                self._motions -= 1
 
     def _watch_motion(self) -> None:
         """Renew the lease from heartbeats; stop a motion whose heartbeat has lapsed."""
@@ -175,6 +208,7 @@ class RobotAgent(Agent):
                 pass
             except QueueOverflowError:
                 pass  # counted by the queue; a flood of heartbeats renews nothing forged
+            self._watch_realtime()
             moving = self._motions > 0 or (self._last is not None and self._last.moving)
             if not moving:
                 self._halted = False
@@ -191,6 +225,28 @@ class RobotAgent(Agent):
                     f"no heartbeat from {lease.holder} for {silent:.3f} s (watchdog "
                     f"{self.lease.watchdog_s:g} s)"
                 )
+
+    def _watch_realtime(self) -> None:
+        """Disarm the real-time loop once the lease that armed it has ended (at rest its
+        heartbeat may pause up to the lease's ttl, as for any holder) or, during a motion,
+        gone silent for the watchdog's time (the motion stops too)."""
+        realtime = self._realtime
+        armed = None if realtime is None else realtime.armed_by
+        if realtime is None or armed is None:
+            return
+        lease, silent = self.lease.silence_s(time.monotonic())
+        moving = self._motions > 0 or (self._last is not None and self._last.moving)
+        if not moving:
+            silent = 0.0
+        elif lease is not None and lease.id == armed and silent > self.lease.watchdog_s:
+            lease, silent = self._heard_late()
+        if lease is None or lease.id != armed:
+            realtime.disarm("the cell's lease that armed it ended")
+        elif silent > self.lease.watchdog_s:
+            realtime.disarm(
+                f"no heartbeat from {lease.holder} for {silent:.3f} s (watchdog "
+                f"{self.lease.watchdog_s:g} s)"
+            )
 
     def _heard_late(self) -> tuple[Lease | None, float]:
         """Before a stop, let a heartbeat that this busy process has not taken in yet arrive
@@ -214,16 +270,17 @@ class RobotAgent(Agent):
             return
         self._halted = True
         self.driver.stop(ErrorCode.WATCHDOG, f"its controller {controller} vanished")
+        self._disarm(f"its controller {controller} vanished")
         self.event(f"{controller}, the holder of the cell's lease, vanished: motion stopped")
 
     # -- commands ---------------------------------------------------------------------------
     def _move(
         self, kind: MotionKind, request: MoveRequest, context: CommandContext
     ) -> MotionResult:
-        return self._motion(
-            kind,
-            request.lease,
-            lambda: self.driver.move(
+        self.refuse_during_estop(kind)
+        self._authorise(request.lease, kind)
+        with self.motion():
+            done = self.driver.move(
                 kind,
                 matrix_of(request.T_base_flange),
                 speed_mps=request.speed_mps,
@@ -231,34 +288,7 @@ class RobotAgent(Agent):
                 zone_m=request.zone_m,
                 configuration=request.configuration,
                 deadline=context.deadline,
-            ),
-        )
-
-    def _move_path(self, request: PathRequest, context: CommandContext) -> MotionResult:
-        return self._motion(
-            "move_path",
-            request.lease,
-            lambda: self.driver.move_path(
-                [matrix_of(target) for target in request.targets],
-                speed_mps=request.speed_mps,
-                accel_mps2=request.accel_mps2,
-                zone_m=request.zone_m,
-                deadline=context.deadline,
-            ),
-        )
-
-    def _motion(self, what: str, lease: str, run: Callable[[], MotionDone]) -> MotionResult:
-        """A motion under the e-stop rule, the lease and its watchdog."""
-        self.refuse_during_estop(what)
-        self._authorise(lease, what)
-        with self._motions_lock:
-            self._motions += 1
-            self._halted = False
-        try:
-            done = run()
-        finally:
-            with self._motions_lock:
-                self._motions -= 1
+            )
         return MotionResult(
             T_base_flange=pose_model(done.T_base_flange),
             joints_rad=done.joints_rad,
@@ -285,5 +315,11 @@ class RobotAgent(Agent):
 
     def on_estop(self, status: EStopStatus) -> None:
         self.driver.estop(status.active)
+        if status.active:
+            self._disarm("the cell's e-stop is active")
         state = "active" if status.active else "clear"
         self.event(f"e-stop {state}: {status.describe()}", "warning", "estop")
+
+    def _disarm(self, why: str) -> None:
+        if self._realtime is not None:
+            self._realtime.disarm(why)

@@ -15,6 +15,7 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from cell.path import ToolPath
 from devices.agent import EventSink
 
 __all__ = [
@@ -22,6 +23,7 @@ __all__ = [
     "CycleHandler",
     "MotionDone",
     "MotionKind",
+    "PathDriver",
     "RealtimeRobotDriver",
     "RobotCycle",
     "RobotDriver",
@@ -79,11 +81,14 @@ class Correction:
     ``translation_m`` (3,) is added to the set-point's position; ``rotation_rad`` (3,), a
     rotation vector in base axes, turns the set-point about its own origin. ``override`` in
     (0, 1] scales the programmed speed (automatic speed control, Bath 9); 1.0 is none.
+    ``stop`` asks for a controlled stop of the motion on its path (the loop's measurements
+    went stale, Bath 5: as RSI stops a path whose sensor stopped answering).
     """
 
     translation_m: NDArray[np.float64]
     rotation_rad: NDArray[np.float64]
     override: float = 1.0
+    stop: bool = False
 
 
 CycleHandler = Callable[[RobotCycle], "Correction | None"]
@@ -120,20 +125,6 @@ class RobotDriver(Protocol):
         controller stopped it) or ``expired`` (``deadline``, a ``time.monotonic()``
         instant, passed: the robot was stopped, since nobody waits for it any more).
         """
-        ...
-
-    def move_path(
-        self,
-        targets: list[NDArray[np.float64]],
-        *,
-        speed_mps: float,
-        accel_mps2: float,
-        zone_m: float | None,
-        deadline: float | None,
-    ) -> MotionDone:
-        """MoveL through every flange target (4×4, base) at ``speed_mps`` without stopping
-        at them, from where the robot stands (a program of MoveL with zones, blended);
-        errors as `move`."""
         ...
 
     def stop(self, code: str = "stopped", reason: str = "by a stop command") -> None:
@@ -177,4 +168,29 @@ class RealtimeRobotDriver(RobotDriver, Protocol):
 
     def set_cycle_handler(self, handler: CycleHandler | None) -> None:
         """Register the per-cycle handler (None removes it: the correction is held)."""
+        ...
+
+
+class PathDriver(RealtimeRobotDriver, Protocol):
+    """A real-time driver that also runs continuous tool paths (the simulated robot, RSI and
+    EGM: every driver with a real-time cycle).
+
+    ``T_base_flange_planned`` of its cycles is the programmed set-point without the
+    correction; ``late_cycles`` counts the answers that came back late (docs/realtime.md).
+    """
+
+    @property
+    def late_cycles(self) -> int: ...
+
+    def move_path(
+        self,
+        path: ToolPath,
+        T_flange_tcp: NDArray[np.float64],
+        *,
+        speed_mps: float,
+        accel_mps2: float | None,
+        deadline: float | None,
+    ) -> MotionDone:
+        """Follow a tool path in base (the TCP at ``T_flange_tcp``) at ``speed_mps``, to its
+        end; errors as `move`. The TCP must stand at the path's start."""
         ...

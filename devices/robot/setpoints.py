@@ -4,9 +4,9 @@ Under RSI's sensor-guided motion (KRL ``RSI_MOVECORR``) and EGM's position guida
 (RAPID ``EGMRunPose``) the robot goes where the sensor says, every 4 ms: the driver is
 the interpolator. `SetpointStream` is that interpolator, pure: no I/O, no clock, time
 advances one cycle per `step`. It turns a MoveL (straight line, orientation slerped), a
-MoveJ (straight in joint space, through the robot model) or a path (MoveL through every
-waypoint without stopping, one time law over its length: `plan_path`) with a trapezoidal
-time law into flange set-points, adds the real-time loop's cumulative `Correction` (Bath
+MoveJ (straight in joint space, through the robot model) or a tool path (`cell.path`: lines
+and arcs, blended, one time law over its length: `plan_path`) with a trapezoidal time law
+into flange set-points, adds the real-time loop's cumulative `Correction` (Bath
 5.1), scales time by its speed override (Bath 9), and bounds what each cycle may change.
 A controlled stop decelerates along the path. Poses are T_base_flange (4×4, m).
 """
@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cell.kinematics import Configuration, SerialArm
+from cell.path import ToolPath
 from devices.robot.driver import Correction, MotionKind
 
 __all__ = [
@@ -198,28 +199,22 @@ class Motion:
 
 @dataclass
 class PathMotion(Motion):
-    """MoveL through a polyline of flange poses, s ∈ [0, 1] along its length: the program of
-    blended MoveL that a controller runs at the feed (seed 002, 3.3.4)."""
+    """A tool path (`cell.path.ToolPath`, the TCP in base) with the flange at
+    ``T_tcp_flange`` from it; s ∈ [0, 1] along the path's length. One time law over the
+    whole length: the speed does not drop where lines meet blended (the program of MoveL
+    with zones a controller runs at the feed, seed 002 3.3.4) nor along an arc."""
 
-    poses: tuple[NDArray[np.float64], ...] = ()
-    _arc: NDArray[np.float64] = field(default_factory=lambda: np.zeros(1))
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        steps = [
-            float(np.linalg.norm(b[:3, 3] - a[:3, 3])) for a, b in itertools.pairwise(self.poses)
-        ]
-        self._arc = np.concatenate([[0.0], np.cumsum(steps)])
+    path: ToolPath | None = None
+    T_tcp_flange: NDArray[np.float64] = field(default_factory=lambda: np.eye(4))
 
     def pose_at(self, s: float, arm: SerialArm) -> NDArray[np.float64]:
-        at = min(max(s, 0.0), 1.0) * float(self._arc[-1])
-        k = min(max(int(np.searchsorted(self._arc, at, side="right")) - 1, 0), len(self.poses) - 2)
-        f = (at - self._arc[k]) / (self._arc[k + 1] - self._arc[k])
-        dp, rv = offset_between(self.poses[k], self.poses[k + 1])
-        return compose(self.poses[k], f * dp, f * rv)
+        assert self.path is not None
+        at = min(max(s, 0.0), 1.0) * self.path.length_m
+        return self.path.pose(at) @ self.T_tcp_flange
 
     def remaining_m(self, s: float) -> float:
-        return (1.0 - s) * float(self._arc[-1])
+        assert self.path is not None
+        return (1.0 - s) * self.path.length_m
 
 
 class SetpointStream:
@@ -335,44 +330,71 @@ class SetpointStream:
 
     def plan_path(
         self,
-        targets: list[NDArray[np.float64]],
+        path: ToolPath,
+        T_flange_tcp: NDArray[np.float64],
         speed_mps: float,
-        accel_mps2: float,
-        zone_m: float | None,
+        accel_mps2: float | None,
         q_now: NDArray[np.float64],
+        start_tolerance_m: float = 1e-4,
     ) -> PathMotion:
-        """A path from the set-point at rest through every target; raises `KinematicsError`.
+        """The TCP along ``path`` (base) from the set-point at rest; raises `KinematicsError`
+        or `ValueError` before anything moves.
 
-        One trapezoid over the whole length at ``speed_mps`` (capped by the cycle's step and
-        the joints' speed), ramped at ``accel_mps2``: the speed does not drop at the points.
+        The TCP must stand at the path's start. One trapezoid over the whole length at
+        ``speed_mps`` (capped by the cycle's step, the joints' speed, the reorientation
+        along the path and, on arcs and fillets, v²/ρ ≤ the acceleration), ramped at
+        ``accel_mps2`` (None: the stream's): the stream does not stop inside a path, so a
+        corner where two lines meet unblended is refused (blend it with a zone).
         """
         from cell.geometry import Pose
 
-        if not (math.isfinite(speed_mps) and speed_mps > 0.0 and accel_mps2 > 0.0):
-            raise ValueError(f"a path needs speed_mps and accel_mps2 > 0, got {speed_mps}")
+        accel = self.accel_mps2 if accel_mps2 is None else accel_mps2
+        if not (math.isfinite(speed_mps) and speed_mps > 0.0 and math.isfinite(accel)):
+            raise ValueError(f"a path needs a finite speed_mps > 0, got {speed_mps}")
+        if accel <= 0.0:
+            raise ValueError(f"a path needs accel_mps2 > 0, got {accel}")
         if self.motion is not None:
             raise ValueError("a path starts from rest; stop or finish the motion under way")
-        poses = (self.T_hold.copy(), *(np.asarray(T, dtype=float) for T in targets))
-        for k, (a, b) in enumerate(itertools.pairwise(poses)):
-            if float(np.linalg.norm(b[:3, 3] - a[:3, 3])) <= 1e-6:
-                raise ValueError(f"path point {k + 1} is where point {k} (or the start) is")
+        corners = path.corners()
+        if corners:
+            raise ValueError(
+                f"the path turns a corner unblended {corners[0] * 1e3:.1f} mm along it; the "
+                "set-point stream runs a path on one time law and does not stop inside it: "
+                "blend its corners with a zone, or send the pieces as separate motions"
+            )
+        T_tcp_flange = np.linalg.inv(np.asarray(T_flange_tcp, dtype=float))
+        start = path.start_pose @ T_tcp_flange
+        gap = float(np.linalg.norm(start[:3, 3] - self.T_hold[:3, 3]))
+        if gap > start_tolerance_m:
+            raise ValueError(
+                f"the path starts {gap * 1e3:.3f} mm from where the tool stands; move to the "
+                "path's start first"
+            )
         motion = PathMotion(
-            "MoveL", poses[0], poses[-1], None, None, TimeLaw(1.0, 1.0), float(zone_m or 0.0),
-            poses=poses,
+            "MoveL", self.T_hold.copy(), path.end_pose @ T_tcp_flange, None, None,
+            TimeLaw(1.0, 1.0), 0.0, path=path, T_tcp_flange=T_tcp_flange,
         )  # fmt: skip
-        length = motion.remaining_m(0.0)
+        length = path.length_m
+        n = min(max(8 * len(path.segments), math.ceil(length / 0.005)), 4000)
         q_path = [q_now]
-        n = max(8 * (len(poses) - 1), 8)
         for s in np.linspace(0.0, 1.0, n + 1)[1:]:  # reach along the path
             pose = Pose.from_matrix_unchecked(motion.pose_at(float(s), self.arm))
             q_path.append(self.arm.inverse(pose, near=q_path[-1]))
         dq_ds = max(float(np.abs(b - a).max()) for a, b in itertools.pairwise(q_path)) * n
+        ends = np.cumsum([seg.length_m for seg in path.segments])
+        middles = ends - 0.5 * np.array([seg.length_m for seg in path.segments])
+        curvature = max(path.curvature(float(x)) for x in middles)  # each segment's own
+        turn = max(path.rotation_rate(float(x)) for x in middles)
         cap_m = 0.9 * self.limits.step_m / self.cycle_s
+        cap_rad = 0.9 * self.limits.step_rad / self.cycle_s
         v = min(
-            min(speed_mps, cap_m) / length,
-            self.max_joint_speed_rad_s / dq_ds if dq_ds > 0 else math.inf,
+            speed_mps,
+            cap_m,
+            math.sqrt(accel / curvature) if curvature > 0.0 else math.inf,
+            cap_rad / turn if turn > 0.0 else math.inf,
         )
-        motion.law = TimeLaw(v, accel_mps2 / length)
+        rate = self.max_joint_speed_rad_s / dq_ds if dq_ds > 0 else math.inf
+        motion.law = TimeLaw(min(v / length, rate), accel / length)
         return motion
 
     def start(self, motion: Motion) -> None:

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cell.kinematics import JointLimitError, KinematicsError, SerialArm, confdata_hint
+from cell.path import ToolPath
 from cell.protocol import ErrorCode
 from devices.agent import DriverError, EventSink
 from devices.robot.driver import (
@@ -380,16 +381,22 @@ class StreamingDriver:
             self._changed.notify_all()
             return self._wait(motion, started, deadline)
 
+    @property
+    def late_cycles(self) -> int:
+        """Cycles whose handler raised or overran its budget (`AnswerStats.handler_late`)."""
+        return self.stats.handler_late
+
     def move_path(
         self,
-        targets: list[NDArray[np.float64]],
+        path: ToolPath,
+        T_flange_tcp: NDArray[np.float64],
         *,
         speed_mps: float,
-        accel_mps2: float,
-        zone_m: float | None,
+        accel_mps2: float | None,
         deadline: float | None,
     ) -> MotionDone:
-        """The path through ``targets`` as one motion of the set-point stream, from rest."""
+        """The TCP along ``path`` (base) as one motion of the set-point stream, from rest
+        (`SetpointStream.plan_path`); errors as `move`."""
         refused = self._refuse_motion()
         if refused is not None:
             raise DriverError(ErrorCode.INVALID, f"motion refused: {refused}")
@@ -406,8 +413,8 @@ class StreamingDriver:
                 raise DriverError(ErrorCode.BUSY, "a motion is under way; wait or stop it")
             q_now = np.asarray(last.joints_planned_rad or last.joints_rad, dtype=float)
             try:
-                path = [np.asarray(T, dtype=float) for T in targets]
-                motion = stream.plan_path(path, speed_mps, accel_mps2, zone_m, q_now)
+                tool = np.asarray(T_flange_tcp, dtype=float)
+                motion = stream.plan_path(path, tool, speed_mps, accel_mps2, q_now)
                 self._check_total(motion)
             except JointLimitError as exc:
                 raise DriverError(ErrorCode.JOINT_LIMIT, str(exc)) from None

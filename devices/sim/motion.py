@@ -100,7 +100,7 @@ class Profile:
 class Motion:
     """One planned motion: a path in s ∈ [0, 1] and its profile."""
 
-    kind: Literal["MoveL", "MoveJ"]
+    kind: Literal["MoveL", "MoveJ", "MovePath"]
 
     def __init__(
         self,

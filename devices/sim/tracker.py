@@ -107,6 +107,8 @@ class TrackerSpec:
     max_lateral_speed_mps: float = 4.0  # table 5.5: > 4.0 m/s across the beam
     reacquire_s: float = 2.5
     acquire_max_speed_mps: float = 0.010  # the ADM needs a steady target to re-lock
+    latency_s: float = 0.0  # from a sample's instant to its delivery to the controller
+    stamp_jitter_s: float = 0.0  # 1σ of a sample's time stamp on the controller's clock
 
     def __post_init__(self) -> None:
         if self.dof not in (3, 6):
@@ -149,6 +151,8 @@ LTD800 = TrackerSpec(
     orientation_sigma_rad=math.radians(0.0095),  # ±0.02° 2σ, 95 % of it used
     orientation_range_m=(1.5, 15.0),
     reacquire_s=2.5,  # assumption: search, ADM distance and T-cam lock
+    latency_s=0.005,  # assumption: emScon's event for a 100 Hz 6DOF sample
+    stamp_jitter_s=0.0002,  # assumption: independent clocks (Bath 5.2)
 )
 """Leica LTD800 with T-cam and the 6DOF reflector, table 5.5."""
 
@@ -164,7 +168,15 @@ ION = TrackerSpec(
     lateral_sigma=(7.5e-6, 3e-6),  # assumption: MPE 15 µm + 6 µm/m, typical of ADM trackers
     adm_bias_cap_m=math.inf,
     position_split=(0.5, 0.3, 0.2),  # an ADM read at 512 Hz is noisier than an interferometer
+    # Moving targets (assumption): table 5.5's ×2 and ×4 are the LTD800's and include its
+    # timing, which the simulation models apart (latency_s, stamp_jitter_s); at ×4 a sample
+    # at 16.7 mm/s would carry 60 µm of noise at 2.5 m, and the seed's loop could not have
+    # held its ballbar within 20 µm RMS at that feed (Bath sec. 6.3).
+    slow_sigma_factor=1.25,
+    fast_sigma_factor=1.5,
     reacquire_s=1.0,  # assumption: ADM re-acquisition of a steady SMR
+    latency_s=0.002,  # assumption: the SDK delivers a 512 Hz sample within about a period
+    stamp_jitter_s=0.0002,  # assumption: independent clocks (Bath 5.2)
 )
 """FARO ION, ADM only, with a spherically mounted reflector (position only)."""
 

@@ -58,6 +58,8 @@ def apply_action(context: ControllerContext, action: SimAction) -> None:
             T_flange_tip = T_flange_tip @ part.pose
         mass_kg = spec.mass_kg if spec is not None else 0.0
         context.clients.robot.set_tool(tool, T_flange_tip, mass_kg=mass_kg)
+        plant.payload_kg = mass_kg
     else:
         plant.tool = "none"
         context.clients.robot.set_tool("tool0", Pose.identity(), mass_kg=0.0)
+        plant.payload_kg = 0.0

@@ -3,21 +3,20 @@
 The point goes to the first pose (MoveL at the approach speed); the spindle starts if the
 task runs it; the tracker's (or CMM's) samples are recorded from the start of the pause;
 the point stands still ``pause`` seconds, then the robot runs the whole path as one
-program of blended linear moves at the feed (``move_path``); the recording goes on half a
-second after the end. The record of the run (`cell.correction.record.PathRecord`) goes to
-``runs/<run>/path-<n>-<task>.json`` for `cell correct`, the error along the path against
-its targets is published (`PathDeviation`) and its mean vector is the task's residual.
+program of blended linear moves at the feed (``move_path`` with the waypoints as a
+`cell.path.ToolPath` polyline, its corners blended by `PATH_ZONE_M`, without the real-time
+loop); the recording goes on half a second after the end. The record of the run
+(`cell.correction.record.PathRecord`) goes to ``runs/<run>/path-<n>-<task>.json`` for
+`cell correct`, the error along the path against its targets is published
+(`PathDeviation`) and its mean vector is the task's residual.
 """
 
 from __future__ import annotations
 
-import itertools
 import json
 import os
 from collections.abc import Iterator
 from pathlib import Path
-
-import numpy as np
 
 from cell.controller.chain import Need
 from cell.controller.context import PlantState, truth_body
@@ -26,9 +25,10 @@ from cell.controller.motion import move_point
 from cell.correction import CorrectionError
 from cell.correction.pipeline import analyse
 from cell.correction.record import PathRecord, PathSample
+from cell.path import ToolPath
 from cell.pose_model import PoseModel
 from cell.protocol import PathDeviation
-from cell.tasks.path import PolylineTask
+from cell.tasks.polyline import PATH_ZONE_M, PolylineTask
 
 __all__ = ["PATH_ACCEL_MPS2", "PolylineHandler", "record_path"]
 
@@ -79,13 +79,13 @@ class PolylineHandler(ControllerHandler[PolylineTask]):
             self._spindle_on = True
             ctx.sleep(settings.spindle_spinup_s)
             yield
-        length = sum(
-            float(np.linalg.norm(b.position - a.position)) for a, b in itertools.pairwise(poses)
-        )
+        path = ToolPath.polyline([pose.matrix for pose in poses], PATH_ZONE_M)
+        length = path.length_m
         with clients.tracker.record() as recording:
             ctx.sleep(task.pause_s)
             clients.robot.move_path(
-                [chain.command(pose) for pose in poses[1:]],
+                path.transformed(chain.T_base_world.matrix),
+                chain.T_flange_P,
                 speed_mps=task.speed_mps,
                 accel_mps2=PATH_ACCEL_MPS2,
                 timeout_s=length / task.speed_mps + settings.motion_timeout_s,
@@ -121,8 +121,8 @@ class PolylineHandler(ControllerHandler[PolylineTask]):
             samples=[PathSample(t_s=s.t_s, T_world_reflector=s.T_world_reflector) for s in ok],
             rejected=len(samples) - len(ok) + recording.garbled + recording.overflowed,
         )
-        path = record_path(ctx.store.run_dir(ctx.run_id), record)
-        self._report(record, path)
+        journaled = record_path(ctx.store.run_dir(ctx.run_id), record)
+        self._report(record, journaled)
         self.truth_residual = ctx.truth_residual(poses[-1], truth_body(task.point))
         yield
 
