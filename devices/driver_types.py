@@ -31,8 +31,8 @@ if TYPE_CHECKING:
     ) -> list[RealtimeRobotDriver]:
         return [sim, rsi, egm]
 
-    def path_drivers(sim: SimRobotDriver) -> list[PathDriver]:
-        return [sim]
+    def path_drivers(sim: SimRobotDriver, rsi: RsiDriver, egm: EgmDriver) -> list[PathDriver]:
+        return [sim, rsi, egm]
 
     def tracker_drivers(sim: SimTrackerDriver) -> list[TrackerDriver]:
         return [sim]

@@ -33,6 +33,7 @@ from cell.clients import (
 from cell.controller.connection import ConnectedCell
 from cell.geometry import Pose
 from cell.kinematics import KinematicsError
+from cell.path import ToolPath
 from cell.pose_model import PoseModel
 from cell.protocol import (
     MotionResult,
@@ -151,6 +152,12 @@ class Tracker:
             raise BeamBroken(self.device, "beam_broken", last.reason or last.status.value)
         return result
 
+    def record(self) -> Recording:
+        """Every sample from now on (the world's readings, in order)."""
+        self._cell.faults.raise_for(self.device)
+        self._cell.world.take_readings()
+        return Recording(self._cell)
+
     def uncertainty_model(self, timeout_s: float = 5.0) -> TrackerModel:
         self._cell.faults.raise_for(self.device)
         return uncertainty_model(self._cell.world.tracker.spec)
@@ -180,6 +187,30 @@ class Tracker:
                 self.device, "no_target", f"no target {target!r}; targets: {REFLECTOR}, {SMR}"
             )
         self._cell.world.select_target(target)
+
+
+class Recording:
+    """`cell.clients.tracker.SampleRecording` on the world's readings."""
+
+    def __init__(self, cell: SimCellClients) -> None:
+        self._cell = cell
+        self._samples: list[TrackerSample] = []
+        self.garbled = self.overflowed = 0
+
+    def take(self) -> list[TrackerSample]:
+        readings = self._cell.world.take_readings()
+        start = len(self._samples)
+        self._samples += [
+            _sample(r, start + i, SMR if r.target == SMR else REFLECTOR)
+            for i, r in enumerate(readings)
+        ]
+        return list(self._samples)
+
+    def __enter__(self) -> Recording:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
 
 
 class Robot:
@@ -262,6 +293,24 @@ class Robot:
     ) -> MotionResult:
         robot = self._cell.sim_robot
         return self._move(lambda: robot.move_l(T_base_flange, speed_mps=speed_mps), timeout_s)
+
+    def move_path(
+        self,
+        path: ToolPath,
+        T_flange_tcp: Pose,
+        *,
+        speed_mps: float,
+        accel_mps2: float | None = None,
+        timeout_s: float | None = None,
+    ) -> MotionResult:
+        """The TCP along ``path`` (base), as `cell.clients.Robot.move_path`."""
+        robot = self._cell.sim_robot
+        accel = {} if accel_mps2 is None else {"accel_mps2": accel_mps2}
+        if timeout_s is None:
+            timeout_s = 2.0 * path.length_m / speed_mps + 30.0
+        return self._move(
+            lambda: robot.move_path(path, speed_mps, T_flange_tcp.matrix, **accel), timeout_s
+        )
 
     def move_j(
         self, T_base_flange: Pose, *, speed_mps: float, timeout_s: float = 60.0
@@ -460,6 +509,8 @@ class SimTruth:
             return poses[f"frame/{owner}/capto"]
         if body == "bushing":
             return poses["drill/bushing"]
+        if body == "tcp":
+            return poses["spindle/tcp"]
         if body == "base":
             return poses["robot/base"]
         if body == "reflector":

@@ -8,8 +8,18 @@ tracker's own stream. Anything else raises `ProvenanceError` and is never return
 from __future__ import annotations
 
 import time
+from types import TracebackType
 
-from cell.bus import Bus, CommandError, DeadlineError, ReplyConflictError
+from cell.bus import (
+    Bus,
+    BusClosedError,
+    CommandError,
+    DeadlineError,
+    Queue,
+    QueueOverflowError,
+    ReplyConflictError,
+)
+from cell.bus.drops import OVERSIZED, UNDECODABLE
 from cell.clients.base import DEFAULT_STALE_S, DeviceClient
 from cell.clients.errors import BeamBroken, DeviceError, ProvenanceError
 from cell.clients.provenance import StreamHistory, check_against_stream, token_holders
@@ -26,7 +36,7 @@ from cell.protocol import (
 )
 from cell.uncertainty import TrackerModel
 
-__all__ = ["BEAM_CODES", "STALE_S", "Tracker"]
+__all__ = ["BEAM_CODES", "STALE_S", "SampleRecording", "Tracker"]
 
 STALE_S = 1.0
 """The tracker's stream is stale after this: it samples at 100 Hz or more, and says it is
@@ -36,6 +46,8 @@ STREAM_CATCH_UP_S = STALE_S
 """How long a measurement may wait for the stream to show its window's last sample (the
 reply can overtake the stream; a stream further behind is stale anyway)."""
 HOLDERS_TIMEOUT_S = 1.0
+RECORDING_CAPACITY = 200_000
+"""Samples a recording holds unread: 33 min of a 100 Hz tracker, 13 min at 250 Hz."""
 
 BEAM_CODES = frozenset(
     {
@@ -161,6 +173,12 @@ class Tracker(DeviceClient[TrackerSample]):
             return BeamBroken(self.name, exc.code, f"measure: {exc.reason}")
         return super()._refused(verb, exc)
 
+    def record(self) -> SampleRecording:
+        """Every sample from now on, lossless, until the recording is closed (a path)."""
+        self._raise_if_gone()
+        key = self.bus.keys.state(self.device)
+        return SampleRecording(self.bus.queue(key, TrackerSample, RECORDING_CAPACITY))
+
     def wait_ok(self, timeout_s: float) -> TrackerSample:
         """The first ok sample taken from now on (after a beam break, the re-acquisition).
 
@@ -205,3 +223,53 @@ class Tracker(DeviceClient[TrackerSample]):
         reply = self._call("uncertainty", Empty(), timeout_s)
         assert isinstance(reply, TrackerUncertainty)
         return reply.uncertainty
+
+
+class SampleRecording:
+    """The tracker's samples since `Tracker.record`, in arrival order; a context manager.
+
+    A payload that does not decode or is oversized is dropped by the bus's queue and
+    counted in ``garbled``; a full queue (the reader fell behind) is counted in
+    ``overflowed``. Neither ever passes silently.
+    """
+
+    def __init__(self, queue: Queue[TrackerSample]) -> None:
+        self._queue = queue
+        self._samples: list[TrackerSample] = []
+        self.overflowed = 0
+
+    @property
+    def garbled(self) -> int:
+        """Payloads the queue dropped as not a sample (undecodable or oversized)."""
+        counts = self._queue.drops.counts()
+        return counts.get(UNDECODABLE, 0) + counts.get(OVERSIZED, 0)
+
+    def take(self) -> list[TrackerSample]:
+        """Every sample recorded so far (the earlier ones again)."""
+        while True:
+            try:
+                sample = self._queue.get_nowait()
+            except QueueOverflowError as exc:
+                self.overflowed += exc.dropped
+                continue
+            except BusClosedError:
+                break
+            if sample is None:
+                break
+            self._samples.append(sample)
+        return list(self._samples)
+
+    def close(self) -> None:
+        self.take()
+        self._queue.close()
+
+    def __enter__(self) -> SampleRecording:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self._queue.close()

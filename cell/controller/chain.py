@@ -33,7 +33,7 @@ from cell.pose_model import PoseModel
 from cell.store import SavedPose, Store
 from cell.tasks.references import References
 
-POINTS = ("flange", "c1", "c2", "capto", "bushing")
+POINTS = ("flange", "c1", "c2", "capto", "bushing", "tcp")
 REFLECTOR_MOUNTS = ("c1", "c2")
 
 _NOMINAL_WHERE = {
@@ -43,6 +43,7 @@ _NOMINAL_WHERE = {
     "T_flange_chuck": "[robot.mounts.chuck]",
     "T_chuck_capto": "[robot.chuck_capto]",
     "T_capto_bushing": "[drill] bushing",
+    "T_capto_tcp": "[spindle] tcp",
     "T_capto_reflector": "[tracker.reflector_adapter]",
 }
 """Where each nominal relation lives in the cell description."""
@@ -206,6 +207,8 @@ class Relations:
             return cell.robot.chuck_capto
         if name == "T_capto_bushing":
             return cell.drill.bushing if cell.drill is not None else None
+        if name == "T_capto_tcp":
+            return cell.spindle.tcp if cell.spindle is not None else None
         if name == "T_capto_reflector":
             return cell.tracker.reflector_adapter
         return None
@@ -314,6 +317,15 @@ class Relations:
             return self._uncalibrated(Relation("T_capto_frame", frame.frame.to_pose(), source))
         return None
 
+    def reflector_tcp(self, mount: str) -> Relation:
+        """T_reflector_tcp of the spindle's cutter tip: calibrated, else
+        T_reflector_capto · T_capto_tcp (the chuck's relation, eq. 6.19, and the cutter's)."""
+        _check_mount(mount)
+        saved = self._calibration("T_reflector_tcp", Need("T_reflector_tcp", mount=mount))
+        if saved is not None:
+            return self._saved("T_reflector_tcp", saved)
+        return _compose("T_reflector_tcp", self.reflector_capto(mount), self.get("T_capto_tcp"))
+
     def chain(self, point: str, mount: str, depth_m: float | None = None) -> PointChain:
         """The frames of ``point`` with the reflector on ``mount`` (``depth_m``: the hole's,
         for the bushing)."""
@@ -334,6 +346,8 @@ class Relations:
             )
         elif point == "capto":
             reflector_point = self.reflector_capto(mount)
+        elif point == "tcp":
+            reflector_point = self.reflector_tcp(mount)
         else:
             reflector_point = self.reflector_bushing(mount, depth_m)
         return PointChain(

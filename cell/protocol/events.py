@@ -13,6 +13,8 @@ Published with the EVENT QoS, so in order and lossless; the dashboard is the fir
 - `DeviationSample` while the robot holds still under a process load (drilling:
   thesis figs. 8.4-8.5): the measured controlled point L against its reference B.
 - `HoleDrilled` per hole, planned and as measured, in the drill frame.
+- `PathDeviation` after a path task (``polyline``): the measured error along the path,
+  against the path it was meant to follow (seed 002, 3.3.2).
 - `DeviceFault` for a lost, stalled or faulted device and for every refused
   command (``code`` is the ErrorCode, e.g. ``interlock`` with the PLC's text).
 - `ControllerNote` a line for the log (e.g. waiting for the beam to re-acquire).
@@ -33,7 +35,7 @@ from pydantic import Field, RootModel
 from cell.pose_model import PoseModel, Vector3
 from cell.protocol.codec import HEADER_SIZE, DecodeError, ProtocolVersionError, decode
 from cell.protocol.keys import describe_source
-from cell.protocol.messages import Message
+from cell.protocol.messages import Message, Name, bounded_vector
 
 __all__ = [
     "BallbarPolar",
@@ -44,6 +46,7 @@ __all__ = [
     "DeviationSample",
     "DeviceFault",
     "HoleDrilled",
+    "PathDeviation",
     "PoseSaved",
     "RunFinished",
     "RunStarted",
@@ -271,6 +274,30 @@ class ControllerNote(Message):
     task_index: int | None = Field(None, ge=0)
 
 
+MAX_PATH_SAMPLES = 2000
+"""The most samples a `PathDeviation` carries (the controller decimates to a few hundred)."""
+
+PathError3 = bounded_vector(10.0, "m")
+
+
+class PathDeviation(Message):
+    """The error along a path just run (1.5): measured minus target at the same time.
+
+    ``arc_m`` is where along the target path each sample falls, ``error_m`` the error
+    there in world (x, y, z); ``correction_pass`` counts the corrections the program has
+    had (0: the program as written). Decimated to at most a few hundred samples.
+    """
+
+    event: Literal["path_deviation"] = "path_deviation"
+    t_s: float
+    run_id: Name
+    task_id: Name
+    point: Name
+    correction_pass: int = Field(0, ge=0, le=1000)
+    arc_m: list[Annotated[float, Field(ge=-1e4, le=1e4)]] = Field(max_length=MAX_PATH_SAMPLES)
+    error_m: list[PathError3] = Field(max_length=MAX_PATH_SAMPLES)  # type: ignore[valid-type]
+
+
 ControllerEventModel = (
     RunStarted
     | RunFinished
@@ -281,6 +308,7 @@ ControllerEventModel = (
     | PoseSaved
     | DeviationSample
     | HoleDrilled
+    | PathDeviation
     | BallbarPolar
     | DeviceFault
     | ControllerNote

@@ -27,6 +27,7 @@ from cell.tasks.handler import TaskContext, TaskHandler, TaskStatus
 from cell.tasks.model import CORE_NAMESPACE, CompensatedTask, ControlPoint, TaskModel
 from cell.tasks.path import BallbarTask, PathSegment, PathTask, RealtimeTask
 from cell.tasks.plant import SimAction
+from cell.tasks.polyline import PathPoint, PolylineTask
 from cell.tasks.references import DrillFrame, Hole, Location, Offset, References
 from cell.tasks.registry import ENTRY_POINT_GROUP, TaskRegistry, TaskType, TaskTypeError
 from cell.tasks.sequence import TaskSequence
@@ -57,8 +58,10 @@ __all__ = [
     "ModuleCondition",
     "MoveTask",
     "Offset",
+    "PathPoint",
     "PathSegment",
     "PathTask",
+    "PolylineTask",
     "ProbeTask",
     "Problem",
     "RealtimeTask",

@@ -172,13 +172,15 @@ class RealtimeRobotDriver(RobotDriver, Protocol):
 
 
 class PathDriver(RealtimeRobotDriver, Protocol):
-    """A real-time driver that also runs continuous tool paths (the simulated robot).
+    """A real-time driver that also runs continuous tool paths (the simulated robot, RSI and
+    EGM: every driver with a real-time cycle).
 
     ``T_base_flange_planned`` of its cycles is the programmed set-point without the
     correction; ``late_cycles`` counts the answers that came back late (docs/realtime.md).
     """
 
-    late_cycles: int
+    @property
+    def late_cycles(self) -> int: ...
 
     def move_path(
         self,

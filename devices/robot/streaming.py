@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cell.kinematics import JointLimitError, KinematicsError, SerialArm, confdata_hint
+from cell.path import ToolPath
 from cell.protocol import ErrorCode
 from devices.agent import DriverError, EventSink
 from devices.robot.driver import (
@@ -377,6 +378,53 @@ class StreamingDriver:
                 stream.queue(motion)
             else:
                 stream.start(motion)
+            self._changed.notify_all()
+            return self._wait(motion, started, deadline)
+
+    @property
+    def late_cycles(self) -> int:
+        """Cycles whose handler raised or overran its budget (`AnswerStats.handler_late`)."""
+        return self.stats.handler_late
+
+    def move_path(
+        self,
+        path: ToolPath,
+        T_flange_tcp: NDArray[np.float64],
+        *,
+        speed_mps: float,
+        accel_mps2: float | None,
+        deadline: float | None,
+    ) -> MotionDone:
+        """The TCP along ``path`` (base) as one motion of the set-point stream, from rest
+        (`SetpointStream.plan_path`); errors as `move`."""
+        refused = self._refuse_motion()
+        if refused is not None:
+            raise DriverError(ErrorCode.INVALID, f"motion refused: {refused}")
+        with self._lock:
+            if self._estop:
+                raise DriverError(ErrorCode.ESTOP, "motion refused: the cell's e-stop is active")
+            stream, last = self._stream, self._last
+            if stream is None or last is None:
+                why = self._fault or f"no {self.protocol} message from the robot yet"
+                raise DriverError(
+                    ErrorCode.INVALID, f"motion refused: the robot is not streaming ({why})"
+                )
+            if stream.motion is not None:
+                raise DriverError(ErrorCode.BUSY, "a motion is under way; wait or stop it")
+            q_now = np.asarray(last.joints_planned_rad or last.joints_rad, dtype=float)
+            try:
+                tool = np.asarray(T_flange_tcp, dtype=float)
+                motion = stream.plan_path(path, tool, speed_mps, accel_mps2, q_now)
+                self._check_total(motion)
+            except JointLimitError as exc:
+                raise DriverError(ErrorCode.JOINT_LIMIT, str(exc)) from None
+            except KinematicsError as exc:
+                raise DriverError(ErrorCode.UNREACHABLE, str(exc)) from None
+            except ValueError as exc:
+                raise DriverError(ErrorCode.BAD_REQUEST, str(exc)) from None
+            started = self._cycles
+            self._settled_for = 0
+            stream.start(motion)
             self._changed.notify_all()
             return self._wait(motion, started, deadline)
 

@@ -184,11 +184,15 @@ _PRESETS = {"LTD800": LTD800, "ION": ION}
 
 
 def tracker_spec(model: str) -> TrackerSpec:
-    """The preset for a tracker model named in the cell description (``LTD800``, ``ION``)."""
+    """The preset for a tracker model named in the cell description (``LTD800``, ``ION``,
+    or the optical CMM ``C-track`` of `devices.sim.cmm`)."""
+    from devices.sim.cmm import CTRACK
+
+    presets = {**_PRESETS, CTRACK.model: CTRACK}
     try:
-        return _PRESETS[model]
+        return presets[model]
     except KeyError:
-        known = ", ".join(sorted(_PRESETS))
+        known = ", ".join(sorted(presets))
         raise ValueError(f"unknown tracker model {model!r}; known models: {known}") from None
 
 
@@ -251,10 +255,13 @@ class SimTracker:
         spec: TrackerSpec = LTD800,
         seed: int = 0,
         *,
+        noise_seed: int | None = None,
         bias_scale: float = 1.0,
         noise_scale: float = 1.0,
     ) -> None:
-        """``bias_scale`` scales the session bias (the direction field, the distance meter's
+        """``seed`` draws the session (bias, ADM); ``noise_seed`` (default ``seed``) the
+        random noise, so that repeated runs of one session differ only by their noise.
+        ``bias_scale`` scales the session bias (the direction field, the distance meter's
         offset, the orientation bias) and ``noise_scale`` the rest (vibration, white,
         dynamic): 1 is the specification, 0 removes them (`[sim.errors]`, for experiments)."""
         if min(bias_scale, noise_scale) < 0.0:
@@ -263,7 +270,8 @@ class SimTracker:
             )
         self._noise_scale = noise_scale
         self.spec = spec
-        self._rng_white = rng_for(seed, "tracker", "white")
+        white_seed = seed if noise_seed is None else noise_seed
+        self._rng_white = rng_for(white_seed, "tracker", "white")
         self._rng_adm = rng_for(seed, "tracker", "adm")
         bias = rng_for(seed, "tracker", "bias")
         self._field_horizontal = _direction_field(bias)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cell.path import ToolPath
 from devices.agent import DriverError
 from devices.robot.driver import Correction, RobotCycle
 from devices.robot.rsi import abc_matrix, load_rsi_settings, matrix_abc
@@ -78,6 +79,48 @@ def test_every_answer_echoes_the_ipoc_and_holds_without_a_command(rig) -> None:
     assert driver.stats.answered == 100
     assert driver.stats.garbage == 0
     assert reports[-1].joints_rad == pytest.approx(tuple(robot.plant.robot.joints_rad))
+
+
+def test_a_path_runs_through_its_waypoints_at_the_feed_without_stopping(rig) -> None:
+    """move_path on the RSI stream: a blended polyline as one motion (a PathDriver)."""
+    driver, robot, _, _ = rig
+    robot.step(wait_s=0.5)
+    T0 = robot.plant.state()[0]
+    tool = np.eye(4)
+    tool[2, 3] = 0.2  # the TCP 200 mm out of the flange
+    corners = []
+    for offset in ([0.0, 0.0, 0.0], [0.02, 0.0, 0.0], [0.02, 0.02, 0.0], [0.0, 0.02, 0.0]):
+        T = T0 @ tool
+        T[:3, 3] += offset
+        corners.append(T)
+    path = ToolPath.polyline(corners, 2e-3)
+    result: dict = {}
+
+    def go() -> None:
+        try:
+            result["done"] = driver.move_path(
+                path, tool, speed_mps=0.05, accel_mps2=2.0, deadline=None
+            )
+        except DriverError as exc:
+            result["error"] = exc
+
+    thread = threading.Thread(target=go, daemon=True)
+    thread.start()
+    positions = []
+    for _ in range(5000):
+        robot.step(wait_s=0.5)
+        positions.append((robot.plant.state()[0] @ tool)[:3, 3].copy())
+        if not thread.is_alive():
+            break
+    assert "done" in result, result
+    tcp = np.array(positions)
+    assert np.linalg.norm(tcp[-1] - corners[-1][:3, 3]) < 50e-6
+    speed = np.linalg.norm(np.diff(tcp, axis=0), axis=1) / 0.004
+    for corner in corners[1:3]:  # rounded by the zone, at the feed there, not stopped at it
+        k = int(np.argmin(np.linalg.norm(tcp - corner[:3, 3], axis=1)))
+        assert np.linalg.norm(tcp[k] - corner[:3, 3]) < 1e-3
+        assert speed[max(k - 5, 0) : k + 5].min() > 0.04
+    assert not robot.events
 
 
 def test_a_move_l_reaches_its_target_through_increments(rig) -> None:

@@ -19,6 +19,7 @@ from cell.controller.handlers.lock import LockHandler, UnlockHandler
 from cell.controller.handlers.message import ControllerMessageHandler
 from cell.controller.handlers.move import MoveHandler
 from cell.controller.handlers.path import BallbarHandler, PathHandler
+from cell.controller.handlers.polyline import PolylineHandler
 from cell.controller.handlers.probe import ProbeHandler
 from cell.controller.handlers.undock import UndockHandler
 from cell.controller.handlers.verify import VerifyHandler
@@ -36,6 +37,7 @@ from cell.tasks import (
     MessageTask,
     MoveTask,
     PathTask,
+    PolylineTask,
     ProbeTask,
     TaskHandler,
     TaskModel,
@@ -56,6 +58,7 @@ CORE_HANDLERS: dict[type[TaskModel], type[TaskHandler[Any]]] = {
     LockTask: LockHandler,
     UndockTask: UndockHandler,
     DrillTask: DrillHandler,
+    PolylineTask: PolylineHandler,
     CalibrateAdapterTask: CalibrateAdapterHandler,
     CalibrateFrameTask: CalibrateFrameHandler,
     CalibrateBushingTask: CalibrateBushingHandler,
