@@ -16,7 +16,6 @@ machine.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import multiprocessing as mp
 import os
@@ -51,6 +50,8 @@ class DriverBench:
     driver_late: int
     driver_garbage: int
     command_s: NDArray[np.float64]  # bus command → first correction on the wire
+    commands: int  # MoveLs commanded over the bus while the cycles were timed
+    refused: list[str]  # why a command was refused, one entry per refusal
     load_before: tuple[float, float, float]
     load_after: tuple[float, float, float]
     priority: int
@@ -195,6 +196,41 @@ def _agent_side(protocol: str, config: str, endpoint: str, conn: Any) -> None:
         agent.close()
 
 
+def _plc_side(endpoint: str, conn: Any) -> None:
+    """The simulated PLC's agent, reset by the bench's operator, until told to stop."""
+    from cell.bus import deploy_config, open_session
+    from cell.celldesc import cell_devices, load_cell
+    from devices.process import build_agent
+
+    cell = load_cell()
+    device = next(d for d in cell_devices(cell) if d.kind == "plc")
+    with open_session(
+        deploy_config("plc"), cell_id=cell.id, name=str(device), connect=[endpoint]
+    ) as bus:
+        agent = build_agent(bus, "plc", device.id, cell, "sim")
+        agent.start()
+        agent.panel_reset("bench operator")  # type: ignore[attr-defined]  # starts latched
+        conn.send("ready")
+        conn.recv()
+        agent.close()
+
+
+def _first_motion(robot: Any, T_start: NDArray[np.float64], timeout_s: float = 20.0) -> None:
+    """Command until the robot agent accepts a MoveL: the PLC's reset reaches it on the next
+    e-stop heartbeat. Raises `RuntimeError` with the last refusal when it never does."""
+    from cell.geometry import Pose
+
+    deadline, reason = time.monotonic() + timeout_s, ""
+    while time.monotonic() < deadline:
+        try:
+            robot.move_l(Pose.from_matrix(T_start), speed_mps=0.02, timeout_s=10.0)
+            return
+        except Exception as exc:  # refused until the e-stop clears
+            reason = str(exc)
+            time.sleep(0.1)
+    raise RuntimeError(f"the robot agent refused every MoveL for {timeout_s:g} s: {reason}")
+
+
 def _files(protocol: str, where: Path, port: int, priority: int) -> Path:
     """The shipped robot-side files and driver config on a loopback port."""
     if protocol == "rsi":
@@ -231,6 +267,7 @@ def run(protocol: str, duration_s: float = 60.0, priority: int = 20) -> DriverBe
     """One run: the robot side for ``duration_s``, the agent stack commanding MoveLs."""
     from cell.bus import deploy_config, free_endpoint, open_session
     from cell.celldesc import load_cell
+    from cell.clients.cell import controller_id
     from cell.clients.robot import Robot
     from cell.geometry import Pose
     from devices.sim.world import READY_T_BASE_FLANGE
@@ -280,9 +317,20 @@ def run(protocol: str, duration_s: float = 60.0, priority: int = 20) -> DriverBe
                 daemon=True,
             )
             side.start()
+            # the PLC's e-stop heartbeat, reset, and the cell's lease: without them the
+            # robot agent refuses every motion
+            plc_pipe, plc_end = spawn.Pipe()
+            plc = spawn.Process(target=_plc_side, args=(endpoint, plc_end), daemon=True)
+            plc.start()
+            plc_pipe.recv()
             robot = Robot(bus, device)
             robot.setup(30.0)
+            holder = controller_id()
+            bus.declare_alive(holder)
+            robot.take_lease(holder, "bench-driver")
+            _first_motion(robot, T_start)
             commands: list[float] = []
+            refused: list[str] = []
             sign = 1.0
             end = time.monotonic() + duration_s - 1.0
             time.sleep(0.5)
@@ -290,13 +338,18 @@ def run(protocol: str, duration_s: float = 60.0, priority: int = 20) -> DriverBe
                 target = T_start.copy()
                 target[2, 3] += sign * 0.001
                 commands.append(time.monotonic())
-                with contextlib.suppress(Exception):  # a refused move still timed its command
+                try:  # a refused move still timed its command
                     robot.move_l(Pose.from_matrix(target), speed_mps=0.02, timeout_s=10.0)
+                except Exception as exc:
+                    refused.append(str(exc))
                 sign = -sign
                 time.sleep(0.02 + 0.03 * np.random.default_rng(len(commands)).random())
             result = parent.recv()
             side.join(10.0)
+            robot.release_lease()
             robot.close()
+            plc_pipe.send("stop")
+            plc.join(10.0)
             agent_pipe.send("stop")
             driver_answers, driver_late, garbage = agent_pipe.recv()
             agent.join(10.0)
@@ -321,6 +374,8 @@ def run(protocol: str, duration_s: float = 60.0, priority: int = 20) -> DriverBe
         driver_late=driver_late,
         driver_garbage=garbage,
         command_s=np.array(latencies),
+        commands=len(commands),
+        refused=refused,
         load_before=load_before,
         load_after=os.getloadavg(),
         priority=priority,
@@ -370,4 +425,8 @@ def main(protocol: str, duration_s: float = 60.0, priority: int = 20) -> DriverB
         str(result.driver_late), share(result.driver_late),
     )  # fmt: skip
     console.print(counts)
+    refusals = f"; {len(result.refused)} refused" if result.refused else ", none refused"
+    console.print(f"bus commands: {result.commands} MoveLs{refusals}")
+    if result.refused:
+        console.print(f"first refusal: {result.refused[0]}")
     return result

@@ -40,6 +40,9 @@ from devices.robot.setpoints import Limits, Motion, SetpointStream, offset_betwe
 __all__ = ["AnswerStats", "Settle", "StreamingDriver"]
 
 log = logging.getLogger(__name__)
+PLAN_ATTEMPTS = 3
+"""Plans outside the lock before one under it: the stream changes under a plan only when a
+motion ends or starts meanwhile."""
 
 SWITCH_INTERVAL_S = 0.0002
 """The interpreter's thread switch interval while a streaming driver runs (see `open`)."""
@@ -341,45 +344,15 @@ class StreamingDriver:
         from cell.geometry import Pose
 
         Pose.from_matrix(np.asarray(T_base_flange, dtype=float), "the target T_base_flange")
-        refused = self._refuse_motion()
-        if refused is not None:
-            raise DriverError(ErrorCode.INVALID, f"motion refused: {refused}")
-        with self._lock:
-            if self._estop:
-                raise DriverError(ErrorCode.ESTOP, "motion refused: the cell's e-stop is active")
-            stream, last = self._stream, self._last
-            if stream is None or last is None:
-                why = self._fault or f"no {self.protocol} message from the robot yet"
-                raise DriverError(
-                    ErrorCode.INVALID,
-                    f"motion refused: the robot is not streaming ({why}); start the robot's "
-                    "guided-motion program (docs/drivers.md)",
-                )
-            queue = stream.motion is not None
-            if queue and not stream.can_queue():
+        target = np.asarray(T_base_flange, dtype=float)
+        config, near = confdata_hint(configuration) if configuration else (None, None)
+
+        def plan(stream: SetpointStream, q_now: NDArray[np.float64]) -> Motion:
+            if stream.motion is not None and not stream.can_queue():
                 raise DriverError(ErrorCode.BUSY, "a motion is under way; wait or stop it")
-            config, near = confdata_hint(configuration) if configuration else (None, None)
-            q_now = np.asarray(last.joints_planned_rad or last.joints_rad, dtype=float)
-            try:
-                motion = stream.plan(
-                    kind, np.asarray(T_base_flange, dtype=float), speed_mps, speed_rad_s,
-                    zone_m, q_now, config, near,
-                )  # fmt: skip
-                self._check_total(motion)
-            except JointLimitError as exc:
-                raise DriverError(ErrorCode.JOINT_LIMIT, str(exc)) from None
-            except KinematicsError as exc:
-                raise DriverError(ErrorCode.UNREACHABLE, str(exc)) from None
-            except ValueError as exc:
-                raise DriverError(ErrorCode.BAD_REQUEST, str(exc)) from None
-            started = self._cycles
-            self._settled_for = 0
-            if queue:
-                stream.queue(motion)
-            else:
-                stream.start(motion)
-            self._changed.notify_all()
-            return self._wait(motion, started, deadline)
+            return stream.plan(kind, target, speed_mps, speed_rad_s, zone_m, q_now, config, near)
+
+        return self._launch(plan, deadline, guided=True)
 
     @property
     def late_cycles(self) -> int:
@@ -397,36 +370,83 @@ class StreamingDriver:
     ) -> MotionDone:
         """The TCP along ``path`` (base) as one motion of the set-point stream, from rest
         (`SetpointStream.plan_path`); errors as `move`."""
+        tool = np.asarray(T_flange_tcp, dtype=float)
+
+        def plan(stream: SetpointStream, q_now: NDArray[np.float64]) -> Motion:
+            if stream.motion is not None:
+                raise DriverError(ErrorCode.BUSY, "a motion is under way; wait or stop it")
+            return stream.plan_path(path, tool, speed_mps, accel_mps2, q_now)
+
+        return self._launch(plan, deadline, guided=False)
+
+    def _launch(
+        self,
+        plan: Callable[[SetpointStream, NDArray[np.float64]], Motion],
+        deadline: float | None,
+        *,
+        guided: bool,
+    ) -> MotionDone:
+        """Plan a motion and start (or queue) it. The planning (inverse kinematics along the
+        path, milliseconds) runs outside the lock, so that the socket thread answers its
+        cycles meanwhile (`cell bench driver`: 1.6 % of the answers late with it inside);
+        the stream is then checked unchanged, else planned again, the last time under the
+        lock."""
         refused = self._refuse_motion()
         if refused is not None:
             raise DriverError(ErrorCode.INVALID, f"motion refused: {refused}")
-        with self._lock:
-            if self._estop:
-                raise DriverError(ErrorCode.ESTOP, "motion refused: the cell's e-stop is active")
-            stream, last = self._stream, self._last
-            if stream is None or last is None:
-                why = self._fault or f"no {self.protocol} message from the robot yet"
-                raise DriverError(
-                    ErrorCode.INVALID, f"motion refused: the robot is not streaming ({why})"
-                )
-            if stream.motion is not None:
-                raise DriverError(ErrorCode.BUSY, "a motion is under way; wait or stop it")
-            q_now = np.asarray(last.joints_planned_rad or last.joints_rad, dtype=float)
-            try:
-                tool = np.asarray(T_flange_tcp, dtype=float)
-                motion = stream.plan_path(path, tool, speed_mps, accel_mps2, q_now)
-                self._check_total(motion)
-            except JointLimitError as exc:
-                raise DriverError(ErrorCode.JOINT_LIMIT, str(exc)) from None
-            except KinematicsError as exc:
-                raise DriverError(ErrorCode.UNREACHABLE, str(exc)) from None
-            except ValueError as exc:
-                raise DriverError(ErrorCode.BAD_REQUEST, str(exc)) from None
-            started = self._cycles
-            self._settled_for = 0
+        for attempt in range(PLAN_ATTEMPTS):
+            with self._lock:
+                stream, q_now = self._streaming(guided)
+                seen = (stream.motion, stream.T_hold)
+                if attempt == PLAN_ATTEMPTS - 1:
+                    return self._start(stream, self._planned(plan, stream, q_now), deadline)
+            motion = self._planned(plan, stream, q_now)
+            with self._lock:
+                now, _ = self._streaming(guided)
+                if now is stream and stream.motion is seen[0] and stream.T_hold is seen[1]:
+                    return self._start(stream, motion, deadline)
+        raise AssertionError("unreachable: the last attempt plans under the lock")
+
+    def _streaming(self, guided: bool) -> tuple[SetpointStream, NDArray[np.float64]]:
+        """The stream and the joints to plan from; raises when the robot cannot move."""
+        if self._estop:
+            raise DriverError(ErrorCode.ESTOP, "motion refused: the cell's e-stop is active")
+        stream, last = self._stream, self._last
+        if stream is None or last is None:
+            why = self._fault or f"no {self.protocol} message from the robot yet"
+            hint = "; start the robot's guided-motion program (docs/drivers.md)" if guided else ""
+            raise DriverError(
+                ErrorCode.INVALID, f"motion refused: the robot is not streaming ({why}){hint}"
+            )
+        return stream, np.asarray(last.joints_planned_rad or last.joints_rad, dtype=float)
+
+    def _planned(
+        self,
+        plan: Callable[[SetpointStream, NDArray[np.float64]], Motion],
+        stream: SetpointStream,
+        q_now: NDArray[np.float64],
+    ) -> Motion:
+        try:
+            motion = plan(stream, q_now)
+            self._check_total(motion)
+        except JointLimitError as exc:
+            raise DriverError(ErrorCode.JOINT_LIMIT, str(exc)) from None
+        except KinematicsError as exc:
+            raise DriverError(ErrorCode.UNREACHABLE, str(exc)) from None
+        except ValueError as exc:
+            raise DriverError(ErrorCode.BAD_REQUEST, str(exc)) from None
+        return motion
+
+    def _start(self, stream: SetpointStream, motion: Motion, deadline: float | None) -> MotionDone:
+        """Under the lock: start ``motion``, or queue it behind the zone motion under way."""
+        started = self._cycles
+        self._settled_for = 0
+        if stream.motion is not None:
+            stream.queue(motion)
+        else:
             stream.start(motion)
-            self._changed.notify_all()
-            return self._wait(motion, started, deadline)
+        self._changed.notify_all()
+        return self._wait(motion, started, deadline)
 
     def _check_total(self, motion: Motion) -> None:
         """Refuse a motion the robot would refuse (RSI: its total correction range)."""

@@ -281,3 +281,36 @@ def test_a_configuration_the_driver_cannot_use_is_named(
     where = kuka_files(tmp_path, **edit)
     with pytest.raises(RsiConfigError, match=message):
         load_rsi_settings(where / "rsi.toml")
+
+
+def test_the_robot_is_answered_while_a_motion_is_being_planned(rig, monkeypatch) -> None:
+    """Planning a MoveL (inverse kinematics along it) takes milliseconds; the socket thread
+    must not wait for it: a cycle that arrives meanwhile is answered in its cycle."""
+    from devices.robot.setpoints import SetpointStream
+
+    driver, robot, _, _ = rig
+    robot.step(wait_s=0.5)
+    planning, answered = threading.Event(), threading.Event()
+    seen: list[bool] = []
+    plan = SetpointStream.plan
+
+    def slow_plan(self, *args, **kwargs):
+        planning.set()
+        seen.append(answered.wait(5.0))  # the robot's cycle, answered during the plan
+        return plan(self, *args, **kwargs)
+
+    monkeypatch.setattr(SetpointStream, "plan", slow_plan)
+    T0 = robot.plant.state()[0]
+    target = T0.copy()
+    target[2, 3] += 0.002
+    thread, result = moving(
+        driver, kind="MoveL", T_base_flange=target, speed_mps=0.1, speed_rad_s=None,
+        zone_m=None, configuration=None, deadline=None,
+    )  # fmt: skip
+    assert planning.wait(5.0)
+    cycle = robot.step(wait_s=0.5)
+    assert cycle.values is not None  # answered, not timed out behind the plan
+    answered.set()
+    run_until(robot, lambda: not thread.is_alive())
+    assert "done" in result, result
+    assert seen == [True]
