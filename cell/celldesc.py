@@ -271,6 +271,13 @@ class SimErrors(_Strict):
     tracker_noise: float = Field(
         1.0, ge=0.0, description="scale of the tracker's vibration, white and dynamic noise"
     )
+    module_spring_back: float = Field(
+        1.0,
+        ge=0.0,
+        le=1.0,
+        description="share of a module's wind-up released when the chuck opens: 1 as "
+        "modelled, 0 none (an experiment)",
+    )
 
 
 class SimTruth(_Strict):

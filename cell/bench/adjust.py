@@ -8,14 +8,16 @@ The table holds p50 / p95 / max over the seeds of
 - the adjust's corrections after the approach and its simulated duration;
 - the measured ε_p and ε_r when the adjust ended (what the loop saw), and the true ones of
   the capto then (simulation truth, which the controller never sees);
+- the true ε_p and ε_r of the capto after the lock and after the chuck opened (the
+  module's wind-up springs back: ``[sim.errors] module_spring_back``);
 - the verification's measured ε_p and ε_r of the released module, and their truth: the
   figures the product is judged by (goal: true p95 ≤ 50 µm and ≤ 500 µrad);
 - the true errors of the calibrations the chain rests on (the adapter, the chuck);
 - the controller's own time per iteration, and the wall time per seed.
 
 ``--cell`` takes a cell description, e.g. one whose ``[sim.truth]`` gives a relation its
-nominal value, or whose ``[sim.errors]`` scales the tracker's bias or noise, to find out
-which error is left.
+nominal value, or whose ``[sim.errors]`` scales the tracker's bias or noise or the modules'
+spring-back, to find out which error is left.
 """
 
 from __future__ import annotations
@@ -85,6 +87,10 @@ def rows(runs: Sequence[SeedRun]) -> list[Row]:
         ("adjust: U(P) of that measurement (k = 2)", "µm", task("adjust", "uncertainty", p, 1e6)),
         ("adjust: true ε_p of the capto", "µm", task("adjust", "truth_residual", p, 1e6)),
         ("adjust: true ε_r of the capto", "µrad", task("adjust", "truth_residual", r, 1e6)),
+        ("locked: true ε_p of the capto", "µm", task("lock", "truth_residual", p, 1e6)),
+        ("locked: true ε_r of the capto", "µrad", task("lock", "truth_residual", r, 1e6)),
+        ("undocked: true ε_p of the capto", "µm", task("undock", "truth_residual", p, 1e6)),
+        ("undocked: true ε_r of the capto", "µrad", task("undock", "truth_residual", r, 1e6)),
         ("released: measured ε_p (verify)", "µm", task("verify", "residual", p, 1e6)),
         ("released: measured ε_r (verify)", "µrad", task("verify", "residual", r, 1e6)),
         ("released: U(P) of the verification (k = 2)", "µm", task("verify", "uncertainty", p, 1e6)),

@@ -90,6 +90,8 @@ class PlantState:
     """The tracker's target: the 6DOF ``reflector`` or the ball prism ``smr``."""
     docked_joints: NDArray[np.float64] | None = None
     """The robot's axes when the first motion of the docked module began (`limits`)."""
+    adjusted_to: dict[str, Pose] = field(default_factory=dict)
+    """The reference each module was last adjusted to: the truth of its lock and undock."""
 
     def __setattr__(self, name: str, value: object) -> None:
         if name == "docked":  # a new docking, or none: the excursion starts again

@@ -24,7 +24,7 @@ from devices.agent import EventSink
 from devices.module.driver import ModuleStatus
 from devices.poses import matrix_of
 from devices.sim.end_effector import CHUCK_ACTUATION_S
-from devices.sim.modules import SimModule, contact_message
+from devices.sim.modules import SimModule, contact_message, module_params
 from devices.sim.truth import resolve_truth, with_seed
 from devices.simdriver import SimDriver
 
@@ -63,6 +63,7 @@ class SimModuleDriver(SimDriver[Callable[[], None]]):
             self.kind,
             truth.T_world_module_capto[self.device.id],
             seed,
+            module_params(self.kind, self.cell.sim.errors.module_spring_back),
             travel=(*travel.position_m, *travel.rotation_rad),
         )
         self._t0 = time.monotonic()

@@ -32,6 +32,7 @@ each tick (`devices.sim.end_effector.ContactCoupling`), in one process or across
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -121,13 +122,17 @@ POGO = FrictionParams(
 """An ART pogo stick (thesis fig. 2.6b); magnitudes are assumptions."""
 
 
-def module_params(kind: str) -> FrictionParams:
-    """The friction preset for a module kind of the cell description."""
+def module_params(kind: str, spring_back: float = 1.0) -> FrictionParams:
+    """The friction preset for a module kind of the cell description; ``spring_back`` the
+    share of its wind-up released when the chuck opens (``[sim.errors] module_spring_back``)."""
     presets = {"hexapod": HEXAPOD, "pogo": POGO}
     try:
-        return presets[kind]
+        preset = presets[kind]
     except KeyError:
         raise ValueError(f"unknown module kind {kind!r}; known kinds: hexapod, pogo") from None
+    if spring_back == preset.spring_back_fraction:
+        return preset
+    return dataclasses.replace(preset, spring_back_fraction=spring_back)
 
 
 @dataclass(frozen=True)

@@ -53,7 +53,7 @@ from devices.sim.end_effector import (
     RobotModel,
     WrenchCoupling,
 )
-from devices.sim.modules import SimModule
+from devices.sim.modules import SimModule, module_params
 from devices.sim.plc import SimPlc
 from devices.sim.reflector import LineOfSight, ReflectorMount, mount_refusal
 from devices.sim.seeding import rng_for
@@ -166,6 +166,7 @@ class SimWorld:
                 m.kind,
                 self.truth.T_world_module_capto[m.id],
                 seed,
+                module_params(m.kind, errors.module_spring_back),
                 travel=(*m.travel_range.position_m, *m.travel_range.rotation_rad),
             )
             for m in cell.modules

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from cell.celldesc import load_cell
 from cell.clients import DeviceRefused
 from cell.compensation import LoopStatus
 from cell.controller.executor import RunResult, SetupError
@@ -92,6 +93,34 @@ def test_the_hexapod_sequence_completes_within_tolerance(hexapod: tuple[Cell, Ru
     assert report.nominal_relations == []
     assert all(c.uncertainty_k2 is not None for c in report.calibrations[2:])
     assert read_report(result.report_path) == report
+
+
+def test_the_truth_after_lock_and_undock_shows_the_wind_up_springing_back(
+    hexapod: tuple[Cell, RunResult], tmp_path: Path, calibrated_store: Path
+) -> None:
+    """In simulation the lock and the undock carry the module's true error against the
+    reference it was adjusted to: the brake shifts it by a few µm, the chuck's opening lets
+    its wind-up spring back (a hexapod: Coulomb force over stiffness, 20 µm per axis); with
+    ``[sim.errors] module_spring_back = 0`` the undock leaves it where the lock did."""
+    _, result = hexapod
+    adjust, lock, undock, verify = (result.report.tasks[i] for i in (5, 6, 7, 9))
+    for task in (adjust, lock, undock):
+        assert task.truth_residual is not None
+    assert abs(lock.truth_residual.position_m - adjust.truth_residual.position_m) < 15e-6
+    assert undock.truth_residual == verify.truth_verified  # nothing moved it after the chuck
+    assert abs(undock.truth_residual.position_m - lock.truth_residual.position_m) > 5e-6
+
+    base = load_cell()
+    errors = base.sim.errors.model_copy(update={"module_spring_back": 0.0})
+    description = base.model_copy(update={"sim": base.sim.model_copy(update={"errors": errors})})
+    cell = Cell(calibrated_copy(calibrated_store, tmp_path / "runs"), description=description)
+    still = cell.run(cell.load(HEXAPOD), allow_nominal=False).report
+    cell.close()
+    lock, undock = still.tasks[6].truth_residual, still.tasks[7].truth_residual
+    assert lock is not None
+    assert undock is not None
+    assert undock.position_m == pytest.approx(lock.position_m, abs=0.5e-6)
+    assert undock.rotation_rad == pytest.approx(lock.rotation_rad, abs=5e-6)
 
 
 def test_the_journal_holds_every_iteration_as_the_events_show_it(

@@ -33,6 +33,8 @@ class AdjustHandler(ControllerHandler[AdjustTask]):
                 code="module",
             )
         reference, _ = ctx.location(task.to)
+        if module is not None and task.point == "capto":
+            ctx.plant.adjusted_to[module] = reference
         chain = ctx.chain(task.point, task.label)
         yield from compensated(
             self,

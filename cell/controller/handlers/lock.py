@@ -8,7 +8,9 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
+from cell.controller.context import ControllerContext
 from cell.controller.handlers.base import ControllerHandler
+from cell.report import Residual
 from cell.tasks.core import LockTask, UnlockTask
 
 
@@ -30,4 +32,12 @@ class LockHandler(ControllerHandler[LockTask]):
         plc.wait_input(f"locked.{task.module}", True, timeout_s=ctx.settings.plant_timeout_s)
         ctx.plant.unlocked.discard(task.module)
         ctx.sleep(task.settle_s)
+        self.truth_residual = truth_after(ctx, task.module)
         yield
+
+
+def truth_after(ctx: ControllerContext, module: str) -> Residual | None:
+    """Simulation only: the module's true capto against the reference it was adjusted to
+    (what the brake, and the chuck's opening, did to it), or None."""
+    reference = ctx.plant.adjusted_to.get(module)
+    return None if reference is None else ctx.truth_residual(reference, f"{module}.capto")

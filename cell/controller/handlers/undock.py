@@ -6,6 +6,7 @@ from collections.abc import Iterator
 
 from cell.controller.chain import REFLECTOR_MOUNTS
 from cell.controller.handlers.base import ControllerHandler
+from cell.controller.handlers.lock import truth_after
 from cell.controller.motion import move_point_by
 from cell.geometry import Pose
 from cell.tasks.core import UndockTask
@@ -22,6 +23,7 @@ class UndockHandler(ControllerHandler[UndockTask]):
         plc.wait_input(f"docked.{task.module}", False, timeout_s=settings.plant_timeout_s)
         ctx.plant.docked = None
         ctx.sleep(settings.chuck_open_s)
+        self.truth_residual = truth_after(ctx, task.module)  # the wind-up springs back
         yield
         mount = ctx.plant.reflector_on if ctx.plant.reflector_on in REFLECTOR_MOUNTS else "c2"
         chain = ctx.relations.chain("capto", mount)
