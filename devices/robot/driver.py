@@ -8,15 +8,18 @@ loop's `Correction` in it (docs/drivers.md).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
+from cell.kinematics import JointLimitError, KinematicsError
 from cell.path import ToolPath
-from devices.agent import EventSink
+from cell.protocol import ErrorCode
+from devices.agent import DriverError, EventSink
 
 __all__ = [
     "Correction",
@@ -28,9 +31,24 @@ __all__ = [
     "RobotCycle",
     "RobotDriver",
     "RobotReport",
+    "planning_refusals",
 ]
 
 MotionKind = Literal["MoveL", "MoveJ"]
+
+
+@contextmanager
+def planning_refusals() -> Iterator[None]:
+    """A motion planner's refusal as the agent's answer: the joint limit, out of reach, or a
+    bad request (`KinematicsError` is a `ValueError`: the order matters)."""
+    try:
+        yield
+    except JointLimitError as exc:
+        raise DriverError(ErrorCode.JOINT_LIMIT, str(exc)) from None
+    except KinematicsError as exc:
+        raise DriverError(ErrorCode.UNREACHABLE, str(exc)) from None
+    except ValueError as exc:
+        raise DriverError(ErrorCode.BAD_REQUEST, str(exc)) from None
 
 
 @dataclass(frozen=True)

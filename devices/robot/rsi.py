@@ -225,7 +225,11 @@ class RsiDriver(StreamingDriver):
         self._start_rist: NDArray[np.float64] | None = None  # RSol at RSI's start
         self._start_q_deg: NDArray[np.float64] | None = None  # ASPos at RSI's start
         self._sent = np.zeros(6)  # the totals the robot has been sent (rounded)
-        self._recent: deque[tuple[int, NDArray[np.float64]]] = deque(maxlen=16)
+        # every increment the robot may still count late: it stops after Timeout in a row, so
+        # a stall of more than 16 cycles (64 ms) no longer loses what it dropped for good
+        self._recent: deque[tuple[int, NDArray[np.float64]]] = deque(
+            maxlen=max(16, (config.timeout_packets or 100) + 2)
+        )
         self._delay: int | None = None
         self._last_ipoc: int | None = None
         self._ipoc_step: int | None = None

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from cell.bus import Bus, CommandContext
 from cell.celldesc import CellDescription
 from cell.geometry import Pose
-from cell.kinematics import JointLimitError, KinematicsError, SerialArm, confdata_hint
+from cell.kinematics import SerialArm, confdata_hint
 from cell.path import ToolPath
 from cell.protocol import (
     Ack,
@@ -48,6 +48,7 @@ from devices.robot.driver import (
     MotionKind,
     RobotCycle,
     RobotReport,
+    planning_refusals,
 )
 from devices.sim.end_effector import ROBOT_TICK_S, EndEffector
 from devices.sim.modules import ContactLaw, contact_law
@@ -401,21 +402,16 @@ class SimRobotDriver(SimDriver[Callable[[RobotReport], None]]):
                 raise DriverError(ErrorCode.ESTOP, f"motion refused: {why}")
             robot = self.robot
             try:
-                if kind == "MoveL":
-                    rot = {} if speed_rad_s is None else {"rot_speed_rad_s": speed_rad_s}
-                    robot.move_l(target, speed_mps, zone_m or 0.0, **rot)
-                else:
-                    config = confdata_hint(configuration)[0] if configuration else None
-                    fraction = min(max(speed_mps / MAX_TCP_SPEED_MPS, 1e-3), 1.0)
-                    robot.move_j(target, fraction, zone_m or 0.0, config)
+                with planning_refusals():
+                    if kind == "MoveL":
+                        rot = {} if speed_rad_s is None else {"rot_speed_rad_s": speed_rad_s}
+                        robot.move_l(target, speed_mps, zone_m or 0.0, **rot)
+                    else:
+                        config = confdata_hint(configuration)[0] if configuration else None
+                        fraction = min(max(speed_mps / MAX_TCP_SPEED_MPS, 1e-3), 1.0)
+                        robot.move_j(target, fraction, zone_m or 0.0, config)
             except RobotBusyError as exc:
                 raise DriverError(ErrorCode.BUSY, str(exc)) from None
-            except JointLimitError as exc:
-                raise DriverError(ErrorCode.JOINT_LIMIT, str(exc)) from None
-            except KinematicsError as exc:
-                raise DriverError(ErrorCode.UNREACHABLE, str(exc)) from None
-            except ValueError as exc:
-                raise DriverError(ErrorCode.BAD_REQUEST, str(exc)) from None
             status = robot.motion
             assert status is not None
             pending = self._pending = _Pending(status.started_s)
@@ -448,15 +444,10 @@ class SimRobotDriver(SimDriver[Callable[[RobotReport], None]]):
             robot = self.robot
             accel = {} if accel_mps2 is None else {"accel_mps2": accel_mps2}
             try:
-                robot.move_path(path, speed_mps, T_flange_tcp, **accel)
+                with planning_refusals():
+                    robot.move_path(path, speed_mps, T_flange_tcp, **accel)
             except RobotBusyError as exc:
                 raise DriverError(ErrorCode.BUSY, str(exc)) from None
-            except JointLimitError as exc:
-                raise DriverError(ErrorCode.JOINT_LIMIT, str(exc)) from None
-            except KinematicsError as exc:
-                raise DriverError(ErrorCode.UNREACHABLE, str(exc)) from None
-            except ValueError as exc:
-                raise DriverError(ErrorCode.BAD_REQUEST, str(exc)) from None
             status = robot.motion
             assert status is not None
             pending = self._pending = _Pending(status.started_s)

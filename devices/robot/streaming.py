@@ -23,7 +23,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from cell.kinematics import JointLimitError, KinematicsError, SerialArm, confdata_hint
+from cell.kinematics import KinematicsError, SerialArm, confdata_hint
 from cell.path import ToolPath
 from cell.protocol import ErrorCode
 from devices.agent import DriverError, EventSink
@@ -34,6 +34,7 @@ from devices.robot.driver import (
     MotionKind,
     RobotCycle,
     RobotReport,
+    planning_refusals,
 )
 from devices.robot.setpoints import Limits, Motion, SetpointStream, offset_between
 
@@ -426,15 +427,9 @@ class StreamingDriver:
         stream: SetpointStream,
         q_now: NDArray[np.float64],
     ) -> Motion:
-        try:
+        with planning_refusals():
             motion = plan(stream, q_now)
             self._check_total(motion)
-        except JointLimitError as exc:
-            raise DriverError(ErrorCode.JOINT_LIMIT, str(exc)) from None
-        except KinematicsError as exc:
-            raise DriverError(ErrorCode.UNREACHABLE, str(exc)) from None
-        except ValueError as exc:
-            raise DriverError(ErrorCode.BAD_REQUEST, str(exc)) from None
         return motion
 
     def _start(self, stream: SetpointStream, motion: Motion, deadline: float | None) -> MotionDone:

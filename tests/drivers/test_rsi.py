@@ -314,3 +314,39 @@ def test_the_robot_is_answered_while_a_motion_is_being_planned(rig, monkeypatch)
     run_until(robot, lambda: not thread.is_alive())
     assert "done" in result, result
     assert seen == [True]
+
+
+def test_increments_the_robot_dropped_in_a_long_stall_are_all_sent_again(rig) -> None:
+    """The driver's thread stalls for 30 cycles mid-motion (here its handler sleeps 120 ms):
+    its answer to the stalled cycle comes late and the robot drops that increment, while
+    the cycles it skipped meanwhile carry none. The robot's Delay then jumps by 30; every
+    increment it dropped goes out again, so the robot reaches the target (with only the
+    last 16 cycles taken back, the stalled cycle's increment was lost for good)."""
+    driver, robot, _, _ = rig
+    robot.step(wait_s=0.5)
+    T0 = robot.plant.state()[0]
+    target = T0.copy()
+    target[:3, 3] += [0.03, 0.0, 0.0]
+    moved = {"n": 0}
+
+    def stalls_once(cycle: RobotCycle) -> None:
+        stream = driver._stream
+        if stream is not None and stream.motion is not None:  # increments on the wire
+            moved["n"] += 1
+            if moved["n"] == 15:
+                time.sleep(0.12)
+
+    driver.set_cycle_handler(stalls_once)
+    thread, result = moving(
+        driver, kind="MoveL", T_base_flange=target, speed_mps=0.1, speed_rad_s=None,
+        zone_m=None, configuration=None, deadline=None,
+    )  # fmt: skip
+    for _ in range(5000):
+        robot.step(wait_s=0.004)  # the robot's own 4 ms cycle: it does not wait
+        if not thread.is_alive():
+            break
+    driver.set_cycle_handler(None)
+    assert "done" in result, result
+    assert robot.delay >= 25
+    T = robot.plant.state()[0]
+    assert np.linalg.norm(T[:3, 3] - target[:3, 3]) < 50e-6
