@@ -7,11 +7,12 @@ robot`` runs it: on an absolute 4 ms schedule it sends ``<Rob>`` or
 and moves its reported pose by the corrections, so that the driver's motions finish. An
 answer counts late if it arrives after the next cycle's message has gone, missing if it
 never arrives. The driver runs as in a cell: behind the robot agent on a zenoh bus
-through a router, and a client on the bus (this process) commands small MoveL motions back
-to back for the whole run; the time from a command's query to the robot side's first cycle whose
-answer moves it is the command's latency. Every instant is CLOCK_MONOTONIC, which the
-two processes share. The load average is printed with the tables: measure on a quiet
-machine.
+through a router, beside the simulated PLC's agent (its e-stop heartbeat, reset), and a
+client on the bus (this process) takes the cell's lease and commands small MoveL motions back
+to back for the whole run, counting any it had refused; the time from a command's query to
+the robot side's first cycle whose answer moves it is the command's latency. Every instant
+is CLOCK_MONOTONIC, which the processes share. The load average is printed with the
+tables: measure on a quiet machine.
 """
 
 from __future__ import annotations
