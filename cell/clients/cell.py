@@ -386,10 +386,21 @@ class CellClients:
         return tight
 
     def _dispatch(self, fault: DeviceError) -> None:
+        """Stop the robot and tell the listeners. A robot that cannot be told is stopped
+        through the PLC at once; otherwise the listeners hear first, so that a motion the
+        stop ends already finds its reason (the run's watchdog stops the robot itself,
+        before it journals), and the stop here follows for a client without one."""
         self._pending.append(fault)
         robot_down = fault.device == self.robot.name and isinstance(
             fault, DeviceLost | DeviceStalled
         )
+        if robot_down:
+            self._stop_for(fault, robot_down)
+        _tell(self._listeners, fault, "fault")
+        if not robot_down:
+            self._stop_for(fault, robot_down)
+
+    def _stop_for(self, fault: DeviceError, robot_down: bool) -> None:
         try:  # whatever goes wrong here, the monitor goes on
             if self._stop_robot_on_fault and robot_down:
                 self._estop_through_plc(fault)
@@ -399,7 +410,6 @@ class CellClients:
             log.warning("could not stop the robot after %s: %s", fault, exc)
         except Exception:
             log.exception("stopping the robot after %s failed", fault)
-        _tell(self._listeners, fault, "fault")
 
     def _estop_through_plc(self, fault: DeviceError) -> None:
         """The robot agent cannot be told to stop: the second stop path is the PLC's."""
