@@ -46,6 +46,7 @@ __all__ = [
     "LoopStatus",
     "OscillationDetector",
     "Step",
+    "accepts",
     "apply_correction",
     "check_gain",
     "compensation_step",
@@ -367,6 +368,20 @@ class OscillationDetector:
         return reversals and sustained
 
 
+def accepts(config: LoopConfig, error: PoseError, uncertainty: PointUncertainty | None) -> bool:
+    """The task's decision rule on one measured error: ε ≤ a (thesis 4.6), or with the
+    guarded rule ε + U(P) ≤ a (ISO 14253-1; without U it cannot accept)."""
+    u_p = u_r = 0.0
+    if config.decision_rule == "guarded":
+        if uncertainty is None:
+            return False
+        u_p, u_r = uncertainty.position_m, uncertainty.rotation_rad or 0.0
+    return (
+        error.position_m + u_p <= config.position_tolerance_m
+        and error.rotation_rad + u_r <= config.rotation_tolerance_rad
+    )
+
+
 class CompensationLoop:
     """Steps S = B·L⁻¹·R towards one reference until it converges or a limit is hit.
 
@@ -470,12 +485,9 @@ class CompensationLoop:
             f"ε_p = {error.position_m * 1e6:.1f} µm (a_p {a_p * 1e6:.1f} µm), "
             f"ε_r = {error.rotation_rad:.2e} rad (a_r {a_r:.2e} rad)"
         )
-        u_p = u_r = 0.0
         if uncertainty is not None:
             summary += f", {uncertainty.summary()}"
-            if cfg.decision_rule == "guarded":
-                u_p, u_r = uncertainty.position_m, uncertainty.rotation_rad or 0.0
-        if error.position_m + u_p <= a_p and error.rotation_rad + u_r <= a_r:
+        if accepts(cfg, error, uncertainty):
             rule = "ε + U ≤ a (guarded)" if cfg.decision_rule == "guarded" else "ε ≤ a"
             return LoopStatus.CONVERGED, f"within tolerance, {rule}: {summary}"
         diverged_p = self._divergence_p.update(error.position_m)

@@ -72,6 +72,17 @@ class BallbarReport(_Report):
     samples: int = Field(ge=0)
 
 
+class RestReport(_Report):
+    """A module adjust's rests: the module measured with the robot compliant (where it stays
+    once released), and how far the capto was moved on past the loop's end for them
+    (`cell.controller.handlers.rest`)."""
+
+    rounds: int = Field(ge=1, description="rests measured")
+    residual: Residual = Field(description="the last rest, measured against B")
+    moved_on: Residual = Field(description="the steps' sum, from where the loop ended")
+    truth_residual: Residual | None = Field(None, description="simulation: the true errors then")
+
+
 class TaskReport(_Report):
     index: int = Field(ge=0, description="position in the sequence, from 0")
     id: str | None = None
@@ -114,6 +125,7 @@ class TaskReport(_Report):
         None, description="a calibration's expanded uncertainty (k = 2) of what it saved"
     )
     realtime: RealtimeReport | None = Field(None, description="the real-time loop's figures")
+    rest: RestReport | None = Field(None, description="a module adjust's rest under soft servo")
     truth_ballbar: BallbarReport | None = Field(
         None, description="simulation: the ballbar's reading of a ballbar task"
     )

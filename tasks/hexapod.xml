@@ -32,7 +32,8 @@
          the verification accepts: ±30 µm / ±0.0003 rad, since the released module is measured
          through its own Capto and adapter (U(P) about 40 µm) and lock and undock move it -->
     <adjust id="adjust-hexapod" module="hexapod-1" to="hexapod-1.ref"
-            position-tolerance="0.03" rotation-tolerance="0.0003" gain="1" timeout="20"/>
+            position-tolerance="0.03" rotation-tolerance="0.0003" gain="1" timeout="20"
+            rest-rounds="4"/>
     <!-- (f) locked and released -->
     <lock id="lock-hexapod" module="hexapod-1"/>
     <undock id="undock-hexapod" module="hexapod-1" retreat="50"/>

@@ -21,6 +21,7 @@ from cell.compensation import (
     LoopConfig,
     LoopStatus,
     OscillationDetector,
+    accepts,
     apply_correction,
     compensation_step,
     correction_about_point,
@@ -309,6 +310,18 @@ def test_loop_converges_and_then_commands_nothing():
     assert "within tolerance" in second.reason
     with pytest.raises(RuntimeError, match="already ended"):
         loop.update(reference, reference, elapsed_s=2.0)
+
+
+def test_the_decision_rule_is_the_same_for_the_loop_and_a_single_measurement():
+    error = pose_error(Pose.identity(), Pose.from_translation([20e-6, 0.0, 0.0]))
+    u = PointUncertainty(
+        position_m=40e-6, rotation_rad=1e-4, repeat_position_m=1e-6, range_m=4.0,
+        lever_m=0.15, window_s=1.5, samples=150,
+    )  # fmt: skip
+    assert accepts(LoopConfig(), error, u)
+    assert not accepts(LoopConfig(decision_rule="guarded"), error, u)
+    assert not accepts(LoopConfig(decision_rule="guarded"), error, None)
+    assert not accepts(LoopConfig(position_tolerance_m=10e-6), error, u)
 
 
 def test_loop_stops_at_iteration_limit_and_timeout():

@@ -92,6 +92,9 @@ class PlantState:
     """The robot's axes when the first motion of the docked module began (`limits`)."""
     adjusted_to: dict[str, Pose] = field(default_factory=dict)
     """The reference each module was last adjusted to: the truth of its lock and undock."""
+    resting: str | None = None
+    """A module an adjust left at rest: the robot holds it under soft servo until the lock
+    (`cell.controller.handlers.rest`)."""
 
     def __setattr__(self, name: str, value: object) -> None:
         if name == "docked":  # a new docking, or none: the excursion starts again

@@ -30,6 +30,7 @@ from cell.controller.context import ControllerContext, ControllerSettings, Plant
 from cell.controller.errors import ControllerError
 from cell.controller.events import Events
 from cell.controller.handlers.base import ControllerHandler
+from cell.controller.handlers.rest import end_rest
 from cell.controller.safe_end import (
     modules_left,
     restore_unlocked_modules,
@@ -326,13 +327,28 @@ class Executor:
         problems: dict[str, DeviceError] = {}
         if before and (failed is not None or self.watchdog.reason() is not None):
             problems = secure_unlocked_modules(self.context)
+        self._end_rest("the run ended before its lock")
         self._left = modules_left(self.context, problems, before - plant.unlocked)
+
+    def _end_rest(self, why: str) -> None:
+        """SoftDeact for a module an adjust left at rest (best effort: a robot that cannot
+        be told is stopped by its own controller, and the note says so)."""
+        if self.context.plant.resting is None:
+            return
+        try:
+            end_rest(self.context, why)
+        except DeviceError as exc:
+            self.context.note(f"could not end the soft servo: {exc}", None, level="warning")
 
     def _should_stop(self) -> str | None:
         return self.watchdog.reason() if self.watchdog.aborted else None
 
     def _run_task(self, handler: TaskHandler[Any]) -> None:
         context, task, index = self.context, handler.task, handler.index
+        resting = context.plant.resting
+        locks_it = isinstance(task, LockTask) and task.module == resting
+        if resting is not None and not locks_it and not isinstance(task, MessageTask):
+            self._end_rest(f"is wound up again: {task.label} came before its lock")
         task_id = context.task_id(index)
         self._journal(
             lambda: self.store.start_task(

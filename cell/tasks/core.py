@@ -183,10 +183,25 @@ class AdjustTask(CompensatedTask):
     module: ModuleId | None = None
     point: ControlPoint = "capto"
     speed_mps: Speed = Field(0.01, gt=0.0, description="approach to the first steer pose")
+    rest_rounds: int = Field(
+        0,
+        ge=0,
+        le=20,
+        description="with module: the module is measured at rest under soft servo once the "
+        "loop converges, and the loop re-aimed past B by what it missed up to this many "
+        "times (`cell.controller.handlers.rest`); 0: the thesis's adjust, the capto in the "
+        "chuck only",
+    )
 
     def check(self, state: SequenceState) -> None:
         target = state.target_pose(self, self.to, None, "to")
         state.require_reflector_on_robot(self)
+        if self.module is None and self.rest_rounds:
+            state.error(
+                self,
+                "rest-rounds lets a module rest under soft servo; without module= there is "
+                "none: remove rest-rounds, or name the docked module",
+            )
         if self.module is not None:
             state.require_module_moving(self, self.module)
             state.require_reference_of(self, self.to, self.module)

@@ -10,7 +10,14 @@ from enum import StrEnum
 from typing import Generic, Literal, Protocol, TypeVar
 
 from cell.operator import Operator
-from cell.report import BallbarReport, RealtimeReport, Residual, TaskReport, VerifiedItem
+from cell.report import (
+    BallbarReport,
+    RealtimeReport,
+    Residual,
+    RestReport,
+    TaskReport,
+    VerifiedItem,
+)
 from cell.store import Store
 from cell.tasks.model import TaskModel
 from cell.tasks.plant import SimAction
@@ -96,6 +103,7 @@ class TaskHandler(ABC, Generic[T]):
         self.verified: list[VerifiedItem] = []
         self.uncertainty_k2: Residual | None = None
         self.realtime: RealtimeReport | None = None
+        self.rest: RestReport | None = None
         self.truth_ballbar: BallbarReport | None = None
         self.saved: list[str] = []
         self._context: TaskContext | None = None
@@ -203,6 +211,7 @@ class TaskHandler(ABC, Generic[T]):
             verified=list(self.verified),
             uncertainty_k2=self.uncertainty_k2,
             realtime=self.realtime,
+            rest=self.rest,
             truth_ballbar=self.truth_ballbar,
             saved=list(self.saved),
             error=self.error,

@@ -35,6 +35,7 @@ from cell.protocol import (
 from cell.report import read_report
 from cell.tasks import TaskRegistry, TaskType, UnlockTask
 from cell.tasks.sequence import TaskSequence
+from devices.inproc import SimTruth
 from tests.controller.harness import TASKS, Cell, calibrated_copy, without_verify
 
 HEXAPOD = TASKS / "hexapod.xml"
@@ -48,11 +49,27 @@ def hexapod_core(tmp_path: Path) -> Path:
     return path
 
 
+STAGES = ("adjust-hexapod", "lock-hexapod", "undock-hexapod")
+TRUE_CAPTO: dict[tuple[str, str], Pose] = {}
+"""Simulation: hexapod-1's true capto at the end of each of `STAGES`, per run id."""
+
+
+def _record_true_capto(cell: Cell) -> None:
+    truth = SimTruth(cell.clients.world)
+
+    def seen(event: Message) -> None:
+        if isinstance(event, TaskFinished) and event.task_id in STAGES:
+            TRUE_CAPTO[event.run_id, event.task_id] = truth.pose("hexapod-1.capto")
+
+    cell.recorder.hooks.append(seen)
+
+
 @pytest.fixture(scope="module")
 def hexapod(
     tmp_path_factory: pytest.TempPathFactory, calibrated_store: Path
 ) -> Iterator[tuple[Cell, RunResult]]:
     cell = Cell(calibrated_copy(calibrated_store, tmp_path_factory.mktemp("hexapod") / "runs"))
+    _record_true_capto(cell)
     result = cell.run(cell.load(HEXAPOD), allow_nominal=False)
     yield cell, result
     cell.close()
@@ -95,32 +112,42 @@ def test_the_hexapod_sequence_completes_within_tolerance(hexapod: tuple[Cell, Ru
     assert read_report(result.report_path) == report
 
 
-def test_the_truth_after_lock_and_undock_shows_the_wind_up_springing_back(
+def test_the_adjust_leaves_the_module_at_rest_where_the_released_module_stays(
     hexapod: tuple[Cell, RunResult], tmp_path: Path, calibrated_store: Path
 ) -> None:
-    """In simulation the lock and the undock carry the module's true error against the
-    reference it was adjusted to: the brake shifts it by a few µm, the chuck's opening lets
-    its wind-up spring back (a hexapod: Coulomb force over stiffness, 20 µm per axis); with
-    ``[sim.errors] module_spring_back = 0`` the undock leaves it where the lock did."""
-    _, result = hexapod
-    adjust, lock, undock, verify = (result.report.tasks[i] for i in (5, 6, 7, 9))
-    for task in (adjust, lock, undock):
-        assert task.truth_residual is not None
-    assert abs(lock.truth_residual.position_m - adjust.truth_residual.position_m) < 15e-6
+    """The rest under soft servo is where the module stays once the chuck opens: the lock
+    brakes it there and the undock leaves it within the brake's shift. The thesis's adjust
+    (rest-rounds 0) on the same cell locks the module wound up, and the undock lets the
+    wind-up spring back (a hexapod: Coulomb force over stiffness, 20 µm per axis)."""
+    cell, result = hexapod
+    report = result.report
+    adjust, undock, verify = (report.tasks[i] for i in (5, 7, 9))
+    assert adjust.rest is not None
+    assert 1 <= adjust.rest.rounds <= 5
+    assert adjust.residual == adjust.rest.residual  # what the task leaves is the rest
+    assert adjust.rest.residual.position_m <= 30e-6
+    assert adjust.rest.residual.rotation_rad <= 300e-6
+    assert adjust.truth_residual == adjust.rest.truth_residual
     assert undock.truth_residual == verify.truth_verified  # nothing moved it after the chuck
-    assert abs(undock.truth_residual.position_m - lock.truth_residual.position_m) > 5e-6
+    notes = [e.text for e in cell.recorder.of(ControllerNote) if e.run_id == report.run_id]
+    assert any("at rest under soft servo" in n and "within tolerance" in n for n in notes)
+    assert any("soft servo off: hexapod-1 locked at rest" in n for n in notes)
+    run = report.run_id
+    released = pose_error(TRUE_CAPTO[run, "adjust-hexapod"], TRUE_CAPTO[run, "undock-hexapod"])
+    assert released.position_m < 10e-6
+    assert released.rotation_rad < 40e-6
 
-    base = load_cell()
-    errors = base.sim.errors.model_copy(update={"module_spring_back": 0.0})
-    description = base.model_copy(update={"sim": base.sim.model_copy(update={"errors": errors})})
-    cell = Cell(calibrated_copy(calibrated_store, tmp_path / "runs"), description=description)
-    still = cell.run(cell.load(HEXAPOD), allow_nominal=False).report
-    cell.close()
-    lock, undock = still.tasks[6].truth_residual, still.tasks[7].truth_residual
-    assert lock is not None
-    assert undock is not None
-    assert undock.position_m == pytest.approx(lock.position_m, abs=0.5e-6)
-    assert undock.rotation_rad == pytest.approx(lock.rotation_rad, abs=5e-6)
+    thesis = Cell(calibrated_copy(calibrated_store, tmp_path / "runs"))
+    _record_true_capto(thesis)
+    text = HEXAPOD.read_text(encoding="utf-8").replace('rest-rounds="4"', 'rest-rounds="0"')
+    plain = thesis.run(thesis.load(text, tmp_path / "hexapod.xml"), allow_nominal=False).report
+    thesis.close()
+    assert plain.tasks[5].rest is None
+    run = plain.run_id
+    wound = pose_error(TRUE_CAPTO[run, "adjust-hexapod"], TRUE_CAPTO[run, "lock-hexapod"])
+    sprang = pose_error(TRUE_CAPTO[run, "lock-hexapod"], TRUE_CAPTO[run, "undock-hexapod"])
+    assert wound.position_m < 10e-6  # the brake alone shifts it by a few µm
+    assert sprang.position_m > 15e-6
 
 
 def test_the_journal_holds_every_iteration_as_the_events_show_it(

@@ -1,7 +1,9 @@
 """``unlock`` and ``lock``: a docked module's brakes through the PLC (fig. 8.6c, f).
 
 The PLC refuses an unlock unless the chuck is clamped on that module (the interlock's
-reason ends the task); the module's own sensor must then confirm the new state.
+reason ends the task); the module's own sensor must then confirm the new state. A lock
+after an adjust that left its module at rest under soft servo brakes it there, then ends
+the soft servo (`cell.controller.handlers.rest`).
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from collections.abc import Iterator
 
 from cell.controller.context import ControllerContext
 from cell.controller.handlers.base import ControllerHandler
+from cell.controller.handlers.rest import end_rest
 from cell.report import Residual
 from cell.tasks.core import LockTask, UnlockTask
 
@@ -31,6 +34,8 @@ class LockHandler(ControllerHandler[LockTask]):
         plc.lock(task.module)
         plc.wait_input(f"locked.{task.module}", True, timeout_s=ctx.settings.plant_timeout_s)
         ctx.plant.unlocked.discard(task.module)
+        if ctx.plant.resting == task.module:
+            end_rest(ctx, "locked at rest")
         ctx.sleep(task.settle_s)
         self.truth_residual = truth_after(ctx, task.module)
         yield
