@@ -9,7 +9,6 @@ from pathlib import Path
 
 import pytest
 
-from cell.celldesc import load_cell
 from cell.clients import DeviceRefused
 from cell.compensation import LoopStatus
 from cell.controller.executor import RunResult, SetupError
