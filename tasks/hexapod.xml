@@ -30,7 +30,8 @@
     <unlock id="unlock-hexapod" module="hexapod-1"/>
     <!-- (d) moving the hexapod with the robot, (e) adjusted inside the ±50 µm / ±0.0005 rad
          the verification accepts: ±30 µm / ±0.0003 rad, since the released module is measured
-         through its own Capto and adapter (U(P) about 40 µm) and lock and undock move it -->
+         through its own Capto and adapter (U(P) about 40 µm); rest-rounds: judged at rest
+         under soft servo, where it stays once released, and moved on until it is -->
     <adjust id="adjust-hexapod" module="hexapod-1" to="hexapod-1.ref"
             position-tolerance="0.03" rotation-tolerance="0.0003" gain="1" timeout="20"
             rest-rounds="4"/>

@@ -169,6 +169,16 @@ def test_adjusting_a_module_controls_its_capto() -> None:
     assert 'use point="capto"' in problems[0][2]
 
 
+def test_rest_rounds_need_a_module_to_rest() -> None:
+    [(line, severity, message)] = check(AdjustTask(to="spot", rest_rounds=2))
+    assert (line, severity) == (10, "error")
+    assert "rest-rounds lets a module rest under soft servo" in message
+    assert check(
+        DOCK, UnlockTask(module="hexapod-1"),
+        AdjustTask(module="hexapod-1", to="hexapod-1.ref", rest_rounds=2), *RECONFIGURE[3:],
+    ) == []  # fmt: skip
+
+
 @pytest.mark.parametrize(
     ("action", "needs"),
     [
