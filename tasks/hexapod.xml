@@ -28,13 +28,11 @@
     <!-- (b) going to dock, (c) docked and unlocked -->
     <dock id="dock-hexapod" module="hexapod-1" at="hexapod-1.as-found" standoff="50"/>
     <unlock id="unlock-hexapod" module="hexapod-1"/>
-    <!-- (d) moving the hexapod with the robot, (e) adjusted inside the ±50 µm / ±0.0005 rad
-         the verification accepts: ±30 µm / ±0.0003 rad, since the released module is measured
-         through its own Capto and adapter (U(P) about 40 µm); rest-rounds: judged at rest
-         under soft servo, where it stays once released, and moved on until it is -->
-    <adjust id="adjust-hexapod" module="hexapod-1" to="hexapod-1.ref"
-            position-tolerance="0.03" rotation-tolerance="0.0003" gain="1" timeout="20"
-            rest-rounds="4"/>
+    <!-- (d) moving the hexapod with the robot, (e) adjusted inside the verification's ±50 µm /
+         ±0.0005 rad to ±30 µm / ±0.0003 rad (the released module is measured through its own
+         Capto and adapter, U(P) about 40 µm), judged at rest under soft servo (rest-rounds) -->
+    <adjust id="adjust-hexapod" module="hexapod-1" to="hexapod-1.ref" rest-rounds="4"
+            position-tolerance="0.03" rotation-tolerance="0.0003" gain="1" timeout="20"/>
     <!-- (f) locked and released -->
     <lock id="lock-hexapod" module="hexapod-1"/>
     <undock id="undock-hexapod" module="hexapod-1" retreat="50"/>

@@ -120,6 +120,10 @@ def _the_recording_shows_the_report(runs: Path, report: RunReport) -> None:
     assert [t.type for t in compensated] == ["dock", "adjust"]
     for task in compensated:
         last = [i for i in journal if i.task_index == task.index][-1]
+        if task.rest is not None:  # an adjust that rests: its residual is the last rest's
+            assert task.residual == task.rest.residual
+            assert last.status == "converged"
+            continue
         assert last.eps_p_m == task.residual.position_m
         assert last.eps_r_rad == task.residual.rotation_rad
     texts = rrd.texts("/log/tasks")
