@@ -5,7 +5,8 @@ Per seed, ``tasks/calibrate.xml`` then ``tasks/hexapod.xml`` on one new simulate
 10 s), lock, undock, and the verification of the released module through its own Capto.
 The table holds p50 / p95 / max over the seeds of
 
-- the adjust's corrections after the approach and its simulated duration;
+- the adjust's corrections after the approach, its simulated duration and the rests it
+  measured under soft servo (``rest-rounds``; none for the thesis's adjust);
 - the measured ε_p and ε_r when the adjust ended (what the loop saw), and the true ones of
   the capto then (simulation truth, which the controller never sees);
 - the true ε_p and ε_r of the capto after the lock and after the chuck opened (the
@@ -82,6 +83,7 @@ def rows(runs: Sequence[SeedRun]) -> list[Row]:
     return [
         ("adjust: corrections after the approach", "", task("adjust", "iterations")),
         ("adjust: simulated time, approach included", "s", stats(adjust_s)),
+        ("adjust: rests measured under soft servo", "", task("adjust", "rest", "rounds")),
         ("adjust: measured ε_p", "µm", task("adjust", "residual", p, 1e6)),
         ("adjust: measured ε_r", "µrad", task("adjust", "residual", r, 1e6)),
         ("adjust: U(P) of that measurement (k = 2)", "µm", task("adjust", "uncertainty", p, 1e6)),

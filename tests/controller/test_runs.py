@@ -618,3 +618,34 @@ def test_a_beam_break_pauses_the_loops_clock(tmp_path: Path) -> None:
     assert move.iterations >= 1
     notes = [e.text for e in cell.recorder.of(ControllerNote)]
     assert any(text.startswith("beam re-acquired after") for text in notes), notes
+
+
+def test_a_run_stopped_before_the_lock_locks_the_module_and_ends_the_rests_soft_servo(
+    tmp_path: Path, calibrated_store: Path
+) -> None:
+    """The adjust leaves the robot soft, holding the module at rest, for the lock; a run
+    stopped before its lock (the operator's abort as the lock starts) locks the module where
+    it rests, turns the soft servo off and says so."""
+    cell = Cell(calibrated_copy(calibrated_store, tmp_path / "runs"))
+    world = cell.clients.world
+    executor = cell.executor(cell.load(HEXAPOD), allow_nominal=False)
+
+    def abort_at_the_lock(event: Message) -> None:
+        if isinstance(event, TaskStarted) and event.task_id == "lock-hexapod":
+            executor.watchdog.abort("the operator stopped the run")
+
+    cell.recorder.hooks.append(abort_at_the_lock)
+    executor.prepare()
+    report = executor.run().report
+    cell.close()
+    adjust, lock = report.tasks[5], report.tasks[6]
+    assert adjust.status == "completed", adjust.error
+    assert adjust.rest is not None
+    assert lock.status == "aborted"
+    notes = [e.text for e in cell.recorder.of(ControllerNote)]
+    assert "soft servo off: hexapod-1 the run ended before its lock" in notes
+    assert world.robot.softness_percent.max() < 1e-9  # SoftDeact (its ramp ends at 1e-13)
+    assert world.modules["hexapod-1"].locked
+    [left] = report.modules_left
+    assert left.module == "hexapod-1"
+    assert left.locked_by_controller
