@@ -188,9 +188,9 @@ class AdjustTask(CompensatedTask):
         ge=0,
         le=20,
         description="with module: the module is measured at rest under soft servo once the "
-        "loop converges, and the loop re-aimed past B by what it missed up to this many "
-        "times (`cell.controller.handlers.rest`); 0: the thesis's adjust, the capto in the "
-        "chuck only",
+        "loop converges, and moved on past B by what the rest missed up to this many times "
+        "(`cell.controller.handlers.rest`); 0: the thesis's adjust, the capto in the chuck "
+        "only",
     )
 
     def check(self, state: SequenceState) -> None:

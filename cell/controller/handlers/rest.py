@@ -13,7 +13,9 @@ braked joints). Otherwise SoftAct ends, the stiff robot holds the capto where th
 it, and one relative MoveL moves it on by D = rest⁻¹ · B in its own frame, past B by the
 wind-up, so that the joints slide on to B (an integral step on the rest's error: the
 robot's relative motion is accurate to a few µm, thesis 5.1, where another converged loop
-would stop anywhere within its tolerance). It fails after ``rounds`` such steps.
+would stop anywhere within its tolerance). It fails after ``rounds`` such steps. The rest's
+own measurement repeats to about ±25 µm at the capto (k = 2), so near a ±30 µm tolerance
+the steps partly chase noise (docs/controller.md, "The rest under soft servo").
 """
 
 from __future__ import annotations
@@ -37,7 +39,6 @@ if TYPE_CHECKING:
 REST_SETTLE_S = 0.5
 """Wait after SoftAct has ramped before the rest is measured: the relaxing wind-up moves
 the soft arm in a few tens of ms (the robot's and the module's stiffness, simulated)."""
-
 
 UNLOAD_SPEED_MPS = 0.005
 """The MoveL that puts the set-point under the soft arm: a few tenths of a millimetre."""
@@ -105,10 +106,13 @@ class ModuleRest:
             self.ctx.note(f"{words}: within tolerance", self.task_index)
             return True
         if len(self.measured) > self.rounds:
+            uncertainty = self.uncertainty.summary() if self.uncertainty else "U(P) unknown"
             raise LoopError(
                 f"{words} after {self.rounds} steps on (a_p {config.position_tolerance_m * 1e6:.0f}"
-                f" µm, a_r {config.rotation_tolerance_rad * 1e6:.0f} µrad): its joints do not "
-                "slide to B; check the module's travel and friction, or allow more rest-rounds",
+                f" µm, a_r {config.rotation_tolerance_rad * 1e6:.0f} µrad; {uncertainty}): "
+                "the steps chase the measurement's noise where the tolerance is near U(P), or "
+                "the joints do not slide; allow more rest-rounds or a wider tolerance, and "
+                "check the module's travel and friction",
                 code="rest",
             )
         self.ctx.note(f"{words}: moved on by it", self.task_index)
