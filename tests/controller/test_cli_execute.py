@@ -144,7 +144,7 @@ def test_a_run_on_nominal_relations_is_refused_unless_allowed(tmp_path: Path) ->
     assert failed.error is not None
     if failed.type == "adjust":
         assert "at rest under soft servo" in failed.error
-        assert "(a_p 30 µm, a_r 300 µrad)" in failed.error
+        assert "(a_p 30 µm, a_r 300 µrad; U(P) = " in failed.error
     else:
         assert failed.type == "verify"
         assert "measured out of tolerance" in failed.error
